@@ -1,0 +1,33 @@
+"""Vehicle attitude controller: eqs. (28)-(31).
+
+alpha_theta = k_theta,V (theta_r_dot - theta_dot) + k_theta,P (theta_r - theta)   (28)
+alpha_phi   = k_phi,V (phi_r_dot - phi_dot) + k_phi,P (phi_r - phi)               (29)
+(with theta_r_dot = phi_r_dot = 0 the printed form; Remark 2's feedforward otherwise)
+u_mu = M_pphi^T alpha_p + M_phiphi alpha_phi + M_phiq alpha_q + C_phi xi_dot + g_phi  (30)
+mu_b = R_b^T T(phi_b)^-T u_mu                                                       (31)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from quadarm_iface.frames import euler_rate_map, rotation_from_zyx
+
+from .dynamics import P, PHI, Q
+
+
+def tilt_accel(kp: float, kv: float, ref: float, ref_dot: float, angle: float,
+               rate: float) -> float:
+    """eqs. (28), (29)."""
+    return kv * (ref_dot - rate) + kp * (ref - angle)
+
+
+def torque_demand(M: np.ndarray, h: np.ndarray, alpha_p, alpha_phi, alpha_q) -> np.ndarray:
+    """eq. (30): u_mu, the generalized force on the Euler-angle coordinates."""
+    return M[PHI, P] @ alpha_p + M[PHI, PHI] @ alpha_phi + M[PHI, Q] @ alpha_q + h[PHI]
+
+
+def body_torque(u_mu: np.ndarray, euler_zyx_rad) -> np.ndarray:
+    """eq. (31): mu_b = R_b^T T(phi_b)^-T u_mu, the inverse of u_mu = T^T R_b mu_b (eq. 13)."""
+    T = euler_rate_map(euler_zyx_rad)
+    return rotation_from_zyx(euler_zyx_rad).T @ np.linalg.solve(T.T, u_mu)

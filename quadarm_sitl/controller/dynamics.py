@@ -1,0 +1,56 @@
+"""The controller's nominal model in xi coordinates (eq. 12) and the EE kinematics.
+
+xi = [p_b (world z-up), phi_b = [psi, theta, phi], q] and xi_dot are the coordinates and
+velocities of the xi model (quadarm_sim.description.build_xi_model), so
+M(xi) = crba, C(xi, xi_dot) xi_dot + g(xi) = nonLinearEffects, g(xi) = generalized gravity.
+Model error (paper Section IV, decision in docs/model-decisions.md): M and C xi_dot are
+`inertia_scale` times the true ones; gravity is exact unless `scale_gravity`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from quadarm_sim.description import EE_FRAME, build_xi_model
+from quadarm_sim.vehicle import VehicleParams
+
+# Column indices of xi: eta_b = [p_b, psi] and q form zeta; sigma_b = [theta, phi].
+P = slice(0, 3)
+PHI = slice(3, 6)
+Q = slice(6, 11)
+ZETA_COLS = np.array([0, 1, 2, 3, 6, 7, 8, 9, 10])
+SIGMA_COLS = np.array([4, 5])
+
+
+def xi_from(zeta: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """xi = [p_b, psi, theta, phi, q] from zeta = [p_b, psi, q] and sigma_b = [theta, phi]."""
+    return np.concatenate([zeta[:4], sigma, zeta[4:]])
+
+
+class NominalModel:
+    def __init__(self, params: VehicleParams, inertia_scale: float = 1.0,
+                 scale_gravity: bool = False):
+        self.model = build_xi_model(params)
+        self.data = self.model.createData()
+        self.ee_frame_id = self.model.getFrameId(EE_FRAME)
+        self.inertia_scale = inertia_scale
+        self.gravity_scale = inertia_scale if scale_gravity else 1.0
+
+    def dynamics(self, xi: np.ndarray, xi_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal M(xi) (11x11, symmetric) and h = C(xi, xi_dot) xi_dot + g(xi) (eq. 12)."""
+        model, data = self.model, self.data
+        M = pin.crba(model, data, xi)
+        M = np.triu(M) + np.triu(M, 1).T
+        nle = pin.nonLinearEffects(model, data, xi, xi_dot)
+        g = pin.computeGeneralizedGravity(model, data, xi)
+        s = self.inertia_scale
+        return s * M, s * (nle - g) + self.gravity_scale * g
+
+    def ee_pose_jacobian(self, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """EE position (world), rotation R_e, and the 6x11 Jacobian of [p_e_dot; omega_e]
+        (world frame) with respect to xi_dot: the columns of J_zeta and J_sigma (eq. 10)."""
+        model, data = self.model, self.data
+        J = pin.computeFrameJacobian(model, data, xi, self.ee_frame_id, pin.LOCAL_WORLD_ALIGNED)
+        oMf = pin.updateFramePlacement(model, data, self.ee_frame_id)
+        return oMf.translation.copy(), oMf.rotation.copy(), J

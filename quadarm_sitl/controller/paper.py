@@ -1,0 +1,137 @@
+"""The hierarchical controller of Arleo et al. (MED 2013), Section III, Fig. 2.
+
+One `step(measurements, t_s) -> Commands` per control tick:
+  velocity estimate (first-order filter on measured positions)
+  -> CLIK (16) -> position (20), (21), (23)-(27) -> attitude (28)-(31)
+  -> arm (19), (33) -> rotor allocation (32).
+The controller knows the airframe description (its nominal model) and the scenario's
+desired EE trajectory; it never sees the plant's state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadarm_iface.frames import zyx_from_rotation
+from quadarm_iface.types import Commands, Measurements
+from quadarm_sim.vehicle import VehicleParams
+
+from ..config import Conditions, Gains, Scenario
+from ..trajectory import DesiredTrajectory
+from .allocation import RotorAllocation
+from .arm import joint_accel, joint_torque
+from .attitude import body_torque, tilt_accel, torque_demand
+from .clik import Clik
+from .dynamics import NominalModel
+from .filters import DirtyDerivative, LowPass
+from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
+
+
+@dataclass(frozen=True)
+class ControllerInternals:
+    """What the controller computed at one tick (for logs and plots)."""
+    t_s: float
+    x_e_d: np.ndarray        # desired EE pose [p (world), ZYX angles]
+    zeta_r: np.ndarray       # CLIK output [p_b, psi, q]
+    zeta_r_dot: np.ndarray
+    clik_error: np.ndarray   # e of eq. (16)
+    f_z_n: float             # eq. (24)
+    theta_r_rad: float       # eq. (25)
+    phi_r_rad: float         # eq. (27)
+    alpha: np.ndarray        # [alpha_p, alpha_psi, alpha_theta, alpha_phi, alpha_q] (11)
+
+
+def _filter_or_none(tau_s: float, dt_s: float, n: int):
+    return DirtyDerivative(tau_s, dt_s, n) if tau_s > 0 else None
+
+
+class PaperController:
+    def __init__(self, vehicle: VehicleParams, gains: Gains, conditions: Conditions,
+                 scenario: Scenario):
+        self.gains = gains
+        self.dt = 1.0 / conditions.control_rate_hz
+        self.model = NominalModel(vehicle, conditions.inertia_scale, conditions.scale_gravity)
+        self.clik = Clik(self.model, gains.clik_gain, self.dt)
+        tau_v = gains.velocity_filter_tau_s
+        self.pose_velocity = DirtyDerivative(tau_v, self.dt, 6, wrap=[0, 0, 0, 1, 1, 1])
+        self.joint_velocity = DirtyDerivative(tau_v, self.dt, 5)
+        self._pose_stamp = self._joint_stamp = None
+        self._pose_rate = np.zeros(6)
+        self._joint_rate = np.zeros(5)
+        self.sigma_lowpass = LowPass(gains.clik_sigma_filter_tau_s, self.dt)
+        self.reference_accel = _filter_or_none(gains.reference_accel_tau_s, self.dt, 9)
+        self.tilt_rate_ff = _filter_or_none(gains.attitude_feedforward_tau_s, self.dt, 2)
+        self.allocation = RotorAllocation(vehicle.rotors)
+        xi0 = np.concatenate([scenario.p0_world_m, scenario.euler0_zyx_rad, scenario.q0_joint_rad])
+        p_e0, R_e0, _ = self.model.ee_pose_jacobian(xi0)
+        self.trajectory = DesiredTrajectory(scenario.trajectory, p_e0, zyx_from_rotation(R_e0))
+        self.internals: ControllerInternals | None = None
+        self._started = False
+
+    def _estimate_rates(self, meas: Measurements) -> np.ndarray:
+        """xi_dot from the first-order filter on measured positions (paper Section IV).
+
+        Per sample: each new sample updates the filter with the time since the previous
+        one and the estimate is held between samples. Per tick: the held values are
+        filtered at the control rate (the 25 Hz pose then reads as a staircase).
+        """
+        pose = np.concatenate([meas.p_world_m, meas.euler_zyx_rad])
+        if not self.gains.velocity_filter_per_sample:
+            self._pose_rate = self.pose_velocity(pose)
+            self._joint_rate = self.joint_velocity(meas.q_joint_rad)
+        else:
+            if meas.pose_stamp_s != self._pose_stamp:
+                dt = None if self._pose_stamp is None else meas.pose_stamp_s - self._pose_stamp
+                self._pose_rate = self.pose_velocity(pose, dt)
+                self._pose_stamp = meas.pose_stamp_s
+            if meas.joint_stamp_s != self._joint_stamp:
+                dt = None if self._joint_stamp is None else meas.joint_stamp_s - self._joint_stamp
+                self._joint_rate = self.joint_velocity(meas.q_joint_rad, dt)
+                self._joint_stamp = meas.joint_stamp_s
+        return np.concatenate([self._pose_rate, self._joint_rate])
+
+    def step(self, meas: Measurements, t_s: float) -> Commands:
+        g = self.gains
+        xi = np.concatenate([meas.p_world_m, meas.euler_zyx_rad, meas.q_joint_rad])
+        xi_dot = self._estimate_rates(meas)
+        x_d, x_d_dot = self.trajectory(t_s)
+        sigma_clik = self.sigma_lowpass(xi[4:6])
+        if not self._started:
+            self.clik.reset(np.concatenate([xi[:4], xi[6:]]), x_d, sigma_clik)
+            self._started = True
+        p, psi, theta, phi, q = xi[:3], xi[3], xi[4], xi[5], xi[6:]
+        p_dot, psi_dot, theta_dot, phi_dot, q_dot = xi_dot[:3], xi_dot[3], xi_dot[4], xi_dot[5], xi_dot[6:]
+
+        # Top layer: CLIK (16) on the measured sigma_b (low-passed if configured).
+        zeta_r, zeta_r_dot = self.clik.step(
+            x_d, x_d_dot, sigma_clik, xi_dot[4:6] if g.clik_sigma_rate else None)
+        zeta_r_ddot = (self.reference_accel(zeta_r_dot) if self.reference_accel
+                       else np.zeros(9))
+
+        # Bottom layer, nominal inverse dynamics at the measured state.
+        M, h = self.model.dynamics(xi, xi_dot)
+        alpha_p = position_accel(g.position_kp, g.position_kv, zeta_r[:3], zeta_r_dot[:3],
+                                 zeta_r_ddot[:3], p, p_dot)                      # (20)
+        alpha_psi = yaw_accel(g.yaw_kp, g.yaw_kv, zeta_r[3], zeta_r_dot[3], zeta_r_ddot[3],
+                              psi, psi_dot)                                       # (21)
+        alpha_q = joint_accel(g.arm_kp, g.arm_kv, zeta_r[4:], zeta_r_dot[4:], zeta_r_ddot[4:],
+                              q, q_dot)                                           # (19)
+        u_f = force_demand(M, h, alpha_p, alpha_psi, alpha_q)                     # (23)
+        f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                           # (24)-(27)
+        tilt_ref_rate = (self.tilt_rate_ff(np.array([theta_r, phi_r])) if self.tilt_rate_ff
+                         else np.zeros(2))                                        # Remark 2
+        alpha_theta = tilt_accel(g.pitch_kp, g.pitch_kv, theta_r, tilt_ref_rate[0],
+                                 theta, theta_dot)                                # (28)
+        alpha_phi = tilt_accel(g.roll_kp, g.roll_kv, phi_r, tilt_ref_rate[1], phi, phi_dot)  # (29)
+        alpha_phib = np.array([alpha_psi, alpha_theta, alpha_phi])
+        u_mu = torque_demand(M, h, alpha_p, alpha_phib, alpha_q)                  # (30)
+        mu_b = body_torque(u_mu, xi[3:6])                                         # (31)
+        tau = joint_torque(M, h, alpha_p, alpha_phib, alpha_q)                    # (33)
+        f = self.allocation(f_z, mu_b)                                            # (32)
+
+        self.internals = ControllerInternals(
+            t_s, x_d, zeta_r, zeta_r_dot, self.clik.error.copy(), f_z, theta_r, phi_r,
+            np.concatenate([alpha_p, alpha_phib, alpha_q]))
+        return Commands(rotor_thrust_n=f, joint_torque_nm=tau)

@@ -1,0 +1,109 @@
+"""Flight metrics and the summary JSON (a contract: later tools read it).
+
+EE errors are ground truth against the scenario's desired trajectory: position error is
+||p_e,d - p_e||, orientation error is the norm of the difference of the ZYX angles
+(paper Fig. 7b). "final" values are means over the last `final_window_s` of the run.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quadarm_iface.frames import wrap_angle, zyx_from_rotation
+from quadarm_iface.types import Commands
+from quadarm_sim.plant import PlantTruth
+
+from .config import Divergence
+
+FINAL_WINDOW_S = 5.0
+
+
+@dataclass
+class FlightMetrics:
+    divergence: Divergence
+    t_s: list = field(default_factory=list)
+    ee_pos_err_m: list = field(default_factory=list)
+    ee_rot_err_rad: list = field(default_factory=list)
+    ik_pos_err_m: list = field(default_factory=list)
+    ik_rot_err_rad: list = field(default_factory=list)
+    rotor_min_n: float = math.inf
+    rotor_max_n: float = -math.inf
+    joint_torque_max_nm: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    diverged_at_s: float | None = None
+    divergence_reason: str | None = None
+
+    def record(self, truth: PlantTruth, x_e_d: np.ndarray, clik_error: np.ndarray | None,
+               commands: Commands) -> bool:
+        """Record one tick; return False (and keep the reason) when the run diverges."""
+        pos_err = float(np.linalg.norm(x_e_d[:3] - truth.ee_p_world_m))
+        rot_err = float(np.linalg.norm(wrap_angle(x_e_d[3:] - zyx_from_rotation(truth.ee_R_world))))
+        self.t_s.append(truth.t_s)
+        self.ee_pos_err_m.append(pos_err)
+        self.ee_rot_err_rad.append(rot_err)
+        if clik_error is not None:
+            self.ik_pos_err_m.append(float(np.linalg.norm(clik_error[:3])))
+            self.ik_rot_err_rad.append(float(np.linalg.norm(clik_error[3:])))
+        f = commands.rotor_thrust_n
+        if np.all(np.isfinite(f)):
+            self.rotor_min_n = min(self.rotor_min_n, float(f.min()))
+            self.rotor_max_n = max(self.rotor_max_n, float(f.max()))
+        tau = np.abs(commands.joint_torque_nm)
+        if np.all(np.isfinite(tau)):
+            self.joint_torque_max_nm = np.maximum(self.joint_torque_max_nm, tau)
+        reason = self._divergence(truth, pos_err, rot_err, commands)
+        if reason:
+            self.diverged_at_s, self.divergence_reason = truth.t_s, reason
+            return False
+        return True
+
+    def _divergence(self, truth: PlantTruth, pos_err: float, rot_err: float,
+                    commands: Commands) -> str | None:
+        d = self.divergence
+        state = np.concatenate([truth.p_world_m, truth.euler_zyx_rad, truth.v_world_m_s,
+                                truth.q_joint_rad, commands.rotor_thrust_n,
+                                commands.joint_torque_nm])
+        if not np.all(np.isfinite(state)):
+            return "non-finite state or command (NaN/inf)"
+        if pos_err > d.ee_pos_err_m:
+            return f"EE position error {pos_err:.3f} m > {d.ee_pos_err_m} m"
+        if rot_err > d.ee_rot_err_rad:
+            return f"EE orientation error {rot_err:.3f} rad > {d.ee_rot_err_rad} rad"
+        tilt = float(np.max(np.abs(truth.euler_zyx_rad[1:])))
+        if tilt > d.tilt_rad:
+            return f"vehicle tilt {tilt:.3f} rad > {d.tilt_rad} rad"
+        speed = float(np.linalg.norm(truth.v_world_m_s))
+        if speed > d.speed_m_s:
+            return f"vehicle speed {speed:.2f} m/s > {d.speed_m_s} m/s"
+        return None
+
+    def _final(self, values: list) -> float:
+        if not values:
+            return math.nan
+        t = np.asarray(self.t_s[:len(values)])
+        window = t >= t[-1] - FINAL_WINDOW_S + 1e-9
+        return float(np.mean(np.asarray(values)[window]))
+
+    def summary(self, sim_time_s: float, wall_time_s: float, config: dict) -> dict:
+        stable = self.diverged_at_s is None
+        mx = lambda v: float(np.max(v)) if v else math.nan       # noqa: E731
+        return {
+            "stable": stable,
+            "sim_time_s": sim_time_s,
+            "wall_time_s": wall_time_s,
+            "rtf": sim_time_s / wall_time_s if wall_time_s > 0 else math.inf,
+            "ee_pos_err_max_m": mx(self.ee_pos_err_m),
+            "ee_rot_err_max_rad": mx(self.ee_rot_err_rad),
+            "ee_pos_err_final_m": self._final(self.ee_pos_err_m),
+            "ee_rot_err_final_rad": self._final(self.ee_rot_err_rad),
+            "ik_pos_err_max_m": mx(self.ik_pos_err_m),
+            "ik_rot_err_max_rad": mx(self.ik_rot_err_rad),
+            "rotor_thrust_min_n": self.rotor_min_n,
+            "rotor_thrust_max_n": self.rotor_max_n,
+            "joint_torque_max_nm": [float(v) for v in self.joint_torque_max_nm],
+            "diverged_at_s": self.diverged_at_s,
+            "divergence_reason": self.divergence_reason,
+            "config": config,
+        }

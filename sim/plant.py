@@ -1,0 +1,104 @@
+"""The plant: Pelican + arm rigid-body dynamics, integrated with RK4 on Pinocchio's free-flyer.
+
+State: q = [p_world (3), quat_xyzw (4), q_joint (5)], v = [v_body (3), w_body (3), qd (5)]
+(Pinocchio's free-flyer convention: the root velocity is the body's spatial velocity in
+the body frame). Inputs: 4 rotor thrusts through N (eq. 15), giving the body wrench
+[0, 0, f_z; mu_b] at the vehicle CoM, and the 5 joint torques.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
+
+from .description import EE_FRAME, build_plant_model
+from .rotors import RotorModel
+from .vehicle import N_JOINTS, VehicleParams
+
+
+@dataclass(frozen=True)
+class PlantTruth:
+    """Ground truth at one instant (world z-up, body FLU)."""
+    t_s: float
+    p_world_m: np.ndarray
+    euler_zyx_rad: np.ndarray
+    v_world_m_s: np.ndarray
+    omega_body_rad_s: np.ndarray
+    q_joint_rad: np.ndarray
+    qd_joint_rad_s: np.ndarray
+    ee_p_world_m: np.ndarray
+    ee_R_world: np.ndarray
+    rotor_thrust_n: np.ndarray
+
+
+class Plant:
+    def __init__(self, params: VehicleParams, plant_rate_hz: float = 1000.0):
+        self.params = params
+        self.model = build_plant_model(params)
+        self.data = self.model.createData()
+        self.ee_frame_id = self.model.getFrameId(EE_FRAME)
+        self.dt_s = 1.0 / plant_rate_hz
+        self.rotors = RotorModel(params.rotors)
+        self.torque_limit_nm = params.arm.joint_torque_limit_nm
+        self.q = pin.neutral(self.model)
+        self.v = np.zeros(self.model.nv)
+        self.t_s = 0.0
+        self._tau = np.zeros(self.model.nv)
+
+    def reset(self, p_world_m, euler_zyx_rad, q_joint_rad, rotor_thrust_n=None) -> None:
+        R = rotation_from_zyx(euler_zyx_rad)
+        quat = pin.Quaternion(R)
+        self.q = np.concatenate([np.asarray(p_world_m, float), quat.coeffs(),
+                                 np.asarray(q_joint_rad, float)])
+        self.v = np.zeros(self.model.nv)
+        self.t_s = 0.0
+        self.rotors.reset(np.zeros(4) if rotor_thrust_n is None else rotor_thrust_n)
+
+    def _accel(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return pin.aba(self.model, self.data, q, v, self._tau)
+
+    def step(self, rotor_cmd_n: np.ndarray, joint_torque_nm: np.ndarray, duration_s: float) -> None:
+        """Hold the commands for `duration_s` (a whole number of plant steps)."""
+        n = max(1, round(duration_s / self.dt_s))
+        tau_q = np.clip(joint_torque_nm, -self.torque_limit_nm, self.torque_limit_nm)
+        h = self.dt_s
+        model = self.model
+        for _ in range(n):
+            thrust = self.rotors.advance(np.asarray(rotor_cmd_n, float), h)
+            f_z, mu_b = self.rotors.body_wrench(thrust)
+            # Generalized force of the free-flyer: the body wrench in the body frame.
+            self._tau[:6] = (0.0, 0.0, f_z, mu_b[0], mu_b[1], mu_b[2])
+            self._tau[6:] = tau_q
+            q, v = self.q, self.v
+            a1 = self._accel(q, v)                                        # RK4
+            q2 = pin.integrate(model, q, v * (h / 2)); v2 = v + a1 * (h / 2)
+            a2 = self._accel(q2, v2)
+            q3 = pin.integrate(model, q, v2 * (h / 2)); v3 = v + a2 * (h / 2)
+            a3 = self._accel(q3, v3)
+            q4 = pin.integrate(model, q, v3 * h); v4 = v + a3 * h
+            a4 = self._accel(q4, v4)
+            self.q = pin.integrate(model, q, (v + 2 * v2 + 2 * v3 + v4) * (h / 6))
+            self.v = v + (a1 + 2 * a2 + 2 * a3 + a4) * (h / 6)
+            self.t_s += h
+
+    def truth(self) -> PlantTruth:
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, self.q)
+        ee = pin.updateFramePlacement(model, data, self.ee_frame_id)
+        R = data.oMi[1].rotation
+        return PlantTruth(
+            t_s=self.t_s,
+            p_world_m=self.q[:3].copy(),
+            euler_zyx_rad=zyx_from_rotation(R),
+            v_world_m_s=R @ self.v[:3],
+            omega_body_rad_s=self.v[3:6].copy(),
+            q_joint_rad=self.q[7:7 + N_JOINTS].copy(),
+            qd_joint_rad_s=self.v[6:6 + N_JOINTS].copy(),
+            ee_p_world_m=ee.translation.copy(),
+            ee_R_world=ee.rotation.copy(),
+            rotor_thrust_n=self.rotors.thrust_n.copy(),
+        )

@@ -1,0 +1,124 @@
+"""Checked reading of TOML tables: every error names the field and the allowed range.
+
+A `Table` wraps one parsed TOML table with its dotted path (e.g. ``vehicle.rotors``).
+Each getter checks type and range and records the key as used; `done()` rejects keys
+that nobody asked for, so a misspelt field stops the run instead of being ignored.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from importlib.resources.abc import Traversable
+from pathlib import Path
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """Bad configuration: the message names the field and what is allowed."""
+
+
+def load_toml(path: str | Path | Traversable) -> dict[str, Any]:
+    if isinstance(path, str):
+        path = Path(path)
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: file not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
+class Table:
+    def __init__(self, data: dict[str, Any], path: str):
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: must be a table, got {type(data).__name__}")
+        self._data = data
+        self.path = path
+        self._used: set[str] = set()
+
+    def _name(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def has(self, key: str) -> bool:
+        return key in self._data
+
+    def _get(self, key: str, default: Any) -> Any:
+        self._used.add(key)
+        if key in self._data:
+            return self._data[key]
+        if default is _REQUIRED:
+            raise ConfigError(f"{self._name(key)}: missing (required)")
+        return default
+
+    def table(self, key: str, default: dict | None | object = None) -> "Table":
+        value = self._get(key, {} if default is None else default)
+        return Table(value, self._name(key))
+
+    def keys(self) -> list[str]:
+        return list(self._data)
+
+    def number(self, key: str, default: Any = None, *, lo: float = -math.inf,
+               hi: float = math.inf, lo_open: bool = False) -> float:
+        value = self._get(key, _REQUIRED if default is None else default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{self._name(key)}: must be a number, got {value!r}")
+        value = float(value)
+        bad_lo = value <= lo if lo_open else value < lo
+        if not math.isfinite(value) or bad_lo or value > hi:
+            raise ConfigError(f"{self._name(key)}: {value!r} out of range "
+                              f"{'(' if lo_open else '['}{lo}, {hi}]")
+        return value
+
+    def integer(self, key: str, default: Any = None, *, lo: int = -(2**63),
+                hi: int = 2**63 - 1) -> int:
+        value = self._get(key, _REQUIRED if default is None else default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{self._name(key)}: must be an integer, got {value!r}")
+        if not lo <= value <= hi:
+            raise ConfigError(f"{self._name(key)}: {value} out of range [{lo}, {hi}]")
+        return value
+
+    def boolean(self, key: str, default: Any = None) -> bool:
+        value = self._get(key, _REQUIRED if default is None else default)
+        if not isinstance(value, bool):
+            raise ConfigError(f"{self._name(key)}: must be true or false, got {value!r}")
+        return value
+
+    def string(self, key: str, default: Any = None, *, choices: tuple[str, ...] = ()) -> str:
+        value = self._get(key, _REQUIRED if default is None else default)
+        if not isinstance(value, str):
+            raise ConfigError(f"{self._name(key)}: must be a string, got {value!r}")
+        if choices and value not in choices:
+            raise ConfigError(f"{self._name(key)}: {value!r} is not one of {', '.join(choices)}")
+        return value
+
+    def vector(self, key: str, n: int, default: Any = None, *, lo: float = -math.inf,
+               hi: float = math.inf) -> tuple[float, ...]:
+        value = self._get(key, _REQUIRED if default is None else default)
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            raise ConfigError(f"{self._name(key)}: must be a list of {n} numbers, got {value!r}")
+        out = []
+        for i, v in enumerate(value):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                    or not lo <= v <= hi:
+                raise ConfigError(f"{self._name(key)}[{i}]: {v!r} must be a number in [{lo}, {hi}]")
+            out.append(float(v))
+        return tuple(out)
+
+    def matrix(self, key: str, rows: int, cols: int) -> tuple[tuple[float, ...], ...]:
+        value = self._get(key, _REQUIRED)
+        if not isinstance(value, list) or len(value) != rows:
+            raise ConfigError(f"{self._name(key)}: must be {rows} rows of {cols} numbers")
+        sub = Table({str(i): row for i, row in enumerate(value)}, self._name(key))
+        return tuple(sub.vector(str(i), cols) for i in range(rows))
+
+    def done(self) -> None:
+        unknown = sorted(set(self._data) - self._used)
+        if unknown:
+            raise ConfigError(f"{self.path or 'config'}: unknown field(s) "
+                              f"{', '.join(self._name(k) for k in unknown)}")
+
+
+_REQUIRED = object()

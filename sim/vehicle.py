@@ -1,0 +1,126 @@
+"""Vehicle parameters: the Pelican body, its rotors, the 5-DOF arm and its sensors.
+
+Loaded from `description/vehicle.toml` (the paper's values) or a user file, checked on
+load. Immutable after loading.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+from .tomlcheck import ConfigError, Table, load_toml
+
+DEFAULT_VEHICLE_TOML = resources.files("quadarm_sim") / "description" / "vehicle.toml"
+N_JOINTS = 5
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    mass_kg: float
+    inertia_diag_kg_m2: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class RotorParams:
+    arm_length_m: float          # l in eq. (15)
+    thrust_coeff_n_s2: float     # gamma_t
+    drag_coeff_n_m_s2: float     # gamma_d
+    thrust_min_n: float
+    thrust_max_n: float
+    motor_time_constant_s: float
+
+    @property
+    def drag_to_thrust_m(self) -> float:
+        """c = gamma_d / gamma_t of eq. (15): yaw torque per newton of thrust."""
+        return self.drag_coeff_n_m_s2 / self.thrust_coeff_n_s2
+
+
+@dataclass(frozen=True)
+class ArmParams:
+    base_offset_body_m: tuple[float, float, float]
+    base_rpy_body_rad: tuple[float, float, float]
+    dh: tuple[tuple[float, float, float, float], ...]   # rows [d, theta_offset, a, alpha]
+    link_mass_kg: tuple[float, ...]
+    link_inertia_kg_m2: tuple[float, ...]
+    joint_limit_rad: float
+    joint_torque_limit_nm: float
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    pose_rate_hz: float
+    joint_rate_hz: float
+    position_noise_mean_m: float
+    position_noise_std_m: float
+    attitude_noise_mean_rad: float
+    attitude_noise_std_rad: float
+    joint_noise_mean_rad: float
+    joint_noise_std_rad: float
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    body: BodyParams
+    rotors: RotorParams
+    arm: ArmParams
+    sensors: SensorParams
+    gravity_m_s2: float
+
+    @property
+    def total_mass_kg(self) -> float:
+        return self.body.mass_kg + sum(self.arm.link_mass_kg)
+
+
+def load_vehicle(path: str | Path | None = None) -> VehicleParams:
+    return vehicle_from_dict(load_toml(DEFAULT_VEHICLE_TOML if path is None else path))
+
+
+def vehicle_from_dict(data: dict) -> VehicleParams:
+    root = Table(data, "vehicle")
+    b = root.table("body")
+    body = BodyParams(b.number("mass_kg", lo=0.0, lo_open=True),
+                      b.vector("inertia_diag_kg_m2", 3, lo=1e-9))
+    b.done()
+    r = root.table("rotors")
+    rotors = RotorParams(
+        arm_length_m=r.number("arm_length_m", lo=0.0, lo_open=True, hi=10.0),
+        thrust_coeff_n_s2=r.number("thrust_coeff_n_s2", lo=0.0, lo_open=True),
+        drag_coeff_n_m_s2=r.number("drag_coeff_n_m_s2", lo=0.0, lo_open=True),
+        thrust_min_n=r.number("thrust_min_n"),
+        thrust_max_n=r.number("thrust_max_n"),
+        motor_time_constant_s=r.number("motor_time_constant_s", 0.0, lo=0.0, hi=1.0),
+    )
+    if rotors.thrust_min_n >= rotors.thrust_max_n:
+        raise ConfigError("vehicle.rotors.thrust_min_n: must be below vehicle.rotors.thrust_max_n")
+    r.done()
+    a = root.table("arm")
+    arm = ArmParams(
+        base_offset_body_m=a.vector("base_offset_body_m", 3, lo=-5.0, hi=5.0),
+        base_rpy_body_rad=a.vector("base_rpy_body_rad", 3, lo=-2 * math.pi, hi=2 * math.pi),
+        dh=a.matrix("dh", N_JOINTS, 4),
+        link_mass_kg=a.vector("link_mass_kg", N_JOINTS, lo=1e-9),
+        link_inertia_kg_m2=a.vector("link_inertia_kg_m2", N_JOINTS, lo=1e-12),
+        joint_limit_rad=a.number("joint_limit_rad", math.pi, lo=0.0, lo_open=True, hi=2 * math.pi),
+        joint_torque_limit_nm=a.number("joint_torque_limit_nm", 1.0, lo=0.0, lo_open=True),
+    )
+    a.done()
+    s = root.table("sensors")
+    sensors = SensorParams(
+        pose_rate_hz=s.number("pose_rate_hz", lo=0.0, lo_open=True, hi=10000.0),
+        joint_rate_hz=s.number("joint_rate_hz", lo=0.0, lo_open=True, hi=10000.0),
+        position_noise_mean_m=s.number("position_noise_mean_m", 0.0, lo=-1.0, hi=1.0),
+        position_noise_std_m=s.number("position_noise_std_m", 0.0, lo=0.0, hi=1.0),
+        attitude_noise_mean_rad=s.number("attitude_noise_mean_rad", 0.0, lo=-1.0, hi=1.0),
+        attitude_noise_std_rad=s.number("attitude_noise_std_rad", 0.0, lo=0.0, hi=1.0),
+        joint_noise_mean_rad=s.number("joint_noise_mean_rad", 0.0, lo=-1.0, hi=1.0),
+        joint_noise_std_rad=s.number("joint_noise_std_rad", 0.0, lo=0.0, hi=1.0),
+    )
+    s.done()
+    g = root.table("gravity")
+    gravity = g.number("g_m_s2", 9.81, lo=0.0, hi=100.0)
+    g.done()
+    root.done()
+    return VehicleParams(body, rotors, arm, sensors, gravity)
