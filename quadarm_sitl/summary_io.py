@@ -1,0 +1,48 @@
+"""Reading, writing and printing the summary JSON."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+
+def _clean(value):
+    """JSON has no NaN or infinity: write them as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    return value
+
+
+def write_summary(summary: dict, path: str | Path) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(_clean(summary), indent=2) + "\n")
+
+
+def format_summary(s: dict) -> str:
+    cfg = s.get("config", {})
+    head = (f"quadarm-sitl: {cfg.get('scenario', {}).get('name', '?')}, gains "
+            f"{cfg.get('gains_name', '?')}, conditions {cfg.get('conditions_name', '?')}, "
+            f"seed {cfg.get('seed', '?')}")
+    if s["stable"]:
+        verdict = f"STABLE: flew {s['sim_time_s']:.2f} s"
+    else:
+        verdict = (f"DIVERGED at {s['diverged_at_s']:.2f} s: {s['divergence_reason']}")
+    tau = ", ".join(f"{v:.1e}" for v in s["joint_torque_max_nm"])
+    return "\n".join([
+        head,
+        f"  {verdict}  (wall {s['wall_time_s']:.1f} s, {s['rtf']:.1f}x real time)",
+        f"  EE position error    max {s['ee_pos_err_max_m'] * 1e3:7.1f} mm   "
+        f"last 5 s mean {s['ee_pos_err_final_m'] * 1e3:6.2f} mm",
+        f"  EE orientation error max {s['ee_rot_err_max_rad'] * 1e3:7.1f} mrad "
+        f"last 5 s mean {s['ee_rot_err_final_rad'] * 1e3:6.2f} mrad",
+        f"  CLIK error           max {s['ik_pos_err_max_m'] * 1e3:7.2f} mm   "
+        f"max {s['ik_rot_err_max_rad'] * 1e3:.2f} mrad",
+        f"  rotor thrust         {s['rotor_thrust_min_n']:.1f} .. {s['rotor_thrust_max_n']:.1f} N",
+        f"  joint torque max     [{tau}] N m",
+    ])
