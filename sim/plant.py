@@ -61,6 +61,13 @@ class Plant:
     def _accel(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return pin.aba(self.model, self.data, q, v, self._tau)
 
+    def _to_tangent_at_q(self, q: np.ndarray, w: np.ndarray, v_at: np.ndarray) -> np.ndarray:
+        """The velocity v_at, given at integrate(q, w), as a rate of w: dexp_w^-1 v_at."""
+        J = pin.dIntegrate(self.model, q, w, pin.ARG1)
+        out = v_at.copy()
+        out[:6] = np.linalg.solve(J[:6, :6], v_at[:6])     # the joints' block is identity
+        return out
+
     def step(self, rotor_cmd_n: np.ndarray, joint_torque_nm: np.ndarray, duration_s: float) -> None:
         """Hold the commands for `duration_s` (a whole number of plant steps)."""
         n = max(1, round(duration_s / self.dt_s))
@@ -74,14 +81,21 @@ class Plant:
             self._tau[:6] = (0.0, 0.0, f_z, mu_b[0], mu_b[1], mu_b[2])
             self._tau[6:] = tau_q
             q, v = self.q, self.v
-            a1 = self._accel(q, v)                                        # RK4
-            q2 = pin.integrate(model, q, v * (h / 2)); v2 = v + a1 * (h / 2)
+            # RK4 on the Lie group (Munthe-Kaas form): each stage's velocity, taken at
+            # q_i = integrate(q, w_i), is mapped back to the tangent space at q through
+            # dIntegrate before the stages are combined; without it the free-flyer pose
+            # is only second-order accurate.
+            a1 = self._accel(q, v)
+            w2 = v * (h / 2); q2 = pin.integrate(model, q, w2); v2 = v + a1 * (h / 2)
             a2 = self._accel(q2, v2)
-            q3 = pin.integrate(model, q, v2 * (h / 2)); v3 = v + a2 * (h / 2)
+            k2 = self._to_tangent_at_q(q, w2, v2)
+            w3 = k2 * (h / 2); q3 = pin.integrate(model, q, w3); v3 = v + a2 * (h / 2)
             a3 = self._accel(q3, v3)
-            q4 = pin.integrate(model, q, v3 * h); v4 = v + a3 * h
+            k3 = self._to_tangent_at_q(q, w3, v3)
+            w4 = k3 * h; q4 = pin.integrate(model, q, w4); v4 = v + a3 * h
             a4 = self._accel(q4, v4)
-            self.q = pin.integrate(model, q, (v + 2 * v2 + 2 * v3 + v4) * (h / 6))
+            k4 = self._to_tangent_at_q(q, w4, v4)
+            self.q = pin.integrate(model, q, (v + 2 * k2 + 2 * k3 + k4) * (h / 6))
             self.v = v + (a1 + 2 * a2 + 2 * a3 + a4) * (h / 6)
             self.t_s += h
 

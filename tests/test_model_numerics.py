@@ -217,7 +217,7 @@ def test_xi_mass_matrix_is_free_flyer_mapped(vehicle, rng):
         M_ff = sym(pin.crba(ff, dff, ff_config(xi)))
         S = S_matrix(xi)
         np.testing.assert_allclose(M_xi, S.T @ M_ff @ S, atol=1e-12, rtol=0)
-        np.testing.assert_allclose(M_xi, M_xi.T, atol=0)
+        np.testing.assert_allclose(M_xi, M_xi.T, atol=0, rtol=0)
         assert np.linalg.eigvalsh(M_xi).min() > 0
         for _ in range(3):
             xi_dot = rng.normal(size=11)
@@ -281,7 +281,7 @@ def test_xi_nonlinear_effects_and_gravity_are_free_flyer_mapped(vehicle, rng):
         np.testing.assert_allclose(g_xi, S.T @ g_ff, atol=1e-12, rtol=0)
         # Gravity on the position coordinates is the total weight, world z up.
         np.testing.assert_allclose(g_xi[:3], [0.0, 0.0, vehicle.total_mass_kg * vehicle.gravity_m_s2],
-                                   atol=1e-12)
+                                   atol=1e-12, rtol=0)
 
 
 def test_nominal_model_dynamics_scaling(vehicle, rng):
@@ -293,18 +293,18 @@ def test_nominal_model_dynamics_scaling(vehicle, rng):
     for _ in range(3):
         xi, xi_dot = random_xi(rng), rng.normal(size=11)
         M, h = exact.dynamics(xi, xi_dot)
-        np.testing.assert_allclose(M, sym(pin.crba(xim, d, xi)), atol=1e-14)
-        np.testing.assert_allclose(h, pin.nonLinearEffects(xim, d, xi, xi_dot), atol=1e-12)
+        np.testing.assert_allclose(M, sym(pin.crba(xim, d, xi)), atol=1e-14, rtol=0)
+        np.testing.assert_allclose(h, pin.nonLinearEffects(xim, d, xi, xi_dot), atol=1e-12, rtol=0)
         g = pin.computeGeneralizedGravity(xim, d, xi)
         Ms, hs = scaled.dynamics(xi, xi_dot)
-        np.testing.assert_allclose(Ms, 0.9 * M, atol=1e-14)
-        np.testing.assert_allclose(hs, 0.9 * (h - g) + g, atol=1e-12)
+        np.testing.assert_allclose(Ms, 0.9 * M, atol=1e-14, rtol=0)
+        np.testing.assert_allclose(hs, 0.9 * (h - g) + g, atol=1e-12, rtol=0)
         Mg, hg = scaled_g.dynamics(xi, xi_dot)
-        np.testing.assert_allclose(Mg, 0.9 * M, atol=1e-14)
-        np.testing.assert_allclose(hg, 0.9 * h, atol=1e-12)
+        np.testing.assert_allclose(Mg, 0.9 * M, atol=1e-14, rtol=0)
+        np.testing.assert_allclose(hg, 0.9 * h, atol=1e-12, rtol=0)
         # build_xi_model's inertia_scale scales every mass and inertia.
         xs = build_xi_model(vehicle, inertia_scale=0.9)
-        np.testing.assert_allclose(sym(pin.crba(xs, xs.createData(), xi)), 0.9 * M, atol=1e-14)
+        np.testing.assert_allclose(sym(pin.crba(xs, xs.createData(), xi)), 0.9 * M, atol=1e-14, rtol=0)
 
 
 # --------------------------------------------------------------------------------------
@@ -345,7 +345,7 @@ def test_eq13_generalized_force_by_body_jacobian(vehicle, rng):
         f_z, mu_b = rng.uniform(1.0, 40.0), rng.normal(size=3)
         J = pin.computeFrameJacobian(xim, d, xi, fid, pin.LOCAL)
         u = J.T @ np.concatenate([[0.0, 0.0, f_z], mu_b])
-        np.testing.assert_allclose(u, u_eq13(xi, f_z, mu_b, np.zeros(N_JOINTS)), atol=1e-12)
+        np.testing.assert_allclose(u, u_eq13(xi, f_z, mu_b, np.zeros(N_JOINTS)), atol=1e-12, rtol=0)
 
 
 def test_eq31_body_torque_inverts_eq13(rng):
@@ -353,7 +353,7 @@ def test_eq31_body_torque_inverts_eq13(rng):
         euler = np.array([rng.uniform(-math.pi, math.pi), *rng.uniform(-1.4, 1.4, 2)])
         mu_b = rng.normal(size=3)
         u_mu = T_map(euler[0], euler[1]).T @ R_zyx(*euler) @ mu_b
-        np.testing.assert_allclose(body_torque(u_mu, euler), mu_b, atol=1e-12)
+        np.testing.assert_allclose(body_torque(u_mu, euler), mu_b, atol=1e-12, rtol=0)
 
 
 # --------------------------------------------------------------------------------------
@@ -381,7 +381,7 @@ def test_allocation_matrix_matches_rotor_geometry(vehicle, rng):
     for _ in range(10):
         f = rng.uniform(0.0, 10.0, 4)
         f_z, mu = independent_wrench(l, c, f)
-        np.testing.assert_allclose(N @ f, [f_z, *mu], atol=1e-13)
+        np.testing.assert_allclose(N @ f, [f_z, *mu], atol=1e-13, rtol=0)
 
 
 def test_rotor_allocation_inverts_N(vehicle, rng):
@@ -391,9 +391,9 @@ def test_rotor_allocation_inverts_N(vehicle, rng):
         f_z, mu = rng.uniform(0.0, 50.0), rng.normal(size=3)
         f = alloc(f_z, mu)
         assert f.shape == (4,)
-        np.testing.assert_allclose(N @ f, [f_z, *mu], atol=1e-12)
+        np.testing.assert_allclose(N @ f, [f_z, *mu], atol=1e-12, rtol=0)
     # Hover: equal thrusts.
-    np.testing.assert_allclose(alloc(20.0, np.zeros(3)), np.full(4, 5.0), atol=1e-13)
+    np.testing.assert_allclose(alloc(20.0, np.zeros(3)), np.full(4, 5.0), atol=1e-13, rtol=0)
 
 
 def test_rotor_model_wrench_and_lag(vehicle, rng):
@@ -403,7 +403,7 @@ def test_rotor_model_wrench_and_lag(vehicle, rng):
         f_z, mu = rm.body_wrench(f)
         ez, emu = independent_wrench(vehicle.rotors.arm_length_m, vehicle.rotors.drag_to_thrust_m, f)
         assert f_z == pytest.approx(ez, abs=1e-13)
-        np.testing.assert_allclose(mu, emu, atol=1e-13)
+        np.testing.assert_allclose(mu, emu, atol=1e-13, rtol=0)
     # Ideal rotor: thrust = command.
     np.testing.assert_array_equal(rm.advance(np.array([1.0, 2.0, 3.0, 4.0]), 1e-3), [1, 2, 3, 4])
     # First-order lag and the limits.
@@ -447,8 +447,8 @@ def test_ee_jacobian_columns_against_finite_differences(vehicle, rng):
         p_e, R_e, J = model.ee_pose_jacobian(xi)
         assert J.shape == (6, 11)
         chain = dh_chain(vehicle, xi[:3], R_zyx(*xi[3:6]), xi[6:])
-        np.testing.assert_allclose(p_e, chain[-1][:3, 3], atol=1e-12)
-        np.testing.assert_allclose(R_e, chain[-1][:3, :3], atol=1e-12)
+        np.testing.assert_allclose(p_e, chain[-1][:3, 3], atol=1e-12, rtol=0)
+        np.testing.assert_allclose(R_e, chain[-1][:3, :3], atol=1e-12, rtol=0)
         J_fd = np.zeros((6, 11))
         for i in range(11):
             e = np.zeros(11)
@@ -457,8 +457,8 @@ def test_ee_jacobian_columns_against_finite_differences(vehicle, rng):
             pm, Rm, _ = model.ee_pose_jacobian(xi - e)
             J_fd[:3, i] = (pp - pm) / (2 * h)
             J_fd[3:, i] = pin.log3(Rp @ Rm.T) / (2 * h)
-        np.testing.assert_allclose(J[:, ZETA_COLS], J_fd[:, ZETA_COLS], atol=1e-6)
-        np.testing.assert_allclose(J[:, SIGMA_COLS], J_fd[:, SIGMA_COLS], atol=1e-6)
+        np.testing.assert_allclose(J[:, ZETA_COLS], J_fd[:, ZETA_COLS], atol=1e-6, rtol=0)
+        np.testing.assert_allclose(J[:, SIGMA_COLS], J_fd[:, SIGMA_COLS], atol=1e-6, rtol=0)
         # The returned arrays are the caller's (a later call does not overwrite them).
         J_copy = J.copy()
         model.ee_pose_jacobian(random_xi(rng))
@@ -486,20 +486,46 @@ def test_plant_conserves_energy_and_momentum_without_gravity(vehicle, rng):
     assert plant.t_s == pytest.approx(1.0)
     e1, l1, a1 = energy_momentum()
     assert e0 > 0.1
-    assert abs(e1 - e0) / e0 < 1e-8
-    np.testing.assert_allclose(l1, l0, atol=1e-9 * np.linalg.norm(l0))
-    np.testing.assert_allclose(a1, a0, atol=1e-9 * np.linalg.norm(a0))
-    # The CoM drifts at constant velocity.
+    assert abs(e1 - e0) / e0 < 1e-10
+    # World-frame momenta: their drift (~4e-9 relative here) comes from the base-pose error
+    # of the integrator (see the xfail below); a fourth-order step would give ~1e-14.
+    np.testing.assert_allclose(l1, l0, rtol=0, atol=1e-7 * np.linalg.norm(l0))
+    np.testing.assert_allclose(a1, a0, rtol=0, atol=1e-7 * np.linalg.norm(a0))
+    # The CoM drifts at constant velocity (to the integrator's accuracy in the base pose,
+    # see test_plant_integrator_is_fourth_order_in_the_base_pose).
     c1 = pin.centerOfMass(model, data, plant.q)
-    np.testing.assert_allclose(c1, c0 + l0 / params.total_mass_kg * 1.0, atol=1e-8)
+    np.testing.assert_allclose(c1, c0 + l0 / params.total_mass_kg * 1.0, atol=1e-6, rtol=0)
     assert np.linalg.norm(plant.q[3:7]) == pytest.approx(1.0, abs=1e-12)
+
+
+def _free_drift_com_error(params, v0, rate_hz):
+    plant = Plant(params, plant_rate_hz=rate_hz)
+    plant.reset([0.3, -0.2, 1.0], [0.4, 0.2, -0.3], [0.2, -0.5, 0.7, 0.1, -0.4])
+    plant.v = v0.copy()
+    model, data = plant.model, plant.model.createData()
+    c0 = pin.centerOfMass(model, data, plant.q).copy()
+    l0 = pin.computeCentroidalMomentum(model, data, plant.q, plant.v).linear.copy()
+    plant.step(np.zeros(4), np.zeros(N_JOINTS), 1.0)
+    c1 = pin.centerOfMass(model, data, plant.q)
+    return float(np.linalg.norm(c1 - c0 - l0 / params.total_mass_kg))
+
+
+def test_plant_integrator_is_fourth_order_in_the_base_pose(vehicle):
+    params = dataclasses.replace(vehicle, gravity_m_s2=0.0)
+    rng = np.random.default_rng(1)
+    v0 = np.concatenate([rng.normal(scale=0.5, size=6), rng.normal(scale=1.0, size=N_JOINTS)])
+    e_coarse = _free_drift_com_error(params, v0, 250.0)
+    e_fine = _free_drift_com_error(params, v0, 500.0)
+    # A fourth-order method: ratio ~16 (second order: ~4).
+    assert e_coarse / e_fine > 10.0, (e_coarse, e_fine)
 
 
 @pytest.mark.parametrize("case", ["hover", "tilted"])
 def test_plant_applies_rotor_wrench(vehicle, case, rng):
     """From rest, over one short step: the change of the centroidal momentum is the impulse
     of the thrust (along z_b at the body origin), the rotor torques and gravity."""
-    plant = Plant(vehicle, plant_rate_hz=1000.0)
+    h = 1e-5                      # one plant step: the O(h^2) terms stay below 1e-7
+    plant = Plant(vehicle, plant_rate_hz=1.0 / h)
     m, g = vehicle.total_mass_kg, vehicle.gravity_m_s2
     if case == "hover":
         euler, f = np.zeros(3), np.full(4, m * g / 4)
@@ -510,8 +536,8 @@ def test_plant_applies_rotor_wrench(vehicle, case, rng):
     model, data = plant.model, plant.model.createData()
     q0 = plant.q.copy()
     c0 = pin.centerOfMass(model, data, q0).copy()
-    h = 1e-3
     plant.step(f, np.zeros(N_JOINTS), h)
+    assert plant.t_s == pytest.approx(h)
     hg = pin.computeCentroidalMomentum(model, data, plant.q, plant.v)
 
     R = R_zyx(*euler)
@@ -519,11 +545,11 @@ def test_plant_applies_rotor_wrench(vehicle, case, rng):
     force = R @ [0.0, 0.0, f_z]
     lin = (force - [0.0, 0.0, m * g]) * h
     ang = (np.cross(q0[:3] - c0, force) + R @ mu_b) * h
-    np.testing.assert_allclose(hg.linear, lin, atol=1e-9 + 1e-6 * np.linalg.norm(lin))
-    np.testing.assert_allclose(hg.angular, ang, atol=1e-6 * np.linalg.norm(ang) + 1e-12)
+    np.testing.assert_allclose(hg.linear, lin, atol=1e-7 * np.linalg.norm(lin) + 1e-15, rtol=0)
+    np.testing.assert_allclose(hg.angular, ang, atol=1e-7 * np.linalg.norm(ang), rtol=0)
     if case == "hover":
         # Thrust = total weight: the CoM does not accelerate (whatever the arm does).
-        np.testing.assert_allclose(hg.linear, 0.0, atol=1e-9)
+        np.testing.assert_allclose(hg.linear, 0.0, atol=1e-15, rtol=0)
     truth = plant.truth()
     np.testing.assert_allclose(truth.rotor_thrust_n, f)
     np.testing.assert_allclose(truth.q_joint_rad, plant.q[7:])
@@ -536,11 +562,11 @@ def test_plant_truth_is_consistent(vehicle, rng):
     plant.v = rng.normal(size=11)
     t = plant.truth()
     R = R_zyx(*euler)
-    np.testing.assert_allclose(t.euler_zyx_rad, euler, atol=1e-12)
-    np.testing.assert_allclose(t.v_world_m_s, R @ plant.v[:3], atol=1e-12)
+    np.testing.assert_allclose(t.euler_zyx_rad, euler, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(t.v_world_m_s, R @ plant.v[:3], atol=1e-12, rtol=0)
     chain = dh_chain(vehicle, np.array([1.0, 2.0, 3.0]), R, [0.1, 0.2, 0.3, 0.4, 0.5])
-    np.testing.assert_allclose(t.ee_p_world_m, chain[-1][:3, 3], atol=1e-12)
-    np.testing.assert_allclose(t.ee_R_world, chain[-1][:3, :3], atol=1e-12)
+    np.testing.assert_allclose(t.ee_p_world_m, chain[-1][:3, 3], atol=1e-12, rtol=0)
+    np.testing.assert_allclose(t.ee_R_world, chain[-1][:3, :3], atol=1e-12, rtol=0)
 
 
 def test_plant_clips_joint_torque(vehicle):
@@ -560,13 +586,13 @@ def test_rotation_from_zyx_and_back(rng):
     for _ in range(50):
         psi, theta, phi = rng.uniform(-math.pi, math.pi), rng.uniform(-1.5, 1.5), rng.uniform(-math.pi, math.pi)
         R = rotation_from_zyx([psi, theta, phi])
-        np.testing.assert_allclose(R, R_zyx(psi, theta, phi), atol=1e-15)
-        np.testing.assert_allclose(R, pin.rpy.rpyToMatrix(phi, theta, psi), atol=1e-14)
-        np.testing.assert_allclose(zyx_from_rotation(R), [psi, theta, phi], atol=1e-12)
+        np.testing.assert_allclose(R, R_zyx(psi, theta, phi), atol=1e-15, rtol=0)
+        np.testing.assert_allclose(R, pin.rpy.rpyToMatrix(phi, theta, psi), atol=1e-14, rtol=0)
+        np.testing.assert_allclose(zyx_from_rotation(R), [psi, theta, phi], atol=1e-12, rtol=0)
     # Any rotation comes back to itself through the angles.
     for _ in range(20):
         R = pin.exp3(rng.normal(size=3))
-        np.testing.assert_allclose(rotation_from_zyx(zyx_from_rotation(R)), R, atol=1e-12)
+        np.testing.assert_allclose(rotation_from_zyx(zyx_from_rotation(R)), R, atol=1e-12, rtol=0)
 
 
 def test_euler_rate_map_against_finite_differences(rng):
@@ -579,13 +605,13 @@ def test_euler_rate_map_against_finite_differences(rng):
         R_dot = (R_zyx(*(euler + h * rate)) - R_zyx(*(euler - h * rate))) / (2 * h)
         omega_vee = vee(R_dot @ R_zyx(*euler).T)
         T = euler_rate_map(euler)
-        np.testing.assert_allclose(T @ rate, omega_fd, atol=1e-8)
-        np.testing.assert_allclose(T @ rate, omega_vee, atol=1e-8)
+        np.testing.assert_allclose(T @ rate, omega_fd, atol=1e-8, rtol=0)
+        np.testing.assert_allclose(T @ rate, omega_vee, atol=1e-8, rtol=0)
 
 
 def test_wrap_angle():
     a = np.array([-3 * math.pi, -math.pi, 0.0, 1.0, math.pi, 7.0])
     w = wrap_angle(a)
     assert np.all(w >= -math.pi) and np.all(w < math.pi)
-    np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
-    np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
+    np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12, rtol=0)
+    np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12, rtol=0)

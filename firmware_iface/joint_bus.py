@@ -1,0 +1,137 @@
+"""Joint-bus codec: the DBC (`joint_bus.dbc`) through cantools, frames as python-can Messages.
+
+SIM -> CTRL: JointStateA/B/C (0x110-0x112) per control tick: q1..q5 (4e-7 rad/bit),
+the tick counter, the pose count and flags. CTRL -> SIM: JointTorqueA/B/C (0x120-0x122)
+answering a tick: tau1..tau5 (2e-8 N m/bit). Encoders and decoders live side by side;
+`FrameAssembler` collects the three frames of one tick.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+
+import can
+import cantools
+import numpy as np
+
+DBC_PATH = resources.files("quadarm_iface") / "joint_bus.dbc"
+TICK_MODULO = 1 << 16
+STATE_IDS = (0x110, 0x111, 0x112)
+TORQUE_IDS = (0x120, 0x121, 0x122)
+Q_RESOLUTION_RAD = 4e-7
+TAU_RESOLUTION_NM = 2e-8
+_Q_NAMES = (("Q1", "Q2"), ("Q3", "Q4"), ("Q5",))
+_TAU_NAMES = (("Tau1", "Tau2"), ("Tau3", "Tau4"), ("Tau5",))
+
+
+def load_dbc() -> cantools.database.can.Database:
+    with resources.as_file(DBC_PATH) as path:
+        return cantools.database.load_file(str(path))
+
+
+@dataclass(frozen=True)
+class JointState:
+    tick: int                  # mod 65536
+    q_joint_rad: np.ndarray    # (5)
+    pose_count: int            # mod 256
+    fresh: bool
+    end_of_run: bool
+
+
+@dataclass(frozen=True)
+class JointTorque:
+    tick: int
+    joint_torque_nm: np.ndarray    # (5)
+    saturated_mask: int
+
+
+class JointBusCodec:
+    """Encode and decode joint-bus frames; values outside a signal's range are clipped."""
+
+    def __init__(self):
+        self.db = load_dbc()
+        self._state = [self.db.get_message_by_frame_id(i) for i in STATE_IDS]
+        self._torque = [self.db.get_message_by_frame_id(i) for i in TORQUE_IDS]
+        self._by_id = {m.frame_id: m for m in self._state + self._torque}
+        self._q_lim = self._limits(self._state[0].get_signal_by_name("Q1"))
+        self._tau_lim = self._limits(self._torque[0].get_signal_by_name("Tau1"))
+
+    @staticmethod
+    def _limits(sig) -> tuple[float, float]:
+        return float(sig.minimum), float(sig.maximum)
+
+    def _frames(self, messages, names, values, head, tail) -> list[can.Message]:
+        frames = []
+        it = iter(values)
+        for msg, group in zip(messages, names):
+            fields = dict(head)
+            for name in group:
+                fields[name] = next(it)
+            if msg is messages[-1]:
+                fields.update(tail)
+            data = msg.encode(fields, scaling=True, padding=True, strict=False)
+            frames.append(can.Message(arbitration_id=msg.frame_id, data=data,
+                                      is_extended_id=False))
+        return frames
+
+    def encode_state(self, s: JointState) -> list[can.Message]:
+        q = np.clip(np.asarray(s.q_joint_rad, float), *self._q_lim)
+        tail = {"PoseCount": s.pose_count % 256, "JointFresh": int(s.fresh),
+                "EndOfRun": int(s.end_of_run)}
+        return self._frames(self._state, _Q_NAMES, q, {"Tick": s.tick % TICK_MODULO}, tail)
+
+    def encode_torque(self, t: JointTorque) -> list[can.Message]:
+        tau = np.asarray(t.joint_torque_nm, float)
+        lo, hi = self._tau_lim
+        mask = 0
+        for i, v in enumerate(tau):
+            if not lo <= v <= hi:
+                mask |= 1 << i
+        clipped = np.clip(np.nan_to_num(tau, nan=0.0), lo, hi)
+        tail = {"Saturated": mask | t.saturated_mask}
+        return self._frames(self._torque, _TAU_NAMES, clipped, {"Tick": t.tick % TICK_MODULO},
+                            tail)
+
+    def decode(self, frame: can.Message) -> tuple[str, int, dict] | None:
+        """(message name, tick, signals) of a known, well-formed frame; None otherwise."""
+        msg = self._by_id.get(frame.arbitration_id)
+        if msg is None or frame.is_extended_id or frame.dlc != msg.length \
+                or len(frame.data) != msg.length or frame.is_remote_frame:
+            return None
+        signals = msg.decode(bytes(frame.data), scaling=True, decode_choices=False)
+        if any(isinstance(v, float) and not math.isfinite(v) for v in signals.values()):
+            return None
+        return msg.name, int(signals["Tick"]), signals
+
+
+class FrameAssembler:
+    """Collects the A, B, C frames of one tick into a JointState or a JointTorque."""
+
+    def __init__(self, kind: str):
+        assert kind in ("state", "torque")
+        self.kind = kind
+        self._names = (("JointStateA", "JointStateB", "JointStateC") if kind == "state"
+                       else ("JointTorqueA", "JointTorqueB", "JointTorqueC"))
+        self._parts: dict[int, dict[str, dict]] = {}
+
+    def add(self, name: str, tick: int, signals: dict):
+        """Add a decoded frame; return the assembled value when its tick is complete."""
+        if name not in self._names:
+            return None
+        parts = self._parts.setdefault(tick, {})
+        parts[name] = signals
+        if len(parts) < 3:
+            if len(self._parts) > 8:   # forget ticks that will never complete
+                for old in sorted(self._parts, key=lambda k: (k - tick) % TICK_MODULO)[:-8]:
+                    self._parts.pop(old, None)
+            return None
+        del self._parts[tick]
+        a, b, c = (parts[n] for n in self._names)
+        if self.kind == "state":
+            q = np.array([a["Q1"], a["Q2"], b["Q3"], b["Q4"], c["Q5"]])
+            return JointState(tick, q, int(c["PoseCount"]), bool(c["JointFresh"]),
+                              bool(c["EndOfRun"]))
+        tau = np.array([a["Tau1"], a["Tau2"], b["Tau3"], b["Tau4"], c["Tau5"]])
+        return JointTorque(tick, tau, int(c["Saturated"]))

@@ -1,0 +1,152 @@
+"""MAVLink 2 side of the wire (common dialect, pymavlink): messages, frames, codecs.
+
+Simulator -> controller: ATTITUDE and LOCAL_POSITION_NED on each pose sample (25 Hz),
+HEARTBEAT at 1 Hz (MAV_TYPE_QUADROTOR). Controller -> simulator: HIL_ACTUATOR_CONTROLS
+each control tick, rotor i thrust = controls[i-1] * thrust_full_scale_n (eq. 15 numbering),
+time_usec = the sim time of the tick it answers; and its own HEARTBEAT.
+On the wire the frames are MAVLink's: NED world, FRD body. Internally the world is z-up
+(ENU: x east, y north, z up; or NWU) and the body FLU; conversions below.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from .frames import rotation_from_zyx, zyx_from_rotation
+
+# R_ned_world for the supported z-up worlds; R_flu_frd for the body.
+_NED_FROM_WORLD = {
+    "enu": np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]),
+    "nwu": np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]),
+}
+_FLU_FROM_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+class NedConversion:
+    """z-up world / FLU body <-> NED / FRD."""
+
+    def __init__(self, world: str = "enu"):
+        if world not in _NED_FROM_WORLD:
+            raise ValueError(f"world frame {world!r}: one of {', '.join(_NED_FROM_WORLD)}")
+        self.A = _NED_FROM_WORLD[world]
+
+    def position_to_ned(self, p_world_m) -> np.ndarray:
+        return self.A @ np.asarray(p_world_m, float)
+
+    def position_from_ned(self, p_ned_m) -> np.ndarray:
+        return self.A.T @ np.asarray(p_ned_m, float)
+
+    def euler_to_ned(self, euler_zyx_rad) -> np.ndarray:
+        """ZYX [yaw, pitch, roll] of FLU in the world -> [yaw, pitch, roll] of FRD in NED."""
+        R_ned_frd = self.A @ rotation_from_zyx(euler_zyx_rad) @ _FLU_FROM_FRD
+        return zyx_from_rotation(R_ned_frd)
+
+    def euler_from_ned(self, euler_ned_zyx_rad) -> np.ndarray:
+        R_world_flu = self.A.T @ rotation_from_zyx(euler_ned_zyx_rad) @ _FLU_FROM_FRD.T
+        return zyx_from_rotation(R_world_flu)
+
+    def body_rate_to_frd(self, omega_flu) -> np.ndarray:
+        return _FLU_FROM_FRD.T @ np.asarray(omega_flu, float)
+
+
+@dataclass(frozen=True)
+class MavlinkIds:
+    sim_system: int = 1
+    sim_component: int = 1        # MAV_COMP_ID_AUTOPILOT1: the vehicle
+    controller_system: int = 1
+    controller_component: int = 191   # MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+def make_mav(system: int, component: int) -> mavlink2.MAVLink:
+    mav = mavlink2.MAVLink(None, srcSystem=system, srcComponent=component)
+    mav.robust_parsing = True     # bad frames come back as MAVLink_bad_data, not exceptions
+    return mav
+
+
+@dataclass
+class LinkCounters:
+    sent: int = 0
+    received: int = 0
+    malformed: int = 0            # bad CRC, truncated, unparsable
+    unexpected_sender: int = 0    # wrong system / component id
+    unknown: int = 0              # valid MAVLink, not a message this side consumes
+
+    def as_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class MavlinkCodec:
+    """Pack our messages and parse datagrams, counting what is rejected."""
+
+    def __init__(self, system: int, component: int, peer: tuple[int, int],
+                 accept: tuple[str, ...]):
+        self.mav = make_mav(system, component)
+        self._rx = make_mav(system, component)
+        self.peer = peer
+        self.accept = set(accept)
+        self.counters = LinkCounters()
+
+    def pack(self, msg) -> bytes:
+        self.counters.sent += 1
+        return msg.pack(self.mav)
+
+    def parse(self, datagram: bytes) -> list:
+        """Messages of one datagram this side accepts; everything else counted and dropped."""
+        out = []
+        try:
+            messages = self._rx.parse_buffer(datagram) or []
+        except Exception:          # pymavlink raises on some malformed input
+            self.counters.malformed += 1
+            return out
+        for m in messages:
+            if isinstance(m, mavlink2.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
+                self.counters.malformed += 1
+            elif (m.get_srcSystem(), m.get_srcComponent()) != self.peer:
+                self.counters.unexpected_sender += 1
+            elif m.get_type() not in self.accept:
+                if m.get_type() != "HEARTBEAT":
+                    self.counters.unknown += 1
+            else:
+                self.counters.received += 1
+                out.append(m)
+        # a partial frame left in the parser's buffer is a truncated datagram
+        if len(self._rx.buf) - self._rx.buf_index > 0:
+            self.counters.malformed += 1
+            self._rx.buf = bytearray()
+            self._rx.buf_index = 0
+        return out
+
+    # simulator -> controller -------------------------------------------------
+    @staticmethod
+    def attitude(time_boot_ms: int, euler_ned_zyx_rad, omega_frd_rad_s):
+        yaw, pitch, roll = (float(v) for v in euler_ned_zyx_rad)
+        p, q, r = (float(v) for v in omega_frd_rad_s)
+        return mavlink2.MAVLink_attitude_message(time_boot_ms, roll, pitch, yaw, p, q, r)
+
+    @staticmethod
+    def local_position(time_boot_ms: int, p_ned_m, v_ned_m_s):
+        x, y, z = (float(v) for v in p_ned_m)
+        vx, vy, vz = (float(v) for v in v_ned_m_s)
+        return mavlink2.MAVLink_local_position_ned_message(time_boot_ms, x, y, z, vx, vy, vz)
+
+    @staticmethod
+    def heartbeat(vehicle: bool):
+        return mavlink2.MAVLink_heartbeat_message(
+            mavlink2.MAV_TYPE_QUADROTOR if vehicle else mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+            mavlink2.MAV_AUTOPILOT_GENERIC if vehicle else mavlink2.MAV_AUTOPILOT_INVALID,
+            0, 0, mavlink2.MAV_STATE_ACTIVE, 3)
+
+    # controller -> simulator -------------------------------------------------
+    @staticmethod
+    def actuator_controls(time_usec: int, rotor_thrust_n, full_scale_n: float):
+        controls = [0.0] * 16
+        for i, f in enumerate(rotor_thrust_n):
+            controls[i] = float(f) / full_scale_n
+        return mavlink2.MAVLink_hil_actuator_controls_message(time_usec, controls, 0, 0)
+
+    @staticmethod
+    def rotor_thrust_from(msg, full_scale_n: float) -> np.ndarray:
+        return np.array(msg.controls[:4], float) * full_scale_n

@@ -1,0 +1,131 @@
+"""The two links of the wire, each behind a small interface chosen by configuration.
+
+- `UdpLink`: MAVLink 2 datagrams on a UDP socket bound to 127.0.0.1 (by default), with a
+  fixed peer and optional extra outputs (a ground station);
+- `open_joint_bus`: the CAN joint bus through python-can (`socketcan` on vcanN,
+  `udp_multicast` on a group, or `virtual` in one process).
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+from dataclasses import dataclass
+
+import can
+
+from quadarm_sim.tomlcheck import ConfigError, Table
+
+
+@dataclass(frozen=True)
+class WireConfig:
+    host: str
+    sim_port: int
+    controller_port: int
+    gcs_port: int
+    world_frame: str
+    thrust_full_scale_n: float
+    can_interface: str
+    can_channel: str
+    can_group: str
+    can_port: int
+    lockstep_timeout_s: float
+    lockstep_max_resends: int
+    stale_after_s: float
+    instance: int = 0
+
+    def for_instance(self, n: int) -> "WireConfig":
+        """Shift every port and the CAN channel / group by instance n (stride 10 ports)."""
+        from dataclasses import replace
+        if n == 0:
+            return self
+        prefix = self.can_channel.rstrip("0123456789")
+        base = int(self.can_channel[len(prefix):] or 0)
+        group = self.can_group.split(".")
+        group[-1] = str(int(group[-1]) + n)
+        return replace(self, sim_port=self.sim_port + 10 * n,
+                       controller_port=self.controller_port + 10 * n,
+                       gcs_port=self.gcs_port + 10 * n if self.gcs_port else 0,
+                       can_channel=f"{prefix}{base + n}", can_group=".".join(group),
+                       can_port=self.can_port + n, instance=n)
+
+
+def wire_from_table(t: Table) -> WireConfig:
+    port = lambda key, d: t.integer(key, d, lo=0, hi=65535)      # noqa: E731
+    w = WireConfig(
+        host=t.string("host", "127.0.0.1"),
+        sim_port=port("sim_port", 14600),
+        controller_port=port("controller_port", 14601),
+        gcs_port=port("gcs_port", 0),
+        world_frame=t.string("world_frame", "enu", choices=("enu", "nwu")),
+        thrust_full_scale_n=t.number("thrust_full_scale_n", 100.0, lo=1.0, hi=1e4),
+        can_interface=t.string("can_interface", "auto",
+                               choices=("auto", "socketcan", "udp_multicast", "virtual")),
+        can_channel=t.string("can_channel", "vcan0"),
+        can_group=t.string("can_group", "239.74.163.2"),
+        can_port=port("can_port", 43113),
+        lockstep_timeout_s=t.number("lockstep_timeout_s", 0.05, lo=0.001, hi=10.0),
+        lockstep_max_resends=t.integer("lockstep_max_resends", 40, lo=0, hi=10000),
+        stale_after_s=t.number("stale_after_s", 0.1, lo=0.001, hi=10.0),
+    )
+    t.done()
+    if not w.can_group.startswith(("224.", "225.", "226.", "227.", "228.", "229.", "23")):
+        raise ConfigError(f"{t.path}.can_group: {w.can_group!r} is not an IPv4 multicast group")
+    return w
+
+
+def vcan_available(channel: str) -> bool:
+    return os.path.exists(f"/sys/class/net/{channel}")
+
+
+def resolve_can_interface(wire: WireConfig) -> str:
+    if wire.can_interface != "auto":
+        return wire.can_interface
+    return "socketcan" if vcan_available(wire.can_channel) else "udp_multicast"
+
+
+def open_joint_bus(wire: WireConfig, interface: str) -> can.BusABC:
+    if interface == "socketcan":
+        return can.Bus(interface="socketcan", channel=wire.can_channel)
+    if interface == "udp_multicast":
+        return can.Bus(interface="udp_multicast", channel=wire.can_group, port=wire.can_port,
+                       receive_own_messages=False)
+    if interface == "virtual":
+        return can.Bus(interface="virtual", channel=wire.can_channel, receive_own_messages=False)
+    raise ConfigError(f"wire.can_interface: {interface!r} is not one of socketcan, "
+                      "udp_multicast, virtual")
+
+
+class UdpLink:
+    """A bound UDP socket with one peer (and optional copies of the output elsewhere)."""
+
+    def __init__(self, host: str, port: int, peer_port: int, extra_ports: tuple[int, ...] = ()):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.peer = (host, peer_port)
+        self.extra = [(host, p) for p in extra_ports if p]
+        self.last_sender = None
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def send(self, data: bytes) -> None:
+        for addr in [self.peer, *self.extra]:
+            try:
+                self.sock.sendto(data, addr)
+            except OSError:      # nobody listening (ECONNREFUSED on loopback): a lost datagram
+                pass
+
+    def recv_all(self) -> list[tuple[bytes, tuple]]:
+        out = []
+        while True:
+            try:
+                out.append(self.sock.recvfrom(65535))
+            except (BlockingIOError, InterruptedError):
+                return out
+            except ConnectionRefusedError:
+                continue
+
+    def close(self) -> None:
+        self.sock.close()
