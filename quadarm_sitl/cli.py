@@ -20,13 +20,83 @@ def _progress(total_s: float, enabled: bool):
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
 
 
-def cmd_run(args) -> int:
+def _load(args):
     try:
-        cfg = load_run_config(args.config, overrides={
+        return load_run_config(args.config, overrides={
             "gains": args.gains, "conditions": args.conditions, "seed": args.seed})
     except ConfigError as exc:
         print(f"quadarm-sitl: configuration error: {exc}", file=sys.stderr)
+        return None
+
+
+def _common_argv(args) -> list[str]:
+    out = []
+    for flag in ("config", "conditions", "gains", "seed", "instance", "can_interface"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            out += [f"--{flag.replace('_', '-')}", str(value)]
+    return out
+
+
+def _wire(cfg, args):
+    from .links import resolve_can_interface
+    wire = cfg.wire.for_instance(args.instance or 0)
+    if args.can_interface:
+        from dataclasses import replace
+        wire = replace(wire, can_interface=args.can_interface)
+    return wire, resolve_can_interface(wire)
+
+
+def cmd_sim(args) -> int:
+    cfg = _load(args)
+    if cfg is None:
         return EXIT_CONFIG
+    from .sim_process import Simulator
+    wire, interface = _wire(cfg, args)
+    sim = Simulator(cfg, wire, interface)
+    dt = sim.dt
+    every = max(1, round(0.5 / dt))
+    try:
+        with _progress(cfg.scenario.duration_s, args.progress) as bar:
+            def on_tick(k: int, n: int) -> None:
+                if (k + 1) % every == 0 or k + 1 == n:
+                    bar.n = round((k + 1) * dt, 2)
+                    bar.refresh()
+            summary = sim.run_lockstep(on_tick)
+    finally:
+        sim.close()
+    if args.summary:
+        write_summary(summary, args.summary)
+    return 0 if summary["stable"] else EXIT_DIVERGED
+
+
+def cmd_controller(args) -> int:
+    cfg = _load(args)
+    if cfg is None:
+        return EXIT_CONFIG
+    from .controller_process import ControllerNode, SimulatorSilent
+    wire, interface = _wire(cfg, args)
+    node = ControllerNode(cfg, wire, interface)
+    try:
+        report = node.serve()
+    except SimulatorSilent as exc:
+        print(f"quadarm-sitl controller: {exc}; exiting", file=sys.stderr)
+        report, rc = node.report(), 3
+    else:
+        rc = 0
+    finally:
+        node.close()
+    if args.report:
+        write_summary(report, args.report)
+    return rc
+
+
+def cmd_run(args) -> int:
+    cfg = _load(args)
+    if cfg is None:
+        return EXIT_CONFIG
+    if args.transport == "wire":
+        return _run_wire(cfg, args)
     from .inproc import run_inproc
     dt = 1.0 / cfg.conditions.control_rate_hz
     every = max(1, round(0.5 / dt))
@@ -43,19 +113,56 @@ def cmd_run(args) -> int:
     return 0 if summary["stable"] else EXIT_DIVERGED
 
 
+def _run_wire(cfg, args) -> int:
+    from .pair import in_private_netns, merge, reexec_in_netns, run_pair
+    _wire_cfg, interface = _wire(cfg, args)
+    if interface == "udp_multicast" and not in_private_netns():
+        return reexec_in_netns(sys.argv[1:] if args.argv is None else args.argv)
+    common = _common_argv(args) + ["--can-interface", interface]
+    rc, sim, controller = run_pair(common, progress=not args.quiet and sys.stderr.isatty())
+    if sim is None:
+        print("quadarm-sitl: the simulator left no summary", file=sys.stderr)
+        return rc or 1
+    summary = merge(sim, controller)
+    summary["wire"]["can_interface"] = interface
+    print(format_summary(summary))
+    if args.summary:
+        write_summary(summary, args.summary)
+        print(f"  summary written to {args.summary}")
+    return 0 if summary["stable"] else EXIT_DIVERGED
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="run configuration TOML (default: the packaged run.toml)")
+    p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
+    p.add_argument("--gains", help="default | table2 (or a profile in the gains file)")
+    p.add_argument("--seed", type=int, help="random seed of the sensor noise")
+    p.add_argument("--instance", type=int, help="shift ports and CAN channel/group by N")
+    p.add_argument("--can-interface", choices=["auto", "socketcan", "udp_multicast", "virtual"],
+                   help="joint bus interface (default: from the config, auto)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="quadarm-sitl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="fly the scenario and print a summary")
-    run.add_argument("--transport", choices=["inproc"], default="inproc",
-                     help="inproc: plant and controller in one process")
-    run.add_argument("--config", help="run configuration TOML (default: the packaged run.toml)")
-    run.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
-    run.add_argument("--gains", help="default | table2 (or a profile in the gains file)")
-    run.add_argument("--seed", type=int, help="random seed of the sensor noise")
+    run.add_argument("--transport", choices=["wire", "inproc"], default="wire",
+                     help="wire: simulator and controller processes over MAVLink/UDP and "
+                          "the CAN joint bus (default); inproc: both in one process")
+    run.add_argument("--mode", choices=["lockstep"], default="lockstep")
+    _add_run_options(run)
     run.add_argument("--summary", help="write the summary JSON here")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
-    run.set_defaults(func=cmd_run)
+    run.set_defaults(func=cmd_run, argv=None)
+    sim = sub.add_parser("sim", help="the simulator process (plant and sensors)")
+    _add_run_options(sim)
+    sim.add_argument("--summary", help="write the summary JSON here")
+    sim.add_argument("--progress", action="store_true", help="show a progress bar")
+    sim.set_defaults(func=cmd_sim)
+    ctl = sub.add_parser("controller", help="the controller process (the paper's controller)")
+    _add_run_options(ctl)
+    ctl.add_argument("--report", help="write the controller's report JSON here")
+    ctl.set_defaults(func=cmd_controller)
     return parser
 
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from quadarm_sim.tomlcheck import ConfigError, Table, load_toml
+from .links import WireConfig, wire_from_table
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, N_JOINTS, VehicleParams, load_vehicle
 
 DATA = resources.files("quadarm_sitl") / "data"
@@ -100,6 +101,7 @@ class RunConfig:
     seed: int
     plant_rate_hz: float
     divergence: Divergence
+    wire: WireConfig
     sources: dict[str, str]
 
     def ticks_per(self, rate_hz: float) -> int:
@@ -253,6 +255,7 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         speed_m_s=d.number("speed_m_s", 20.0, lo=0.0, lo_open=True),
     )
     d.done()
+    wire = wire_from_table(root.table("wire"))
     root.done()
     conditions = load_conditions(conditions_name, _resolve(refs["conditions_file"], base))
     ratio = plant_rate / conditions.control_rate_hz
@@ -269,5 +272,6 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         seed=seed,
         plant_rate_hz=plant_rate,
         divergence=divergence,
+        wire=wire,
         sources={k: str(v) for k, v in refs.items()},
     )

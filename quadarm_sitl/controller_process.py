@@ -1,0 +1,179 @@
+"""The controller process: the flight firmware's stand-in (`quadarm-sitl controller`).
+
+It listens for the simulator's MAVLink pose (ATTITUDE + LOCAL_POSITION_NED, paired by
+time_boot_ms) and JointState frames; when the three frames of tick k are in, and the pose
+count they announce has arrived, it steps the paper's controller once and answers tick k
+with HIL_ACTUATOR_CONTROLS (time_usec = k * dt) and JointTorque A/B/C (Tick = k). A tick
+sent again (a re-send) is answered again from the cache, without stepping again.
+"""
+
+from __future__ import annotations
+
+import select
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointTorque, TICK_MODULO
+from quadarm_iface.mavlink_wire import MavlinkCodec, MavlinkIds, NedConversion
+from quadarm_iface.types import Measurements
+
+from .config import RunConfig
+from .controller import PaperController
+from .links import UdpLink, WireConfig, open_joint_bus
+
+
+class SimulatorSilent(RuntimeError):
+    pass
+
+
+@dataclass
+class _Pose:
+    stamp_ms: int
+    att: object = None
+    pos: object = None
+
+
+class ControllerNode:
+    def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
+                 ids: MavlinkIds = MavlinkIds(), silence_timeout_s: float = 5.0):
+        self.cfg, self.wire = cfg, wire
+        self.controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
+        self.dt = 1.0 / cfg.conditions.control_rate_hz
+        self.dt_us = round(self.dt * 1e6)
+        self.udp = UdpLink(wire.host, wire.controller_port, wire.sim_port)
+        self.bus = open_joint_bus(wire, can_interface)
+        self.mav = MavlinkCodec(ids.controller_system, ids.controller_component,
+                                (ids.sim_system, ids.sim_component),
+                                ("ATTITUDE", "LOCAL_POSITION_NED"))
+        self.joints = JointBusCodec()
+        self.states = FrameAssembler("state")
+        self.ned = NedConversion(wire.world_frame)
+        self.silence_timeout_s = silence_timeout_s
+        self.poses_received = 0
+        self._partial: dict[int, _Pose] = {}
+        self._pose = None            # (stamp_s, p_world, euler_world)
+        self._last_pose_ms = -1
+        self._joint_stamp = 0.0
+        self._pending = []           # JointStates waiting for their pose
+        self._cache = None           # (tick16, datagram, frames) of the last answer
+        self._tick_base = 0          # unwrapping of the 16-bit tick
+        self._last_tick16 = None
+        self.steps = 0
+        self.can_counts = {"sent": 0, "received": 0, "malformed": 0}
+        self.ik_pos_err_max_m = 0.0
+        self.ik_rot_err_max_rad = 0.0
+        self.finished = False
+
+    def _on_mavlink(self, m) -> None:
+        stamp = int(m.time_boot_ms)
+        if stamp <= self._last_pose_ms:
+            return                   # a re-sent pose already used
+        part = self._partial.setdefault(stamp, _Pose(stamp))
+        if m.get_type() == "ATTITUDE":
+            part.att = m
+        else:
+            part.pos = m
+        if part.att is not None and part.pos is not None:
+            del self._partial[stamp]
+            self._last_pose_ms = stamp
+            self.poses_received += 1
+            euler_ned = np.array([part.att.yaw, part.att.pitch, part.att.roll])
+            p_ned = np.array([part.pos.x, part.pos.y, part.pos.z])
+            self._pose = (stamp * 1e-3, self.ned.position_from_ned(p_ned),
+                          self.ned.euler_from_ned(euler_ned))
+
+    def _drain(self) -> None:
+        for data, _addr in self.udp.recv_all():
+            for m in self.mav.parse(data):
+                self._on_mavlink(m)
+        while True:
+            frame = self.bus.recv(timeout=0)
+            if frame is None:
+                break
+            decoded = self.joints.decode(frame)
+            if decoded is None:
+                self.can_counts["malformed"] += 1
+                continue
+            self.can_counts["received"] += 1
+            state = self.states.add(*decoded)
+            if state is not None:
+                self._pending.append(state)
+
+    def _unwrap(self, tick16: int) -> int:
+        if self._last_tick16 is not None and tick16 < self._last_tick16 - TICK_MODULO // 2:
+            self._tick_base += TICK_MODULO
+        self._last_tick16 = tick16
+        return self._tick_base + tick16
+
+    def _answer(self, datagram: bytes, frames) -> None:
+        self.udp.send(datagram)
+        for f in frames:
+            self.bus.send(f)
+            self.can_counts["sent"] += 1
+
+    def _serve_pending(self) -> None:
+        keep = []
+        for state in self._pending:
+            if state.end_of_run:
+                self.finished = True
+                return
+            if self._cache is not None:
+                behind = (self._cache[0] - state.tick) % TICK_MODULO
+                if behind == 0:
+                    self._answer(self._cache[1], self._cache[2])  # a re-send: answer again
+                    continue
+                if behind < TICK_MODULO // 2:
+                    continue                                    # an older duplicate: drop
+            if self.poses_received % 256 != state.pose_count or self._pose is None:
+                keep.append(state)                              # wait for the pose
+                continue
+            self._step(state)
+        self._pending = keep[-4:]
+
+    def _step(self, state) -> None:
+        k = self._unwrap(state.tick)
+        t = k * self.dt
+        if state.fresh:
+            self._joint_stamp = t
+        pose_stamp, p, euler = self._pose
+        meas = Measurements(t, pose_stamp, p, euler, self._joint_stamp, state.q_joint_rad)
+        cmd = self.controller.step(meas, t)
+        e = self.controller.internals.clik_error
+        self.ik_pos_err_max_m = max(self.ik_pos_err_max_m, float(np.linalg.norm(e[:3])))
+        self.ik_rot_err_max_rad = max(self.ik_rot_err_max_rad, float(np.linalg.norm(e[3:])))
+        datagram = self.mav.pack(self.mav.actuator_controls(
+            k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n))
+        frames = self.joints.encode_torque(JointTorque(k, cmd.joint_torque_nm, 0))
+        self._cache = (state.tick, datagram, frames)
+        self._answer(datagram, frames)
+        self.steps += 1
+
+    def serve(self) -> dict:
+        last_rx = time.monotonic()
+        fds = [self.udp, self.bus]
+        next_heartbeat = 0.0
+        while not self.finished:
+            ready, _, _ = select.select(fds, [], [], 0.5)
+            now = time.monotonic()
+            if now >= next_heartbeat:
+                self.udp.send(self.mav.pack(self.mav.heartbeat(vehicle=False)))
+                next_heartbeat = now + 1.0
+            if ready:
+                last_rx = now
+                self._drain()
+                self._serve_pending()
+            elif now - last_rx > self.silence_timeout_s:
+                raise SimulatorSilent(f"no data from the simulator for {self.silence_timeout_s} s")
+        return self.report()
+
+    def report(self) -> dict:
+        return {"steps": self.steps, "ik_pos_err_max_m": self.ik_pos_err_max_m,
+                "ik_rot_err_max_rad": self.ik_rot_err_max_rad,
+                "mavlink_sim_to_controller": self.mav.counters.as_dict(),
+                "can": dict(self.can_counts)}
+
+    def close(self) -> None:
+        self.udp.close()
+        self.bus.shutdown()

@@ -1,0 +1,100 @@
+"""`quadarm-sitl run --transport wire`: the simulator and the controller as two processes.
+
+Where the joint bus is `udp_multicast` and no namespace was made yet, the run re-executes
+itself inside a private network namespace (`unshare -rn`, loopback up, multicast routed to
+lo), so that the multicast never leaves the machine. Both processes are children of the
+run; they are ended when the task is done, on Ctrl-C, or when either dies.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+NETNS_ENV = "QUADARM_SITL_NETNS"
+NETNS_SETUP = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""
+
+
+def in_private_netns() -> bool:
+    return os.environ.get(NETNS_ENV) == "1"
+
+
+def reexec_in_netns(argv: list[str]) -> int:
+    """Run `python -m quadarm_sitl.cli argv...` inside a new user + network namespace."""
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        print("quadarm-sitl: udp_multicast needs a private network namespace, but "
+              "`unshare` or `ip` is missing (util-linux, iproute2)", file=sys.stderr)
+        return 2
+    env = dict(os.environ, **{NETNS_ENV: "1"})
+    cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, sys.executable, "-m",
+           "quadarm_sitl.cli", *argv]
+    proc = subprocess.Popen(cmd, env=env)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)
+        return proc.wait()
+
+
+def _end(proc: subprocess.Popen, timeout_s: float = 3.0) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def run_pair(common: list[str], progress: bool) -> tuple[int, dict | None, dict | None]:
+    """Start controller and simulator with the same options; wait; return their reports."""
+    tmp = Path(tempfile.mkdtemp(prefix="quadarm-sitl-"))
+    sim_json, ctl_json = tmp / "sim.json", tmp / "controller.json"
+    py = [sys.executable, "-m", "quadarm_sitl.cli"]
+    controller = subprocess.Popen([*py, "controller", *common, "--report", str(ctl_json)])
+    sim = subprocess.Popen([*py, "sim", *common, "--summary", str(sim_json),
+                            *(["--progress"] if progress else [])])
+    rc = 0
+    try:
+        while True:
+            if sim.poll() is not None:
+                break
+            if controller.poll() is not None and controller.returncode != 0:
+                print(f"quadarm-sitl: the controller exited ({controller.returncode}); "
+                      "waiting for the simulator's failsafe", file=sys.stderr)
+                sim.wait(30)
+                break
+            time.sleep(0.05)
+        rc = sim.returncode if sim.returncode is not None else 1
+        try:
+            controller.wait(10)
+        except subprocess.TimeoutExpired:
+            print("quadarm-sitl: the controller did not end after the run; stopping it",
+                  file=sys.stderr)
+    except KeyboardInterrupt:
+        rc = 130
+    finally:
+        _end(sim)
+        _end(controller)
+    load = lambda p: json.loads(p.read_text()) if p.exists() else None   # noqa: E731
+    reports = load(sim_json), load(ctl_json)
+    shutil.rmtree(tmp, ignore_errors=True)
+    return rc, reports[0], reports[1]
+
+
+def merge(sim: dict, controller: dict | None) -> dict:
+    """The summary: the simulator's metrics, the controller's CLIK errors, the wire section."""
+    out = dict(sim)
+    if controller:
+        out["ik_pos_err_max_m"] = controller["ik_pos_err_max_m"]
+        out["ik_rot_err_max_rad"] = controller["ik_rot_err_max_rad"]
+        out["wire"]["controller"] = {k: controller[k] for k in
+                                     ("steps", "mavlink_sim_to_controller", "can")}
+    return out
