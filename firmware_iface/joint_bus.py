@@ -94,6 +94,14 @@ class JointBusCodec:
         return self._frames(self._torque, _TAU_NAMES, clipped, {"Tick": t.tick % TICK_MODULO},
                             tail)
 
+    @staticmethod
+    def is_state(frame: can.Message) -> bool:
+        return frame.arbitration_id in STATE_IDS
+
+    @staticmethod
+    def is_torque(frame: can.Message) -> bool:
+        return frame.arbitration_id in TORQUE_IDS
+
     def decode(self, frame: can.Message) -> tuple[str, int, dict] | None:
         """(message name, tick, signals) of a known, well-formed frame; None otherwise."""
         msg = self._by_id.get(frame.arbitration_id)

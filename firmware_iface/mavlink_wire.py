@@ -73,6 +73,7 @@ class LinkCounters:
     malformed: int = 0            # bad CRC, truncated, unparsable
     unexpected_sender: int = 0    # wrong system / component id
     unknown: int = 0              # valid MAVLink, not a message this side consumes
+    heartbeat: int = 0            # the peer's HEARTBEATs
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -106,9 +107,10 @@ class MavlinkCodec:
                 self.counters.malformed += 1
             elif (m.get_srcSystem(), m.get_srcComponent()) != self.peer:
                 self.counters.unexpected_sender += 1
+            elif m.get_type() == "HEARTBEAT":
+                self.counters.heartbeat += 1
             elif m.get_type() not in self.accept:
-                if m.get_type() != "HEARTBEAT":
-                    self.counters.unknown += 1
+                self.counters.unknown += 1
             else:
                 self.counters.received += 1
                 out.append(m)

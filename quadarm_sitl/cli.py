@@ -62,7 +62,7 @@ def cmd_sim(args) -> int:
                 if (k + 1) % every == 0 or k + 1 == n:
                     bar.n = round((k + 1) * dt, 2)
                     bar.refresh()
-            summary = sim.run_lockstep(on_tick)
+            summary = sim.run_lockstep(on_tick, trace_path=args.trace)
     finally:
         sim.close()
     if args.summary:
@@ -105,7 +105,7 @@ def cmd_run(args) -> int:
             if (k + 1) % every == 0 or k + 1 == n:
                 bar.n = round((k + 1) * dt, 2)
                 bar.refresh()
-        summary = run_inproc(cfg, on_tick=on_tick)
+        summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace)
     print(format_summary(summary))
     if args.summary:
         write_summary(summary, args.summary)
@@ -119,7 +119,9 @@ def _run_wire(cfg, args) -> int:
     if interface == "udp_multicast" and not in_private_netns():
         return reexec_in_netns(sys.argv[1:] if args.argv is None else args.argv)
     common = _common_argv(args) + ["--can-interface", interface]
-    rc, sim, controller = run_pair(common, progress=not args.quiet and sys.stderr.isatty())
+    sim_extra = ["--trace", args.trace] if args.trace else []
+    rc, sim, controller = run_pair(common, sim_extra,
+                                   progress=not args.quiet and sys.stderr.isatty())
     if sim is None:
         print("quadarm-sitl: the simulator left no summary", file=sys.stderr)
         return rc or 1
@@ -152,12 +154,14 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--mode", choices=["lockstep"], default="lockstep")
     _add_run_options(run)
     run.add_argument("--summary", help="write the summary JSON here")
+    run.add_argument("--trace", help="write the true EE trajectory here (.npz)")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run, argv=None)
     sim = sub.add_parser("sim", help="the simulator process (plant and sensors)")
     _add_run_options(sim)
     sim.add_argument("--summary", help="write the summary JSON here")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
+    sim.add_argument("--trace", help="write the true EE trajectory here (.npz)")
     sim.set_defaults(func=cmd_sim)
     ctl = sub.add_parser("controller", help="the controller process (the paper's controller)")
     _add_run_options(ctl)

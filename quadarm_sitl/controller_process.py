@@ -92,6 +92,8 @@ class ControllerNode:
             frame = self.bus.recv(timeout=0)
             if frame is None:
                 break
+            if self.joints.is_torque(frame):
+                continue                 # our own direction, seen on the shared bus
             decoded = self.joints.decode(frame)
             if decoded is None:
                 self.can_counts["malformed"] += 1

@@ -38,7 +38,8 @@ def desired_for_truth(cfg: RunConfig, plant: Plant) -> DesiredTrajectory:
                              zyx_from_rotation(truth.ee_R_world))
 
 
-def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None) -> dict:
+def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None,
+               trace_path=None) -> dict:
     plant, sensors = build_plant_and_sensors(cfg)
     controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
     desired = desired_for_truth(cfg, plant)
@@ -61,4 +62,6 @@ def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None
         if on_tick:
             on_tick(k, n_ticks)
     wall = time.perf_counter() - wall0
+    if trace_path:
+        metrics.save_trace(trace_path)
     return metrics.summary(sim_time, wall, cfg.to_dict())

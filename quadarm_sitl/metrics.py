@@ -32,14 +32,17 @@ class FlightMetrics:
     rotor_min_n: float = math.inf
     rotor_max_n: float = -math.inf
     joint_torque_max_nm: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    ee_trace: list = field(default_factory=list)   # [t, p_e (3), phi_e (3)] per tick
     diverged_at_s: float | None = None
     divergence_reason: str | None = None
 
     def record(self, truth: PlantTruth, x_e_d: np.ndarray, clik_error: np.ndarray | None,
                commands: Commands) -> bool:
         """Record one tick; return False (and keep the reason) when the run diverges."""
+        ee_euler = zyx_from_rotation(truth.ee_R_world)
         pos_err = float(np.linalg.norm(x_e_d[:3] - truth.ee_p_world_m))
-        rot_err = float(np.linalg.norm(wrap_angle(x_e_d[3:] - zyx_from_rotation(truth.ee_R_world))))
+        rot_err = float(np.linalg.norm(wrap_angle(x_e_d[3:] - ee_euler)))
+        self.ee_trace.append((truth.t_s, *truth.ee_p_world_m, *ee_euler))
         self.t_s.append(truth.t_s)
         self.ee_pos_err_m.append(pos_err)
         self.ee_rot_err_rad.append(rot_err)
@@ -78,6 +81,10 @@ class FlightMetrics:
         if speed > d.speed_m_s:
             return f"vehicle speed {speed:.2f} m/s > {d.speed_m_s} m/s"
         return None
+
+    def save_trace(self, path) -> None:
+        """The true EE trajectory, one row [t_s, p_e (world), ZYX angles] per tick (.npz)."""
+        np.savez_compressed(path, ee=np.asarray(self.ee_trace, float))
 
     def _final(self, values: list) -> float:
         if not values:

@@ -53,13 +53,13 @@ def _end(proc: subprocess.Popen, timeout_s: float = 3.0) -> None:
             proc.wait()
 
 
-def run_pair(common: list[str], progress: bool) -> tuple[int, dict | None, dict | None]:
+def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[int, dict | None, dict | None]:
     """Start controller and simulator with the same options; wait; return their reports."""
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-sitl-"))
     sim_json, ctl_json = tmp / "sim.json", tmp / "controller.json"
     py = [sys.executable, "-m", "quadarm_sitl.cli"]
     controller = subprocess.Popen([*py, "controller", *common, "--report", str(ctl_json)])
-    sim = subprocess.Popen([*py, "sim", *common, "--summary", str(sim_json),
+    sim = subprocess.Popen([*py, "sim", *common, *sim_extra, "--summary", str(sim_json),
                             *(["--progress"] if progress else [])])
     rc = 0
     try:
@@ -92,9 +92,21 @@ def run_pair(common: list[str], progress: bool) -> tuple[int, dict | None, dict 
 def merge(sim: dict, controller: dict | None) -> dict:
     """The summary: the simulator's metrics, the controller's CLIK errors, the wire section."""
     out = dict(sim)
+    wire = out["wire"]
     if controller:
         out["ik_pos_err_max_m"] = controller["ik_pos_err_max_m"]
         out["ik_rot_err_max_rad"] = controller["ik_rot_err_max_rad"]
-        out["wire"]["controller"] = {k: controller[k] for k in
-                                     ("steps", "mavlink_sim_to_controller", "can")}
+        rx = dict(controller["mavlink_sim_to_controller"])
+        wire["mavlink_controller_to_sim"]["sent"] = rx.pop("sent")
+        wire["mavlink_sim_to_controller"].update(rx)
+        wire["can_joint_state"].update(received=controller["can"]["received"],
+                                       malformed=controller["can"]["malformed"])
+        wire["can_joint_torque"]["sent"] = controller["can"]["sent"]
+        wire["controller_steps"] = controller["steps"]
+    for stream in ("mavlink_sim_to_controller", "mavlink_controller_to_sim",
+                   "can_joint_state", "can_joint_torque"):
+        s = wire[stream]
+        if "sent" in s and "received" in s:
+            s["dropped"] = max(0, s["sent"] - s["received"] - s.get("malformed", 0)
+                               - s.get("heartbeat", 0) - s.get("unknown", 0))
     return out

@@ -82,7 +82,7 @@ class Simulator:
             datagrams.append(self.mav.pack(self.mav.local_position(
                 ms, self.ned.position_to_ned(meas.p_world_m),
                 self.ned.position_to_ned(truth.v_world_m_s))))
-        if k % round(self.cfg.conditions.control_rate_hz) == 0:
+        if not end and k % round(self.cfg.conditions.control_rate_hz) == 0:
             datagrams.append(self.mav.pack(self.mav.heartbeat(vehicle=True)))
         frames = self.joints.encode_state(JointState(k, meas.q_joint_rad, pose_count,
                                                      joint_new, end))
@@ -106,6 +106,8 @@ class Simulator:
             frame = self.bus.recv(timeout=0)
             if frame is None:
                 break
+            if self.joints.is_state(frame):
+                continue                 # our own direction, seen on the shared bus
             decoded = self.joints.decode(frame)
             if decoded is None:
                 self.can_counts["malformed"] += 1
@@ -146,7 +148,7 @@ class Simulator:
             select.select(fds, [], [], max(0.0, deadline - now))
 
     # -- the run ---------------------------------------------------------------
-    def run_lockstep(self, on_tick=None) -> dict:
+    def run_lockstep(self, on_tick=None, trace_path=None) -> dict:
         cfg = self.cfg
         n_ticks = round(cfg.scenario.duration_s / self.dt)
         held = None
@@ -185,6 +187,8 @@ class Simulator:
                 on_tick(k, n_ticks)
         wall = time.perf_counter() - wall0
         self._end_of_run(n_ticks)
+        if trace_path:
+            self.metrics.save_trace(trace_path)
         summary = self.metrics.summary(sim_time, wall, cfg.to_dict())
         summary["wire"] = self.wire_report()
         summary["failsafe"] = self.failsafe
@@ -198,9 +202,14 @@ class Simulator:
             self._send([], frames)
 
     def wire_report(self) -> dict:
-        return {"mavlink_sim_to_controller": {"sent": self.mav.counters.sent},
-                "mavlink_controller_to_sim": self.mav.counters.as_dict(),
-                "can": dict(self.can_counts),
+        """Per stream: what this side sent, and what it received of the peer's stream."""
+        rx = self.mav.counters.as_dict()
+        sent = rx.pop("sent")
+        return {"mavlink_sim_to_controller": {"sent": sent},
+                "mavlink_controller_to_sim": rx,
+                "can_joint_state": {"sent": self.can_counts["sent"]},
+                "can_joint_torque": {"received": self.can_counts["received"],
+                                     "malformed": self.can_counts["malformed"]},
                 "lockstep": self.stats.as_dict()}
 
     def close(self) -> None:

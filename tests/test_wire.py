@@ -1,0 +1,135 @@
+"""The wire: codecs within their quantisation, and lockstep runs of two real processes over
+real UDP sockets and the real python-can udp_multicast bus, inside a private network
+namespace that the run makes itself (`quadarm-sitl run --transport wire`)."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, JointTorque,
+                                     Q_RESOLUTION_RAD, TAU_RESOLUTION_NM)
+from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion
+
+METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
+           "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
+           "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
+           "joint_torque_max_nm", "diverged_at_s")
+# Lockstep wire vs in-process: the wire quantises q to 4e-7 rad, torques to 2e-8 N m, and
+# pose, attitude and rotor setpoints to float32; the closed loop carries those differences
+# along the 36 s flight. Measured: 1e-7 m and 2e-5 rad at most. Bound (5x margin, still
+# 500x below the sensor noise):
+WIRE_EE_POS_BOUND_M = 1e-5
+WIRE_EE_ROT_BOUND_RAD = 1e-4
+
+
+def test_joint_state_round_trip_within_quantisation():
+    codec = JointBusCodec()
+    rng = np.random.default_rng(0)
+    for tick in (0, 1, 65535, 65536 + 7):
+        q = rng.uniform(-3.3, 3.3, 5)
+        frames = codec.encode_state(JointState(tick, q, 200, True, False))
+        assert [f.dlc for f in frames] == [8, 8, 8]
+        asm = FrameAssembler("state")
+        out = [asm.add(*codec.decode(f)) for f in frames][-1]
+        assert out.tick == tick % 65536 and out.pose_count == 200 and out.fresh
+        assert np.max(np.abs(out.q_joint_rad - q)) <= Q_RESOLUTION_RAD / 2 + 1e-12
+
+
+def test_joint_torque_round_trip_within_quantisation_and_saturation_flagged():
+    codec = JointBusCodec()
+    tau = np.array([1e-5, -3.3e-2, 9.9e-2, -1e-1, 6e-6])
+    asm = FrameAssembler("torque")
+    out = [asm.add(*codec.decode(f)) for f in codec.encode_torque(JointTorque(9, tau, 0))][-1]
+    assert np.max(np.abs(out.joint_torque_nm - tau)) <= TAU_RESOLUTION_NM / 2 + 1e-15
+    assert out.saturated_mask == 0
+    big = np.array([0.2, 0.0, 0.0, 0.0, np.nan])
+    out = [asm.add(*codec.decode(f)) for f in codec.encode_torque(JointTorque(10, big, 0))][-1]
+    assert out.saturated_mask == 0b10001
+    assert out.joint_torque_nm[0] == pytest.approx(0.16777214, abs=1e-9)   # (2^23 - 1) * 2e-8
+
+
+def test_ned_conversions_both_ways():
+    enu = NedConversion("enu")
+    np.testing.assert_allclose(enu.position_to_ned([1.0, 2.0, 3.0]), [2.0, 1.0, -3.0])
+    # facing east (ENU yaw 0) is NED yaw +pi/2; pitching nose up is positive in both
+    np.testing.assert_allclose(enu.euler_to_ned([0.0, 0.0, 0.0]), [np.pi / 2, 0, 0], atol=1e-15)
+    nwu = NedConversion("nwu")
+    np.testing.assert_allclose(nwu.euler_to_ned([0.2, 0.1, 0.3]), [-0.2, -0.1, 0.3], atol=1e-12)
+    rng = np.random.default_rng(1)
+    for conv in (enu, nwu):
+        for _ in range(50):
+            e = np.array([rng.uniform(-3, 3), rng.uniform(-1.4, 1.4), rng.uniform(-3, 3)])
+            np.testing.assert_allclose(conv.euler_from_ned(conv.euler_to_ned(e)), e, atol=1e-12)
+            p = rng.normal(size=3)
+            np.testing.assert_allclose(conv.position_from_ned(conv.position_to_ned(p)), p)
+
+
+def test_mavlink_round_trip_float32_and_bad_input_counted():
+    tx = MavlinkCodec(1, 191, (1, 1), ())
+    rx = MavlinkCodec(1, 1, (1, 191), ("HIL_ACTUATOR_CONTROLS",))
+    f = np.array([5.123456, -8.5, 19.25, 0.001])
+    data = tx.pack(tx.actuator_controls(123 * 4000, f, 100.0))
+    (msg,) = rx.parse(data)
+    assert msg.time_usec == 492000
+    np.testing.assert_allclose(rx.rotor_thrust_from(msg, 100.0), f, rtol=1e-6, atol=1e-6)
+    bad = bytearray(data)
+    bad[-1] ^= 0xFF
+    assert rx.parse(bytes(bad)) == []
+    assert rx.parse(data[:9]) == []
+    other = MavlinkCodec(7, 1, (1, 1), ())
+    assert rx.parse(other.pack(other.actuator_controls(0, f, 100.0))) == []
+    c = rx.counters
+    assert (c.received, c.malformed, c.unexpected_sender) == (1, 2, 1)
+    assert rx.parse(data) != []          # the receiver goes on
+
+
+def _wire_run(tmp_path, name, transport="wire", seed=2):
+    summary, trace = tmp_path / f"{name}.json", tmp_path / f"{name}.npz"
+    proc = subprocess.run(
+        [sys.executable, "-m", "quadarm_sitl.cli", "run", "--transport", transport, "--quiet",
+         "--seed", str(seed), "--summary", str(summary), "--trace", str(trace)],
+        capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return json.loads(summary.read_text()), np.load(trace)["ee"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("wire")
+    return {"wire1": _wire_run(tmp, "wire1"), "wire2": _wire_run(tmp, "wire2"),
+            "inproc": _wire_run(tmp, "inproc", transport="inproc")}
+
+
+def test_lockstep_wire_runs_are_identical(runs):
+    (a, ta), (b, tb) = runs["wire1"], runs["wire2"]
+    assert a["wire"]["can_interface"] == "udp_multicast" or a["wire"]["can_interface"] == "socketcan"
+    for key in METRICS:
+        assert a[key] == b[key], key
+    assert np.array_equal(ta, tb)
+
+
+def test_lockstep_wire_reproduces_the_inproc_run(runs):
+    (w, tw), (i, ti) = runs["wire1"], runs["inproc"]
+    assert w["stable"] and i["stable"]
+    assert tw.shape == ti.shape
+    assert np.array_equal(tw[:, 0], ti[:, 0])
+    assert np.max(np.abs(tw[:, 1:4] - ti[:, 1:4])) <= WIRE_EE_POS_BOUND_M
+    assert np.max(np.abs(tw[:, 4:] - ti[:, 4:])) <= WIRE_EE_ROT_BOUND_RAD
+    assert w["ee_pos_err_max_m"] == pytest.approx(i["ee_pos_err_max_m"], abs=WIRE_EE_POS_BOUND_M)
+
+
+def test_wire_section_counts_every_stream(runs):
+    w = runs["wire1"][0]["wire"]
+    ticks = w["lockstep"]["ticks"]
+    assert ticks == 9000 and w["controller_steps"] == 9000
+    assert w["mavlink_controller_to_sim"]["received"] == ticks
+    assert w["mavlink_sim_to_controller"]["received"] == 2 * 900     # 25 Hz pose pairs
+    assert w["can_joint_torque"]["received"] == 3 * ticks
+    assert w["can_joint_state"]["received"] >= 3 * ticks
+    for stream in ("mavlink_sim_to_controller", "mavlink_controller_to_sim",
+                   "can_joint_state", "can_joint_torque"):
+        assert w[stream]["malformed"] == 0 and w[stream]["dropped"] == 0, stream
+    assert w["lockstep"]["reply_latency_ms"]["p50"] > 0
