@@ -34,6 +34,17 @@ def format_summary(s: dict) -> str:
     else:
         verdict = (f"DIVERGED at {s['diverged_at_s']:.2f} s: {s['divergence_reason']}")
     tau = ", ".join(f"{v:.1e}" for v in s["joint_torque_max_nm"])
+    lines = []
+    wire = s.get("wire")
+    if wire:
+        ls = wire["lockstep"]
+        lat = ls.get("reply_latency_ms", {})
+        drops = sum(v.get("dropped", 0) for v in wire.values() if isinstance(v, dict))
+        bad = sum(v.get("malformed", 0) for v in wire.values() if isinstance(v, dict))
+        lines.append(f"  wire ({wire.get('can_interface', '?')}): {ls['ticks']} lockstep ticks, "
+                     f"{ls['stalls']} stalls, {ls['resends']} re-sends, {drops} dropped, "
+                     f"{bad} malformed; reply latency p50 {lat.get('p50', float('nan')):.2f} ms "
+                     f"p99 {lat.get('p99', float('nan')):.2f} ms")
     return "\n".join([
         head,
         f"  {verdict}  (wall {s['wall_time_s']:.1f} s, {s['rtf']:.1f}x real time)",
@@ -45,4 +56,4 @@ def format_summary(s: dict) -> str:
         f"max {s['ik_rot_err_max_rad'] * 1e3:.2f} mrad",
         f"  rotor thrust         {s['rotor_thrust_min_n']:.1f} .. {s['rotor_thrust_max_n']:.1f} N",
         f"  joint torque max     [{tau}] N m",
-    ])
+    ] + lines)
