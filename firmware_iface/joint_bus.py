@@ -143,3 +143,28 @@ class FrameAssembler:
                               bool(c["EndOfRun"]))
         tau = np.array([a["Tau1"], a["Tau2"], b["Tau3"], b["Tau4"], c["Tau5"]])
         return JointTorque(tick, tau, int(c["Saturated"]))
+
+
+def drain_bus(bus: can.BusABC, codec: JointBusCodec, assembler: FrameAssembler,
+              counts: dict) -> list:
+    """Read every waiting frame; return the ticks the assembler completed.
+
+    Frames of our own direction (seen on the shared bus) are skipped; unknown or malformed
+    frames are counted in counts["malformed"], good ones in counts["received"].
+    """
+    own = codec.is_torque if assembler.kind == "state" else codec.is_state
+    done = []
+    while True:
+        frame = bus.recv(timeout=0)
+        if frame is None:
+            return done
+        if own(frame):
+            continue
+        decoded = codec.decode(frame)
+        if decoded is None:
+            counts["malformed"] += 1
+            continue
+        counts["received"] += 1
+        value = assembler.add(*decoded)
+        if value is not None:
+            done.append(value)

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointTorque, TICK_MODULO
+from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointTorque, TICK_MODULO,
+                                     drain_bus)
 from quadarm_iface.mavlink_wire import MavlinkCodec, MavlinkIds, NedConversion
 from quadarm_iface.types import Measurements
 
@@ -88,20 +89,7 @@ class ControllerNode:
         for data, _addr in self.udp.recv_all():
             for m in self.mav.parse(data):
                 self._on_mavlink(m)
-        while True:
-            frame = self.bus.recv(timeout=0)
-            if frame is None:
-                break
-            if self.joints.is_torque(frame):
-                continue                 # our own direction, seen on the shared bus
-            decoded = self.joints.decode(frame)
-            if decoded is None:
-                self.can_counts["malformed"] += 1
-                continue
-            self.can_counts["received"] += 1
-            state = self.states.add(*decoded)
-            if state is not None:
-                self._pending.append(state)
+        self._pending += drain_bus(self.bus, self.joints, self.states, self.can_counts)
 
     def _unwrap(self, tick16: int) -> int:
         if self._last_tick16 is not None and tick16 < self._last_tick16 - TICK_MODULO // 2:

@@ -11,22 +11,21 @@ trigger the failsafe, which ends the run.
 
 from __future__ import annotations
 
-import json
 import select
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointState, TICK_MODULO
+from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, TICK_MODULO,
+                                     drain_bus)
 from quadarm_iface.mavlink_wire import MavlinkCodec, MavlinkIds, NedConversion
+from quadarm_iface.types import Commands
 
 from .config import RunConfig
 from .inproc import build_plant_and_sensors, desired_for_truth
 from .links import UdpLink, WireConfig, open_joint_bus
 from .metrics import FlightMetrics
-
-from quadarm_iface.types import Commands
 
 
 @dataclass
@@ -102,20 +101,8 @@ class Simulator:
                 tick, rem = divmod(m.time_usec, self.dt_us)
                 if rem == 0:
                     self._rotor[tick] = self.mav.rotor_thrust_from(m, self.wire.thrust_full_scale_n)
-        while True:
-            frame = self.bus.recv(timeout=0)
-            if frame is None:
-                break
-            if self.joints.is_state(frame):
-                continue                 # our own direction, seen on the shared bus
-            decoded = self.joints.decode(frame)
-            if decoded is None:
-                self.can_counts["malformed"] += 1
-                continue
-            self.can_counts["received"] += 1
-            done = self.torques.add(*decoded)
-            if done is not None:
-                self._torque[done.tick] = done.joint_torque_nm
+        for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts):
+            self._torque[done.tick] = done.joint_torque_nm
 
     def _reply(self, k: int):
         tick16 = k % TICK_MODULO
@@ -198,8 +185,10 @@ class Simulator:
         truth = self.plant.truth()
         meas, _, _ = self.sensors.sample(k, truth)
         _, frames = self._tick_messages(k, truth, meas, False, 0, False, end=True)
-        for _ in range(3):
-            self._send([], frames)
+        self._send([], frames)
+        for _ in range(2):         # repeats in case one is lost; not counted as sent
+            for f in frames:
+                self.bus.send(f)
 
     def wire_report(self) -> dict:
         """Per stream: what this side sent, and what it received of the peer's stream."""
@@ -216,8 +205,3 @@ class Simulator:
         self.udp.close()
         self.bus.shutdown()
 
-
-def write_json(path, data) -> None:
-    from .summary_io import write_summary
-    write_summary(data, path)
-    json.dumps  # noqa: B018 (kept import for callers)
