@@ -145,11 +145,12 @@ class ControllerNode:
         fds = [self.udp, self.bus]
         next_heartbeat = 0.0
         while not self.finished:
-            ready, _, _ = select.select(fds, [], [], 0.5)
             now = time.monotonic()
             if now >= next_heartbeat:
                 self.udp.send(self.mav.pack(self.mav.heartbeat(vehicle=False)))
                 next_heartbeat = now + 1.0
+            ready, _, _ = select.select(fds, [], [], 0.5)
+            now = time.monotonic()
             if ready:
                 last_rx = now
                 self._drain()

@@ -141,6 +141,7 @@ class Simulator:
         held = None
         held_since = 0.0
         pose_count = 0
+        self._await_controller()
         wall0 = time.perf_counter()
         sim_time = 0.0
         for k in range(n_ticks):
@@ -180,6 +181,13 @@ class Simulator:
         summary["wire"] = self.wire_report()
         summary["failsafe"] = self.failsafe
         return summary
+
+    def _await_controller(self, timeout_s: float = 10.0) -> None:
+        """Start tick 0 once the controller's HEARTBEAT is heard (or after timeout_s)."""
+        end = time.perf_counter() + timeout_s
+        while self.mav.counters.heartbeat == 0 and time.perf_counter() < end:
+            select.select([self.udp], [], [], 0.1)
+            self._drain()
 
     def _end_of_run(self, k: int) -> None:
         truth = self.plant.truth()
