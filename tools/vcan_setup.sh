@@ -47,7 +47,7 @@ if ip link show dev "$ifname" >/dev/null 2>&1; then
 else
     if ! err=$(ip link add dev "$ifname" type vcan 2>&1); then
         case "$err" in
-            *"not supported"*|*"Unknown device type"*|*"Operation not supported"*)
+            *"Unknown device type"*|*"not supported"*)
                 die 3 "kernel has no vcan support: ip link add dev $ifname type vcan: $err" ;;
             *)  die 1 "ip link add dev $ifname type vcan failed: $err" ;;
         esac
