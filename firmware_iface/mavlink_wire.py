@@ -68,7 +68,8 @@ def make_mav(system: int, component: int) -> mavlink2.MAVLink:
 
 @dataclass
 class LinkCounters:
-    sent: int = 0
+    sent: int = 0                 # data messages (HEARTBEATs apart)
+    heartbeat_sent: int = 0
     received: int = 0
     malformed: int = 0            # bad CRC, truncated, unparsable
     unexpected_sender: int = 0    # wrong system / component id
@@ -90,8 +91,15 @@ class MavlinkCodec:
         self.accept = set(accept)
         self.counters = LinkCounters()
 
+    def encode(self, msg) -> bytes:
+        """Pack without counting it as sent (a message that may never go out)."""
+        return msg.pack(self.mav)
+
     def pack(self, msg) -> bytes:
-        self.counters.sent += 1
+        if msg.get_type() == "HEARTBEAT":
+            self.counters.heartbeat_sent += 1
+        else:
+            self.counters.sent += 1
         return msg.pack(self.mav)
 
     def parse(self, datagram: bytes) -> list:

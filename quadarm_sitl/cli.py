@@ -31,7 +31,7 @@ def _load(args):
 
 def _common_argv(args) -> list[str]:
     out = []
-    for flag in ("config", "conditions", "gains", "seed", "instance", "can_interface"):
+    for flag in ("config", "conditions", "gains", "seed", "instance", "can_interface", "mode"):
         value = getattr(args, flag, None)
         if value is not None:
             out += [f"--{flag.replace('_', '-')}", str(value)]
@@ -62,7 +62,7 @@ def cmd_sim(args) -> int:
                 if (k + 1) % every == 0 or k + 1 == n:
                     bar.n = round((k + 1) * dt, 2)
                     bar.refresh()
-            summary = sim.run_lockstep(on_tick, trace_path=args.trace)
+            summary = sim.run(args.mode, on_tick, trace_path=args.trace)
     finally:
         sim.close()
     if args.summary:
@@ -76,7 +76,7 @@ def cmd_controller(args) -> int:
         return EXIT_CONFIG
     from .controller_process import ControllerNode, SimulatorSilent
     wire, interface = _wire(cfg, args)
-    node = ControllerNode(cfg, wire, interface)
+    node = ControllerNode(cfg, wire, interface, mode=args.mode)
     try:
         report = node.serve()
     except SimulatorSilent as exc:
@@ -142,6 +142,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--instance", type=int, help="shift ports and CAN channel/group by N")
     p.add_argument("--can-interface", choices=["auto", "socketcan", "udp_multicast", "virtual"],
                    help="joint bus interface (default: from the config, auto)")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep: sim time advances when the controller has answered "
+                        "(deterministic); realtime: paced by the wall clock")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -151,7 +154,6 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--transport", choices=["wire", "inproc"], default="wire",
                      help="wire: simulator and controller processes over MAVLink/UDP and "
                           "the CAN joint bus (default); inproc: both in one process")
-    run.add_argument("--mode", choices=["lockstep"], default="lockstep")
     _add_run_options(run)
     run.add_argument("--summary", help="write the summary JSON here")
     run.add_argument("--trace", help="write the true EE trajectory here (.npz)")

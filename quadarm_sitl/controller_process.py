@@ -23,6 +23,7 @@ from quadarm_iface.types import Measurements
 from .config import RunConfig
 from .controller import PaperController
 from .links import UdpLink, WireConfig, open_joint_bus
+from .sim_process import rate_hz
 
 
 class SimulatorSilent(RuntimeError):
@@ -38,7 +39,7 @@ class _Pose:
 
 class ControllerNode:
     def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
-                 ids: MavlinkIds = MavlinkIds(), silence_timeout_s: float = 5.0):
+                 mode: str = "lockstep", ids: MavlinkIds = MavlinkIds()):
         self.cfg, self.wire = cfg, wire
         self.controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
         self.dt = 1.0 / cfg.conditions.control_rate_hz
@@ -51,7 +52,10 @@ class ControllerNode:
         self.joints = JointBusCodec()
         self.states = FrameAssembler("state")
         self.ned = NedConversion(wire.world_frame)
-        self.silence_timeout_s = silence_timeout_s
+        self.realtime = mode == "realtime"
+        self.skipped_ticks = 0
+        self.pose_arrivals = []      # wall times of complete pose samples
+        self.joint_arrivals = []     # wall times of complete joint-state ticks
         self.poses_received = 0
         self._partial: dict[int, _Pose] = {}
         self._pose = None            # (stamp_s, p_world, euler_world)
@@ -80,6 +84,7 @@ class ControllerNode:
             del self._partial[stamp]
             self._last_pose_ms = stamp
             self.poses_received += 1
+            self.pose_arrivals.append(time.perf_counter())
             euler_ned = np.array([part.att.yaw, part.att.pitch, part.att.roll])
             p_ned = np.array([part.pos.x, part.pos.y, part.pos.z])
             self._pose = (stamp * 1e-3, self.ned.position_from_ned(p_ned),
@@ -89,7 +94,11 @@ class ControllerNode:
         for data, _addr in self.udp.recv_all():
             for m in self.mav.parse(data):
                 self._on_mavlink(m)
-        self._pending += drain_bus(self.bus, self.joints, self.states, self.can_counts)
+        states = drain_bus(self.bus, self.joints, self.states, self.can_counts)
+        if states:
+            now = time.perf_counter()
+            self.joint_arrivals += [now] * sum(not s.end_of_run for s in states)
+            self._pending += states
 
     def _unwrap(self, tick16: int) -> int:
         if self._last_tick16 is not None and tick16 < self._last_tick16 - TICK_MODULO // 2:
@@ -104,6 +113,9 @@ class ControllerNode:
             self.can_counts["sent"] += 1
 
     def _serve_pending(self) -> None:
+        if self.realtime:
+            self._serve_newest()
+            return
         keep = []
         for state in self._pending:
             if state.end_of_run:
@@ -122,7 +134,24 @@ class ControllerNode:
             self._step(state)
         self._pending = keep[-4:]
 
-    def _step(self, state) -> None:
+    def _serve_newest(self) -> None:
+        """Real time: step through every new tick with the latest pose (the controller's
+        filters and integrators keep their fixed step), answer only the newest."""
+        pending, self._pending = self._pending, []
+        if any(state.end_of_run for state in pending):
+            self.finished = True
+            return
+        if not pending or self._pose is None:
+            self._pending = pending[-1:]
+            return
+        for i, state in enumerate(pending):
+            ahead = 1 if self._cache is None else (state.tick - self._cache[0]) % TICK_MODULO
+            if 0 < ahead < TICK_MODULO // 2:
+                newest = i == len(pending) - 1
+                self._step(state, answer=newest)
+                self.skipped_ticks += not newest
+
+    def _step(self, state, answer: bool = True) -> None:
         k = self._unwrap(state.tick)
         t = k * self.dt
         if state.fresh:
@@ -133,15 +162,19 @@ class ControllerNode:
         e = self.controller.internals.clik_error
         self.ik_pos_err_max_m = max(self.ik_pos_err_max_m, float(np.linalg.norm(e[:3])))
         self.ik_rot_err_max_rad = max(self.ik_rot_err_max_rad, float(np.linalg.norm(e[3:])))
-        datagram = self.mav.pack(self.mav.actuator_controls(
+        datagram = (self.mav.pack if answer else self.mav.encode)(self.mav.actuator_controls(
             k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n))
         frames = self.joints.encode_torque(JointTorque(k, cmd.joint_torque_nm, 0))
         self._cache = (state.tick, datagram, frames)
-        self._answer(datagram, frames)
+        if answer:
+            self._answer(datagram, frames)
         self.steps += 1
 
-    def serve(self) -> dict:
-        last_rx = time.monotonic()
+    def serve(self, startup_timeout_s: float = 60.0) -> dict:
+        """Answer ticks until EndOfRun. Raises SimulatorSilent when the simulator goes
+        quiet for `peer_timeout_s` (or never starts within `startup_timeout_s`)."""
+        last_rx = None
+        started = time.monotonic()
         fds = [self.udp, self.bus]
         next_heartbeat = 0.0
         while not self.finished:
@@ -149,20 +182,35 @@ class ControllerNode:
             if now >= next_heartbeat:
                 self.udp.send(self.mav.pack(self.mav.heartbeat(vehicle=False)))
                 next_heartbeat = now + 1.0
-            ready, _, _ = select.select(fds, [], [], 0.5)
+            ready, _, _ = select.select(fds, [], [], min(0.2, self.wire.peer_timeout_s / 4))
             now = time.monotonic()
             if ready:
                 last_rx = now
                 self._drain()
                 self._serve_pending()
-            elif now - last_rx > self.silence_timeout_s:
-                raise SimulatorSilent(f"no data from the simulator for {self.silence_timeout_s} s")
+            elif last_rx is None and now - started > startup_timeout_s:
+                raise SimulatorSilent(f"no data from the simulator within {startup_timeout_s} s")
+            elif last_rx is not None and now - last_rx > self.wire.peer_timeout_s:
+                raise SimulatorSilent(f"the simulator has been silent for "
+                                      f"{self.wire.peer_timeout_s} s (last data at tick "
+                                      f"{self._tick_base + (self._last_tick16 or 0)})")
+        self._linger()
         return self.report()
 
+    def _linger(self, seconds: float = 0.2) -> None:
+        """After EndOfRun: read what is still on its way (the repeats), then stop."""
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            if select.select([self.udp, self.bus], [], [], left)[0]:
+                self._drain()
+
     def report(self) -> dict:
-        return {"steps": self.steps, "ik_pos_err_max_m": self.ik_pos_err_max_m,
+        return {"steps": self.steps, "skipped_ticks": self.skipped_ticks,
+                "rates_hz": {"pose": rate_hz(self.pose_arrivals),
+                             "joint_state": rate_hz(self.joint_arrivals)},
+                "ik_pos_err_max_m": self.ik_pos_err_max_m,
                 "ik_rot_err_max_rad": self.ik_rot_err_max_rad,
-                "mavlink_sim_to_controller": self.mav.counters.as_dict(),
+                "mavlink": self.mav.counters.as_dict(),
                 "can": dict(self.can_counts)}
 
     def close(self) -> None:

@@ -89,24 +89,40 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
     return rc, reports[0], reports[1]
 
 
+def wire_streams(sim: dict, controller: dict | None) -> dict:
+    """Per stream: sent by one side, received / malformed / dropped at the other."""
+    def stream(tx: dict, rx: dict | None, mavlink: bool) -> dict:
+        out = {"sent": tx["sent"]}
+        if mavlink:
+            out["heartbeats_sent"] = tx["heartbeat_sent"]
+        if rx is not None:
+            out.update(received=rx["received"], malformed=rx["malformed"])
+            if mavlink:
+                out.update(heartbeats_received=rx["heartbeat"],
+                           unexpected_sender=rx["unexpected_sender"], unknown=rx["unknown"])
+            out["dropped"] = max(0, out["sent"] - out["received"] - out["malformed"])
+        return out
+
+    c = controller or {}
+    return {
+        "mavlink_sim_to_controller": stream(sim["mavlink"], c.get("mavlink"), True),
+        "mavlink_controller_to_sim": (stream(c["mavlink"], sim["mavlink"], True) if c
+                                      else {"received": sim["mavlink"]["received"]}),
+        "can_joint_state": stream(sim["can"], c.get("can"), False),
+        "can_joint_torque": (stream(c["can"], sim["can"], False) if c
+                             else {"received": sim["can"]["received"]}),
+    }
+
+
 def merge(sim: dict, controller: dict | None) -> dict:
     """The summary: the simulator's metrics, the controller's CLIK errors, the wire section."""
     out = dict(sim)
-    wire = out["wire"]
+    wire = dict(out["wire"])
+    sides = wire.pop("simulator")
+    wire.update(wire_streams(sides, controller))
     if controller:
         out["ik_pos_err_max_m"] = controller["ik_pos_err_max_m"]
         out["ik_rot_err_max_rad"] = controller["ik_rot_err_max_rad"]
-        rx = dict(controller["mavlink_sim_to_controller"])
-        wire["mavlink_controller_to_sim"]["sent"] = rx.pop("sent")
-        wire["mavlink_sim_to_controller"].update(rx)
-        wire["can_joint_state"].update(received=controller["can"]["received"],
-                                       malformed=controller["can"]["malformed"])
-        wire["can_joint_torque"]["sent"] = controller["can"]["sent"]
-        wire["controller_steps"] = controller["steps"]
-    for stream in ("mavlink_sim_to_controller", "mavlink_controller_to_sim",
-                   "can_joint_state", "can_joint_torque"):
-        s = wire[stream]
-        if "sent" in s and "received" in s:
-            s["dropped"] = max(0, s["sent"] - s["received"] - s.get("malformed", 0)
-                               - s.get("heartbeat", 0) - s.get("unknown", 0))
+        wire["controller"] = {k: controller[k] for k in ("steps", "skipped_ticks", "rates_hz")}
+    out["wire"] = wire
     return out

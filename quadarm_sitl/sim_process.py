@@ -35,15 +35,14 @@ class LockstepStats:
     resends: int = 0
     missed: int = 0              # ticks that went on with held commands
     late_replies: int = 0        # replies for a tick already passed
+    failsafe_ticks: int = 0
     latency_s: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        lat = np.asarray(self.latency_s) * 1e3
-        pct = ({f"p{p}": float(np.percentile(lat, p)) for p in (50, 90, 99)}
-               | {"max": float(lat.max())}) if lat.size else {}
+        pct = percentiles(np.asarray(self.latency_s) * 1e3)
         return {"ticks": self.ticks, "stalls": self.stalls, "resends": self.resends,
                 "missed": self.missed, "late_replies": self.late_replies,
-                "reply_latency_ms": pct}
+                "failsafe_ticks": self.failsafe_ticks, "reply_latency_ms": pct}
 
 
 class Simulator:
@@ -67,6 +66,10 @@ class Simulator:
         self.can_counts = {"sent": 0, "received": 0, "malformed": 0}
         self._rotor = {}       # tick -> rotor thrusts
         self._torque = {}      # tick mod 65536 -> joint torques
+        self._sent_wall = {}   # tick -> wall time its data went out (real time)
+        self._peer_lost = False
+        self.tick_starts = []
+        self.arrivals = {"actuator_controls": [], "joint_torque": []}   # wall times
         self.failsafe = None
 
     # -- sending ---------------------------------------------------------------
@@ -98,10 +101,12 @@ class Simulator:
     def _drain(self) -> None:
         for data, _addr in self.udp.recv_all():
             for m in self.mav.parse(data):
+                self.arrivals["actuator_controls"].append(time.perf_counter())
                 tick, rem = divmod(m.time_usec, self.dt_us)
                 if rem == 0:
                     self._rotor[tick] = self.mav.rotor_thrust_from(m, self.wire.thrust_full_scale_n)
         for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts):
+            self.arrivals["joint_torque"].append(time.perf_counter())
             self._torque[done.tick] = done.joint_torque_nm
 
     def _reply(self, k: int):
@@ -111,6 +116,11 @@ class Simulator:
         return None
 
     def _wait_reply(self, k: int, resend) -> Commands | None:
+        """Lockstep: the answer to tick k, re-sending the tick's data on time-outs.
+
+        After `lockstep_max_resends` the controller is taken as lost: later ticks look
+        for an answer once, without waiting, until one arrives again.
+        """
         w = self.wire
         t_sent = time.perf_counter()
         deadline = t_sent + w.lockstep_timeout_s
@@ -121,10 +131,14 @@ class Simulator:
             reply = self._reply(k)
             if reply is not None:
                 self.stats.latency_s.append(time.perf_counter() - t_sent)
+                self._peer_lost = False
                 return reply
+            if self._peer_lost:
+                return None
             now = time.perf_counter()
             if now >= deadline:
                 if resends >= w.lockstep_max_resends:
+                    self._peer_lost = True
                     return None
                 resends += 1
                 self.stats.resends += 1
@@ -134,37 +148,98 @@ class Simulator:
                 deadline = now + w.lockstep_timeout_s
             select.select(fds, [], [], max(0.0, deadline - now))
 
+    def _newest_reply(self) -> Commands | None:
+        """Real time: the newest complete answer (any tick), older ones discarded."""
+        self._drain()
+        ticks = [k for k in self._rotor if k % TICK_MODULO in self._torque]
+        if not ticks:
+            return None
+        k = max(ticks)
+        sent = self._sent_wall.pop(k, None)
+        if sent is not None:
+            self.stats.latency_s.append(time.perf_counter() - sent)
+        reply = Commands(self._rotor[k], self._torque[k % TICK_MODULO])
+        for old in [t for t in self._rotor if t <= k]:
+            del self._rotor[old]
+        for old in [t for t in self._torque if (k - t) % TICK_MODULO < TICK_MODULO // 2]:
+            del self._torque[old]
+        for old in [t for t in self._sent_wall if t < k]:
+            del self._sent_wall[old]
+        return reply
+
+    def _await_answer(self, k: int, until: float) -> None:
+        """Real time: give the answer to tick k until `until` (wall) to arrive, so that a
+        prompt controller acts within the tick; a late one is held for the next tick."""
+        tick16 = k % TICK_MODULO
+        while not (k in self._rotor and tick16 in self._torque):
+            left = until - time.perf_counter()
+            if left <= 0:
+                return
+            select.select([self.udp, self.bus], [], [], left)
+            self._drain()
+
+    def _pace(self, deadline: float) -> None:
+        """Real time: wait for the tick's wall-clock deadline, serving arrivals meanwhile."""
+        while True:
+            now = time.perf_counter()
+            if now >= deadline:
+                return
+            select.select([self.udp, self.bus], [], [], deadline - now)
+            self._drain()
+
+    def failsafe_commands(self) -> Commands:
+        """Documented failsafe: every rotor at the hover share of the weight, arm limp."""
+        weight = self.cfg.vehicle.total_mass_kg * self.cfg.vehicle.gravity_m_s2
+        return Commands(np.full(4, weight / 4.0), np.zeros(5))
+
     # -- the run ---------------------------------------------------------------
-    def run_lockstep(self, on_tick=None, trace_path=None) -> dict:
-        cfg = self.cfg
+    def run(self, mode: str = "lockstep", on_tick=None, trace_path=None) -> dict:
+        """Fly the scenario; `mode` is "lockstep" or "realtime"."""
+        cfg, w = self.cfg, self.wire
         n_ticks = round(cfg.scenario.duration_s / self.dt)
+        realtime = mode == "realtime"
         held = None
-        held_since = 0.0
+        fresh_at = 0.0            # sim time (lockstep) or wall time (real time) of the last answer
+        failsafe_end = None
         pose_count = 0
         self._await_controller()
         wall0 = time.perf_counter()
+        fresh_at = wall0 if realtime else 0.0
         sim_time = 0.0
         for k in range(n_ticks):
             t = k * self.dt
+            if realtime:
+                self._pace(wall0 + t)
+                self.tick_starts.append(time.perf_counter())
             truth = self.plant.truth()
             meas, pose_new, joint_new = self.sensors.sample(k, truth)
             pose_count += int(pose_new)
             datagrams, frames = self._tick_messages(k, truth, meas, pose_new, pose_count,
                                                     joint_new)
             self._send(datagrams, frames)
-            reply = self._wait_reply(k, lambda: self._send(datagrams, frames))
             self.stats.ticks += 1
-            if reply is None:
-                self.stats.missed += 1
-                if held is None or t - held_since > self.wire.stale_after_s:
-                    self.failsafe = {"engaged_at_s": t, "reason": "controller commands stale"}
-                    self.metrics.diverged_at_s = t
-                    self.metrics.divergence_reason = "failsafe: controller commands stale"
-                    sim_time = t
-                    break
-                cmd = held
+            if realtime:
+                self._sent_wall[k] = time.perf_counter()
+                self._await_answer(k, wall0 + t + w.realtime_reply_window * self.dt)
+                reply = self._newest_reply()
+                now = time.perf_counter()
             else:
-                cmd, held, held_since = reply, reply, t
+                reply = self._wait_reply(k, lambda: self._send(datagrams, frames))
+                now = t
+            if reply is not None:
+                held, fresh_at = reply, now
+            else:
+                self.stats.missed += 1
+            if self.failsafe is None and now - fresh_at > w.stale_after_s:
+                self.failsafe = {"engaged_at_s": t, "commands_age_s": now - fresh_at,
+                                 "reason": "controller commands stale",
+                                 "action": "rotors at hover share, joint torques zero"}
+                failsafe_end = t + w.failsafe_hold_s
+            if self.failsafe is not None:
+                cmd = self.failsafe_commands()
+                self.stats.failsafe_ticks += 1
+            else:
+                cmd = held if held is not None else self.failsafe_commands()
             x_e_d, _ = self.desired(t)
             if not self.metrics.record(truth, x_e_d, None, cmd):
                 sim_time = t
@@ -173,12 +248,18 @@ class Simulator:
             sim_time = t + self.dt
             if on_tick:
                 on_tick(k, n_ticks)
+            if failsafe_end is not None and sim_time >= failsafe_end:
+                break
         wall = time.perf_counter() - wall0
         self._end_of_run(n_ticks)
         if trace_path:
             self.metrics.save_trace(trace_path)
+        if self.failsafe is not None and self.metrics.diverged_at_s is None:
+            self.metrics.diverged_at_s = self.failsafe["engaged_at_s"]
+            self.metrics.divergence_reason = "failsafe: " + self.failsafe["reason"]
         summary = self.metrics.summary(sim_time, wall, cfg.to_dict())
-        summary["wire"] = self.wire_report()
+        summary["mode"] = mode
+        summary["wire"] = self.wire_report(realtime)
         summary["failsafe"] = self.failsafe
         return summary
 
@@ -193,23 +274,41 @@ class Simulator:
         truth = self.plant.truth()
         meas, _, _ = self.sensors.sample(k, truth)
         _, frames = self._tick_messages(k, truth, meas, False, 0, False, end=True)
-        self._send([], frames)
-        for _ in range(2):         # repeats in case one is lost; not counted as sent
-            for f in frames:
-                self.bus.send(f)
+        for _ in range(3):         # three times, in case one is lost
+            self._send([], frames)
 
-    def wire_report(self) -> dict:
-        """Per stream: what this side sent, and what it received of the peer's stream."""
-        rx = self.mav.counters.as_dict()
-        sent = rx.pop("sent")
-        return {"mavlink_sim_to_controller": {"sent": sent},
-                "mavlink_controller_to_sim": rx,
-                "can_joint_state": {"sent": self.can_counts["sent"]},
-                "can_joint_torque": {"received": self.can_counts["received"],
-                                     "malformed": self.can_counts["malformed"]},
-                "lockstep": self.stats.as_dict()}
+    def wire_report(self, realtime: bool = False) -> dict:
+        """This side's counters (merged with the controller's into streams by the run)."""
+        return {"simulator": {"mavlink": self.mav.counters.as_dict(), "can": dict(self.can_counts)},
+                "lockstep": self.stats.as_dict(),
+                **({"realtime": self._realtime_report()} if realtime else {})}
 
     def close(self) -> None:
         self.udp.close()
         self.bus.shutdown()
+
+    def _realtime_report(self) -> dict:
+        starts = np.asarray(self.tick_starts)
+        periods = np.diff(starts) * 1e3
+        lateness = (starts - starts[0] - np.arange(len(starts)) * self.dt) if len(starts) else starts
+        return {
+            "tick_period_ms": percentiles(periods),
+            "deadline_misses": int(np.sum(lateness > self.dt)),
+            "deadline_miss_pct": float(100 * np.mean(lateness > self.dt)) if len(starts) else 0.0,
+            "rates_hz": {name: rate_hz(times) for name, times in self.arrivals.items()},
+        }
+
+
+def percentiles(values_ms) -> dict:
+    v = np.asarray(values_ms, float)
+    if not v.size:
+        return {}
+    return {f"p{p}": float(np.percentile(v, p)) for p in (50, 90, 99)} | {"max": float(v.max())}
+
+
+def rate_hz(times_s) -> float | None:
+    """Mean arrival rate over a series of wall-clock arrival times."""
+    if len(times_s) < 2:
+        return None
+    return (len(times_s) - 1) / (times_s[-1] - times_s[0])
 

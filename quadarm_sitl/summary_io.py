@@ -41,10 +41,25 @@ def format_summary(s: dict) -> str:
         lat = ls.get("reply_latency_ms", {})
         drops = sum(v.get("dropped", 0) for v in wire.values() if isinstance(v, dict))
         bad = sum(v.get("malformed", 0) for v in wire.values() if isinstance(v, dict))
-        lines.append(f"  wire ({wire.get('can_interface', '?')}): {ls['ticks']} lockstep ticks, "
+        lines.append(f"  wire ({wire.get('can_interface', '?')}, {s.get('mode', '?')}): "
+                     f"{ls['ticks']} ticks, "
                      f"{ls['stalls']} stalls, {ls['resends']} re-sends, {drops} dropped, "
                      f"{bad} malformed; reply latency p50 {lat.get('p50', float('nan')):.2f} ms "
                      f"p99 {lat.get('p99', float('nan')):.2f} ms")
+        rt = wire.get("realtime")
+        if rt:
+            rates = wire.get("controller", {}).get("rates_hz", {})
+            fmt = lambda v: "n/a" if v is None else f"{v:.2f}"           # noqa: E731
+            lines.append(f"  real time: tick period p50 {rt['tick_period_ms'].get('p50', 0):.2f} ms "
+                         f"p99 {rt['tick_period_ms'].get('p99', 0):.2f} ms, "
+                         f"{rt['deadline_misses']} deadline misses; rates at the receiver: "
+                         f"pose {fmt(rates.get('pose'))} Hz, joints {fmt(rates.get('joint_state'))} Hz, "
+                         f"actuator controls {fmt(rt['rates_hz']['actuator_controls'])} Hz, "
+                         f"torques {fmt(rt['rates_hz']['joint_torque'])} Hz")
+        if s.get("failsafe"):
+            f = s["failsafe"]
+            lines.append(f"  FAILSAFE at {f['engaged_at_s']:.3f} s: {f['reason']} "
+                         f"({f['action']})")
     return "\n".join([
         head,
         f"  {verdict}  (wall {s['wall_time_s']:.1f} s, {s['rtf']:.1f}x real time)",

@@ -124,14 +124,12 @@ def test_lockstep_wire_reproduces_the_inproc_run(runs):
 def test_wire_section_counts_every_stream(runs):
     w = runs["wire1"][0]["wire"]
     ticks = w["lockstep"]["ticks"]
-    assert ticks == 9000 and w["controller_steps"] == 9000
+    assert ticks == 9000 and w["controller"]["steps"] == 9000
     assert w["mavlink_controller_to_sim"]["received"] == ticks
     assert w["mavlink_sim_to_controller"]["received"] == 2 * 900     # 25 Hz pose pairs
     assert w["can_joint_torque"]["received"] == 3 * ticks
     assert w["can_joint_state"]["received"] >= 3 * ticks
     for stream in ("mavlink_sim_to_controller", "mavlink_controller_to_sim",
                    "can_joint_state", "can_joint_torque"):
-        # Known issue (open in issue 3): at start-up one tick's set can still be lost
-        # before the peer listens; the lockstep re-send recovers it.
-        assert w[stream]["malformed"] == 0 and w[stream]["dropped"] <= 3, stream
+        assert w[stream]["malformed"] == 0 and w[stream]["dropped"] == 0, stream
     assert w["lockstep"]["reply_latency_ms"]["p50"] > 0
