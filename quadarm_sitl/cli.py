@@ -12,6 +12,7 @@ from .summary_io import format_summary, write_summary
 
 EXIT_DIVERGED = 1
 EXIT_CONFIG = 2
+EXIT_INTERRUPTED = 130
 
 
 def _progress(total_s: float, enabled: bool):
@@ -54,6 +55,7 @@ def cmd_sim(args) -> int:
     from .sim_process import Simulator
     wire, interface = _wire(cfg, args)
     sim = Simulator(cfg, wire, interface)
+    _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
     dt = sim.dt
     every = max(1, round(0.5 / dt))
     try:
@@ -67,7 +69,19 @@ def cmd_sim(args) -> int:
         sim.close()
     if args.summary:
         write_summary(summary, args.summary)
+    if summary["interrupted"]:
+        return EXIT_INTERRUPTED
     return 0 if summary["stable"] else EXIT_DIVERGED
+
+
+def _on_stop_signals(stop) -> None:
+    """SIGINT and SIGTERM end the run at the next tick (the summary is still written)."""
+    import signal
+
+    def handler(signum, _frame):
+        stop(signal.Signals(signum).name)
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
 
 
 def cmd_controller(args) -> int:
@@ -77,6 +91,8 @@ def cmd_controller(args) -> int:
     from .controller_process import ControllerNode, SimulatorSilent
     wire, interface = _wire(cfg, args)
     node = ControllerNode(cfg, wire, interface, mode=args.mode)
+    stopped = []
+    _on_stop_signals(lambda name: (stopped.append(name), setattr(node, "finished", True)))
     try:
         report = node.serve()
     except SimulatorSilent as exc:
@@ -88,7 +104,7 @@ def cmd_controller(args) -> int:
         node.close()
     if args.report:
         write_summary(report, args.report)
-    return rc
+    return EXIT_INTERRUPTED if stopped else rc
 
 
 def cmd_run(args) -> int:
@@ -131,6 +147,8 @@ def _run_wire(cfg, args) -> int:
     if args.summary:
         write_summary(summary, args.summary)
         print(f"  summary written to {args.summary}")
+    if summary.get("interrupted"):
+        return EXIT_INTERRUPTED
     return 0 if summary["stable"] else EXIT_DIVERGED
 
 

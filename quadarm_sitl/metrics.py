@@ -33,6 +33,7 @@ class FlightMetrics:
     rotor_max_n: float = -math.inf
     joint_torque_max_nm: np.ndarray = field(default_factory=lambda: np.zeros(5))
     ee_trace: list = field(default_factory=list)   # [t, p_e (3), phi_e (3)] per tick
+    vehicle_trace: list = field(default_factory=list)  # [t, p_b (3), phi_b (3)] per tick
     diverged_at_s: float | None = None
     divergence_reason: str | None = None
 
@@ -43,6 +44,7 @@ class FlightMetrics:
         pos_err = float(np.linalg.norm(x_e_d[:3] - truth.ee_p_world_m))
         rot_err = float(np.linalg.norm(wrap_angle(x_e_d[3:] - ee_euler)))
         self.ee_trace.append((truth.t_s, *truth.ee_p_world_m, *ee_euler))
+        self.vehicle_trace.append((truth.t_s, *truth.p_world_m, *truth.euler_zyx_rad))
         self.t_s.append(truth.t_s)
         self.ee_pos_err_m.append(pos_err)
         self.ee_rot_err_rad.append(rot_err)
@@ -83,8 +85,10 @@ class FlightMetrics:
         return None
 
     def save_trace(self, path) -> None:
-        """The true EE trajectory, one row [t_s, p_e (world), ZYX angles] per tick (.npz)."""
-        np.savez_compressed(path, ee=np.asarray(self.ee_trace, float))
+        """Ground truth per tick (.npz): `ee` rows [t_s, p_e (world), ZYX angles of the EE],
+        `vehicle` rows [t_s, p_b (world), ZYX angles of the body]."""
+        np.savez_compressed(path, ee=np.asarray(self.ee_trace, float),
+                            vehicle=np.asarray(self.vehicle_trace, float))
 
     def _final(self, values: list) -> float:
         if not values:

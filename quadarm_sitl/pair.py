@@ -36,11 +36,16 @@ def reexec_in_netns(argv: list[str]) -> int:
     cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, sys.executable, "-m",
            "quadarm_sitl.cli", *argv]
     proc = subprocess.Popen(cmd, env=env)
-    try:
-        return proc.wait()
-    except KeyboardInterrupt:
-        proc.send_signal(signal.SIGINT)
-        return proc.wait()
+    while True:
+        try:
+            return proc.wait()
+        except KeyboardInterrupt:
+            # A terminal's Ctrl-C reaches the whole process group; a SIGINT sent to
+            # this process alone is passed on after a moment.
+            try:
+                return proc.wait(1.0)
+            except (subprocess.TimeoutExpired, KeyboardInterrupt):
+                proc.send_signal(signal.SIGINT)
 
 
 def _end(proc: subprocess.Popen, timeout_s: float = 3.0) -> None:
@@ -80,6 +85,11 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
                   file=sys.stderr)
     except KeyboardInterrupt:
         rc = 130
+        for proc in (sim, controller):      # let them end the run and write their reports
+            try:
+                proc.wait(5)
+            except (subprocess.TimeoutExpired, KeyboardInterrupt):
+                pass
     finally:
         _end(sim)
         _end(controller)

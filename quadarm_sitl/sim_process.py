@@ -71,6 +71,8 @@ class Simulator:
         self.tick_starts = []
         self.arrivals = {"actuator_controls": [], "joint_torque": []}   # wall times
         self.failsafe = None
+        self.stop_requested = None   # set (to a signal name) by a signal handler
+        self.interrupted = None
 
     # -- sending ---------------------------------------------------------------
     def _tick_messages(self, k: int, truth, meas, pose_new: bool, pose_count: int,
@@ -206,7 +208,11 @@ class Simulator:
         wall0 = time.perf_counter()
         fresh_at = wall0 if realtime else 0.0
         sim_time = 0.0
+        self.interrupted = None
         for k in range(n_ticks):
+            if self.stop_requested:
+                self.interrupted = {"at_s": sim_time, "signal": self.stop_requested}
+                break
             t = k * self.dt
             if realtime:
                 self._pace(wall0 + t)
@@ -261,9 +267,10 @@ class Simulator:
         summary["mode"] = mode
         summary["wire"] = self.wire_report(realtime)
         summary["failsafe"] = self.failsafe
+        summary["interrupted"] = self.interrupted
         return summary
 
-    def _await_controller(self, timeout_s: float = 10.0) -> None:
+    def _await_controller(self, timeout_s: float = 120.0) -> None:
         """Start tick 0 once the controller's HEARTBEAT is heard (or after timeout_s)."""
         end = time.perf_counter() + timeout_s
         while self.mav.counters.heartbeat == 0 and time.perf_counter() < end:

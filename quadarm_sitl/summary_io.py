@@ -29,7 +29,9 @@ def format_summary(s: dict) -> str:
     head = (f"quadarm-sitl: {cfg.get('scenario', {}).get('name', '?')}, gains "
             f"{cfg.get('gains_name', '?')}, conditions {cfg.get('conditions_name', '?')}, "
             f"seed {cfg.get('seed', '?')}")
-    if s["stable"]:
+    if s.get("interrupted"):
+        verdict = (f"INTERRUPTED ({s['interrupted']['signal']}) at {s['interrupted']['at_s']:.2f} s")
+    elif s["stable"]:
         verdict = f"STABLE: flew {s['sim_time_s']:.2f} s"
     else:
         verdict = (f"DIVERGED at {s['diverged_at_s']:.2f} s: {s['divergence_reason']}")
