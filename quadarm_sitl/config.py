@@ -22,6 +22,7 @@ BUILTIN = {
     "gains": DATA / "gains.toml",
     "conditions": DATA / "conditions.toml",
     "paper_helix": DATA / "scenarios" / "paper_helix.toml",
+    "short_hop": DATA / "scenarios" / "short_hop.toml",
     "run": DATA / "run.toml",
 }
 

@@ -69,7 +69,7 @@ def wire_from_table(t: Table) -> WireConfig:
         can_port=port("can_port", 43113),
         lockstep_timeout_s=t.number("lockstep_timeout_s", 0.05, lo=0.001, hi=10.0),
         lockstep_max_resends=t.integer("lockstep_max_resends", 20, lo=0, hi=10000),
-        stale_after_s=t.number("stale_after_s", 0.1, lo=0.001, hi=10.0),
+        stale_after_s=t.number("stale_after_s", 0.09, lo=0.001, hi=10.0),
         failsafe_hold_s=t.number("failsafe_hold_s", 0.5, lo=0.0, hi=60.0),
         peer_timeout_s=t.number("peer_timeout_s", 2.0, lo=0.1, hi=600.0),
         realtime_reply_window=t.number("realtime_reply_window", 0.5, lo=0.0, hi=0.9),

@@ -236,7 +236,7 @@ class Simulator:
                 held, fresh_at = reply, now
             else:
                 self.stats.missed += 1
-            if self.failsafe is None and now - fresh_at > w.stale_after_s:
+            if self.failsafe is None and now - fresh_at >= w.stale_after_s:
                 self.failsafe = {"engaged_at_s": t, "commands_age_s": now - fresh_at,
                                  "reason": "controller commands stale",
                                  "action": "rotors at hover share, joint torques zero"}

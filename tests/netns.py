@@ -1,0 +1,33 @@
+"""Run a job of tests/netns_jobs.py inside a private network namespace made for it.
+
+The namespace (`unshare -rn`, loopback up, multicast routed to lo) keeps python-can's
+udp_multicast joint bus and every UDP socket of the job on this machine.
+"""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from quadarm_sitl.pair import NETNS_ENV, NETNS_SETUP
+
+JOBS = Path(__file__).with_name("netns_jobs.py")
+
+
+def have_netns() -> bool:
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return False
+    probe = subprocess.run(["unshare", "-rn", "sh", "-c", NETNS_SETUP, "true"],
+                           capture_output=True, timeout=30)
+    return probe.returncode == 0
+
+
+def run_job(job: str, *args: str, timeout: float = 300) -> dict:
+    env = dict(os.environ, **{NETNS_ENV: "1"})
+    proc = subprocess.run(["unshare", "-rn", "sh", "-c", NETNS_SETUP, sys.executable,
+                           str(JOBS), job, *args],
+                          capture_output=True, text=True, timeout=timeout, env=env)
+    assert proc.returncode == 0, f"job {job} failed:\n{proc.stdout}\n{proc.stderr}"
+    return json.loads(proc.stdout.strip().splitlines()[-1])

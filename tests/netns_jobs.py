@@ -1,0 +1,142 @@
+"""Jobs that run inside a private network namespace (see tests/netns.py).
+
+Each job starts real `quadarm-sitl sim` / `controller` / `run` processes, watches the
+simulator's ground-station output with pymavlink's own mavutil client, does what the
+test needs (kill a process, listen, run two instances), and prints one JSON line.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ["MAVLINK20"] = "1"          # mavutil: parse MAVLink 2
+from pymavlink import mavutil          # noqa: E402
+
+GCS_PORT = 14550
+PY = [sys.executable, "-m", "quadarm_sitl.cli"]
+
+
+def write_config(tmp: Path, scenario: str = "builtin:short_hop", **wire) -> Path:
+    lines = [f'scenario = "{scenario}"', "[wire]", f"gcs_port = {GCS_PORT}"]
+    lines += [f"{k} = {v!r}" if not isinstance(v, str) else f'{k} = "{v}"'
+              for k, v in wire.items()]
+    cfg = tmp / "run.toml"
+    cfg.write_text("\n".join(lines) + "\n")
+    return cfg
+
+
+def start(role: str, cfg: Path, mode: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([*PY, role, "--config", str(cfg), "--mode", mode,
+                             "--can-interface", "udp_multicast", *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def gcs() -> "mavutil.mavudp":
+    return mavutil.mavlink_connection(f"udpin:127.0.0.1:{GCS_PORT}", dialect="common")
+
+
+def wait_for_sim_time(link, stamp_ms: int, timeout_s: float = 120.0) -> int:
+    """Block until the ground station sees an ATTITUDE stamped at or after stamp_ms."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        m = link.recv_match(type="ATTITUDE", blocking=True, timeout=1.0)
+        if m is not None and m.time_boot_ms >= stamp_ms:
+            return m.time_boot_ms
+    raise TimeoutError(f"no ATTITUDE at {stamp_ms} ms within {timeout_s} s")
+
+
+def finish(proc: subprocess.Popen, timeout_s: float) -> dict:
+    t0 = time.monotonic()
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        return {"rc": None, "hung": True, "stdout": out, "stderr": err}
+    return {"rc": proc.returncode, "hung": False, "seconds": time.monotonic() - t0,
+            "stdout": out[-2000:], "stderr": err[-2000:]}
+
+
+def job_kill_controller(mode: str) -> dict:
+    tmp = Path(tempfile.mkdtemp())
+    cfg = write_config(tmp)
+    link = gcs()
+    ctl = start("controller", cfg, mode)
+    sim = start("sim", cfg, mode, "--summary", str(tmp / "sim.json"))
+    seen_ms = wait_for_sim_time(link, 1500)
+    ctl.send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    sim_end = finish(sim, 120)
+    ctl_end = finish(ctl, 10)
+    summary = json.loads((tmp / "sim.json").read_text()) if (tmp / "sim.json").exists() else None
+    return {"seen_ms": seen_ms, "sim": sim_end, "controller": ctl_end, "summary": summary,
+            "sim_exit_after_kill_s": time.monotonic() - killed}
+
+
+def job_kill_simulator(mode: str) -> dict:
+    tmp = Path(tempfile.mkdtemp())
+    cfg = write_config(tmp)
+    link = gcs()
+    ctl = start("controller", cfg, mode)
+    sim = start("sim", cfg, mode)
+    wait_for_sim_time(link, 1000)
+    sim.send_signal(signal.SIGKILL)
+    killed = time.monotonic()
+    ctl_end = finish(ctl, 30)
+    sim_end = finish(sim, 10)
+    return {"controller": ctl_end, "sim": sim_end,
+            "controller_exit_after_kill_s": time.monotonic() - killed}
+
+
+def job_gcs(mode: str) -> dict:
+    """Record what a ground station sees over a whole run, with the run's ground truth."""
+    tmp = Path(tempfile.mkdtemp())
+    cfg = write_config(tmp)
+    link = gcs()
+    ctl = start("controller", cfg, mode)
+    sim = start("sim", cfg, mode, "--trace", str(tmp / "trace.npz"),
+                "--summary", str(tmp / "sim.json"))
+    seen = []
+    while sim.poll() is None:
+        m = link.recv_match(blocking=True, timeout=0.5)
+        if m is not None and m.get_type() != "BAD_DATA":
+            fields = m.to_dict()
+            seen.append({"type": m.get_type(), "wall": time.monotonic(),
+                         "src": [m.get_srcSystem(), m.get_srcComponent()],
+                         **{k: fields[k] for k in fields if k in (
+                             "time_boot_ms", "roll", "pitch", "yaw", "x", "y", "z")}})
+    sim_end, ctl_end = finish(sim, 60), finish(ctl, 15)
+    return {"messages": seen, "trace": str(tmp / "trace.npz"), "sim": sim_end,
+            "controller": ctl_end, "mavlink_version": link.WIRE_PROTOCOL_VERSION}
+
+
+def job_instances(mode: str) -> dict:
+    """Two SITL pairs side by side (--instance 0 and 1), then instance 0 alone."""
+    tmp = Path(tempfile.mkdtemp())
+    cfg = write_config(tmp)
+    runs = {}
+    procs = {n: subprocess.Popen([*PY, "run", "--config", str(cfg), "--mode", mode,
+                                  "--instance", str(n), "--quiet", "--summary",
+                                  str(tmp / f"i{n}.json")],
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for n in (0, 1)}
+    for n, p in procs.items():
+        runs[f"pair{n}"] = finish(p, 300)
+    solo = subprocess.Popen([*PY, "run", "--config", str(cfg), "--mode", mode, "--quiet",
+                             "--summary", str(tmp / "solo.json")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    runs["solo"] = finish(solo, 300)
+    return {"runs": runs, "summaries": {name: json.loads((tmp / f"{name}.json").read_text())
+                                        for name in ("i0", "i1", "solo")
+                                        if (tmp / f"{name}.json").exists()}}
+
+
+if __name__ == "__main__":
+    job, mode = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else "lockstep")
+    result = globals()[f"job_{job}"](mode)
+    print(json.dumps(result, default=str))
