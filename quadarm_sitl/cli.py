@@ -24,7 +24,8 @@ def _progress(total_s: float, enabled: bool):
 def _load(args):
     try:
         return load_run_config(args.config, overrides={
-            "gains": args.gains, "conditions": args.conditions, "seed": args.seed})
+            "gains": args.gains, "conditions": args.conditions, "seed": args.seed,
+            "scenario": args.scenario})
     except ConfigError as exc:
         print(f"quadarm-sitl: configuration error: {exc}", file=sys.stderr)
         return None
@@ -32,7 +33,8 @@ def _load(args):
 
 def _common_argv(args) -> list[str]:
     out = []
-    for flag in ("config", "conditions", "gains", "seed", "instance", "can_interface", "mode"):
+    for flag in ("config", "scenario", "conditions", "gains", "seed", "instance",
+                 "can_interface", "mode"):
         value = getattr(args, flag, None)
         if value is not None:
             out += [f"--{flag.replace('_', '-')}", str(value)]
@@ -154,6 +156,7 @@ def _run_wire(cfg, args) -> int:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="run configuration TOML (default: the packaged run.toml)")
+    p.add_argument("--scenario", help="scenario TOML, or builtin:paper_helix | builtin:short_hop")
     p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
     p.add_argument("--gains", help="default | table2 (or a profile in the gains file)")
     p.add_argument("--seed", type=int, help="random seed of the sensor noise")

@@ -1,0 +1,52 @@
+"""A short lockstep flight over SocketCAN on a real vcan0, with both processes in a VM.
+
+This kernel has no SocketCAN; tools/vm_run.sh boots a stock Debian kernel (which ships
+vcan.ko) under QEMU's software emulation with virtme-ng, the host's root file system
+shared read-only, and runs `quadarm-sitl run` there (`auto` picks socketcan on vcan0).
+Lockstep makes the flight independent of the bus: it must equal the same flight flown
+here over udp_multicast, metric for metric. About 90 s, most of it booting and importing.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+VM_RUN = Path(__file__).resolve().parents[1] / "tools" / "vm_run.sh"
+SKIP = 77
+METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
+           "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
+           "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
+           "joint_torque_max_nm")
+
+
+def test_lockstep_flight_over_socketcan_vcan0_in_a_vm(tmp_path):
+    check = subprocess.run([str(VM_RUN), "--check"], capture_output=True, text=True, timeout=60)
+    if check.returncode == SKIP:
+        pytest.skip(f"no VM can be started here: {check.stderr.strip() or check.stdout.strip()}")
+    assert check.returncode == 0, check.stderr
+    vm_summary = tmp_path / "vm.json"
+    vm = subprocess.run([str(VM_RUN), "--rwdir", str(tmp_path), "--", "python3", "-m",
+                         "quadarm_sitl.cli", "run", "--scenario", "builtin:short_hop", "--quiet",
+                         "--summary", str(vm_summary)],
+                        capture_output=True, text=True, timeout=1200, stdin=subprocess.DEVNULL)
+    if vm.returncode == SKIP:
+        pytest.skip(f"the VM did not start: {vm.stderr.strip()[-500:]}")
+    assert vm.returncode == 0, vm.stdout[-3000:] + vm.stderr[-3000:]
+    in_vm = json.loads(vm_summary.read_text())
+    assert in_vm["wire"]["can_interface"] == "socketcan"
+    assert in_vm["stable"] and in_vm["wire"]["lockstep"]["ticks"] == 1000
+    for stream in ("can_joint_state", "can_joint_torque"):
+        assert in_vm["wire"][stream]["malformed"] == 0
+
+    host_summary = tmp_path / "host.json"
+    host = subprocess.run([sys.executable, "-m", "quadarm_sitl.cli", "run", "--scenario",
+                           "builtin:short_hop", "--quiet", "--summary", str(host_summary)],
+                          capture_output=True, text=True, timeout=300)
+    assert host.returncode == 0, host.stderr
+    on_host = json.loads(host_summary.read_text())
+    assert on_host["wire"]["can_interface"] == "udp_multicast"
+    for key in METRICS:
+        assert in_vm[key] == on_host[key], key
