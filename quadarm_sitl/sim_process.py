@@ -1,12 +1,12 @@
 """The simulator process: plant + sensors on one side of the wire (`quadarm-sitl sim`).
 
-Lockstep rule (docs/wire-spec.md): at tick k the simulator emits the tick's sensor data
-(MAVLink pose on pose ticks, JointState A/B/C every tick), then advances sim time only when
-the controller's reply for tick k (HIL_ACTUATOR_CONTROLS with time_usec = k * dt, and
-JointTorque A/B/C with Tick = k mod 65536) has arrived. After `lockstep_timeout_s` of wall
-time without it, the tick's data are sent again; after `lockstep_max_resends` the tick
-goes on with the last commands held, and commands older than `stale_after_s` of sim time
-trigger the failsafe, which ends the run.
+At tick k the simulator emits the tick's sensor data (MAVLink pose on pose ticks,
+JointState A/B/C every tick). Lockstep (firmware_iface/SPEC.md): sim time advances only
+when the controller's answer to tick k (HIL_ACTUATOR_CONTROLS with time_usec = k * dt and
+JointTorque A/B/C with Tick = k mod 65536) is in; time-outs bring re-sends, and after
+`lockstep_max_resends` the controller is taken as lost. Real time: ticks are paced by the
+wall clock and the newest answer is held. In both, commands `stale_after_s` old engage the
+failsafe, which is flown for `failsafe_hold_s` before the run ends.
 """
 
 from __future__ import annotations
@@ -201,14 +201,12 @@ class Simulator:
         n_ticks = round(cfg.scenario.duration_s / self.dt)
         realtime = mode == "realtime"
         held = None
-        fresh_at = 0.0            # sim time (lockstep) or wall time (real time) of the last answer
         failsafe_end = None
         pose_count = 0
         self._await_controller()
         wall0 = time.perf_counter()
-        fresh_at = wall0 if realtime else 0.0
+        fresh_at = wall0 if realtime else 0.0   # when the last answer came (wall or sim time)
         sim_time = 0.0
-        self.interrupted = None
         for k in range(n_ticks):
             if self.stop_requested:
                 self.interrupted = {"at_s": sim_time, "signal": self.stop_requested}
