@@ -17,7 +17,7 @@ import numpy as np
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointTorque, TICK_MODULO,
                                      drain_bus)
-from quadarm_iface.mavlink_wire import MavlinkCodec, MavlinkIds, NedConversion
+from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion
 from quadarm_iface.types import Measurements
 
 from .config import RunConfig
@@ -39,8 +39,9 @@ class _Pose:
 
 class ControllerNode:
     def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
-                 mode: str = "lockstep", ids: MavlinkIds = MavlinkIds()):
+                 mode: str = "lockstep"):
         self.cfg, self.wire = cfg, wire
+        ids = wire.ids
         self.controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
         self.dt = 1.0 / cfg.conditions.control_rate_hz
         self.dt_us = round(self.dt * 1e6)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import can
 
+from quadarm_iface.mavlink_wire import MavlinkIds
 from quadarm_sim.tomlcheck import ConfigError, Table
 
 
@@ -35,6 +36,7 @@ class WireConfig:
     failsafe_hold_s: float
     peer_timeout_s: float
     realtime_reply_window: float
+    ids: MavlinkIds = MavlinkIds()
     instance: int = 0
 
     def for_instance(self, n: int) -> "WireConfig":
@@ -73,6 +75,11 @@ def wire_from_table(t: Table) -> WireConfig:
         failsafe_hold_s=t.number("failsafe_hold_s", 0.5, lo=0.0, hi=60.0),
         peer_timeout_s=t.number("peer_timeout_s", 2.0, lo=0.1, hi=600.0),
         realtime_reply_window=t.number("realtime_reply_window", 0.5, lo=0.0, hi=0.9),
+        ids=MavlinkIds(
+            sim_system=t.integer("sim_system_id", 1, lo=1, hi=255),
+            sim_component=t.integer("sim_component_id", 1, lo=1, hi=255),
+            controller_system=t.integer("controller_system_id", 1, lo=1, hi=255),
+            controller_component=t.integer("controller_component_id", 191, lo=1, hi=255)),
     )
     t.done()
     if not w.can_group.startswith(("224.", "225.", "226.", "227.", "228.", "229.", "23")):

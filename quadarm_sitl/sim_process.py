@@ -19,7 +19,7 @@ import numpy as np
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, TICK_MODULO,
                                      drain_bus)
-from quadarm_iface.mavlink_wire import MavlinkCodec, MavlinkIds, NedConversion
+from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion
 from quadarm_iface.types import Commands
 
 from .config import RunConfig
@@ -46,9 +46,9 @@ class LockstepStats:
 
 
 class Simulator:
-    def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
-                 ids: MavlinkIds = MavlinkIds()):
+    def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str):
         self.cfg, self.wire = cfg, wire
+        ids = wire.ids
         self.plant, self.sensors = build_plant_and_sensors(cfg)
         self.desired = desired_for_truth(cfg, self.plant)
         self.metrics = FlightMetrics(cfg.divergence)

@@ -376,3 +376,26 @@ def test_run_bad_scenario_file_reaches_caller(tmp_path):
     path = write(tmp_path / "run.toml", 'scenario = "s.toml"\n')
     with pytest.raises(ConfigError, match=r"scenario\.trajectory\.waypoints"):
         load_run_config(path)
+
+
+@pytest.mark.parametrize("line, field", [
+    ("sim_port = 70000", "run.wire.sim_port"),
+    ('can_group = "10.0.0.1"', "run.wire.can_group"),
+    ('can_interface = "slcan"', "run.wire.can_interface"),
+    ("controller_component_id = 0", "run.wire.controller_component_id"),
+    ("stale_after_s = 0", "run.wire.stale_after_s"),
+    ("lockstep_timeot_s = 0.1", "run.wire.lockstep_timeot_s"),
+])
+def test_bad_wire_configuration_names_the_field(tmp_path, line, field):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(f"[wire]\n{line}\n")
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        load_run_config(cfg)
+
+
+def test_instance_shifts_ports_channel_and_group():
+    wire = load_run_config().wire
+    w2 = wire.for_instance(2)
+    assert (w2.sim_port, w2.controller_port) == (wire.sim_port + 20, wire.controller_port + 20)
+    assert w2.can_channel == "vcan2" and w2.can_group == "239.74.163.4"
+    assert w2.can_port == wire.can_port + 2 and w2.gcs_port == 0
