@@ -100,10 +100,13 @@ class MavlinkCodec:
             self.counters.heartbeat_sent += 1
         else:
             self.counters.sent += 1
-        return msg.pack(self.mav)
+        data = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256     # what MAVLink.send() would do
+        return data
 
     def parse(self, datagram: bytes) -> list:
-        """Messages of one datagram this side accepts; everything else counted and dropped."""
+        """Messages of one datagram this side accepts (and the peer's HEARTBEATs);
+        everything else is counted and dropped."""
         out = []
         try:
             messages = self._rx.parse_buffer(datagram) or []
@@ -117,6 +120,7 @@ class MavlinkCodec:
                 self.counters.unexpected_sender += 1
             elif m.get_type() == "HEARTBEAT":
                 self.counters.heartbeat += 1
+                out.append(m)
             elif m.get_type() not in self.accept:
                 self.counters.unknown += 1
             else:
@@ -160,3 +164,30 @@ class MavlinkCodec:
     @staticmethod
     def rotor_thrust_from(msg, full_scale_n: float) -> np.ndarray:
         return np.array(msg.controls[:4], float) * full_scale_n
+
+
+# Controller -> simulator telemetry (SITL only, for the flight log): the controller's
+# internals of each tick in one DEBUG_FLOAT_ARRAY, name "CTRL", array_id 1,
+# time_usec = the tick answered, sent just before that tick's HIL_ACTUATOR_CONTROLS.
+INTERNALS_NAME = b"CTRL"
+INTERNALS_LAYOUT = (("x_e_d", 6), ("zeta_r", 9), ("zeta_r_dot", 9), ("clik_error", 6),
+                    ("f_z_n", 1), ("theta_r_rad", 1), ("phi_r_rad", 1), ("alpha", 11),
+                    ("M_norm", 1), ("M0_norm", 1))
+
+
+def internals_message(time_usec: int, values: dict):
+    data = []
+    for name, n in INTERNALS_LAYOUT:
+        v = values[name]
+        data += [float(v)] if n == 1 else [float(x) for x in v]
+    data += [0.0] * (58 - len(data))
+    return mavlink2.MAVLink_debug_float_array_message(time_usec, INTERNALS_NAME, 1, data)
+
+
+def internals_from(msg) -> dict:
+    out, i = {}, 0
+    for name, n in INTERNALS_LAYOUT:
+        chunk = [float(x) for x in msg.data[i:i + n]]
+        out[name] = chunk[0] if n == 1 else chunk
+        i += n
+    return out

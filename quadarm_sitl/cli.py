@@ -56,7 +56,8 @@ def cmd_sim(args) -> int:
         return EXIT_CONFIG
     from .sim_process import Simulator
     wire, interface = _wire(cfg, args)
-    sim = Simulator(cfg, wire, interface)
+    recorder = _recorder(args, cfg, "wire")
+    sim = Simulator(cfg, wire, interface, recorder)
     _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
     dt = sim.dt
     every = max(1, round(0.5 / dt))
@@ -67,13 +68,41 @@ def cmd_sim(args) -> int:
                     bar.n = round((k + 1) * dt, 2)
                     bar.refresh()
             summary = sim.run(args.mode, on_tick, trace_path=args.trace)
+    except BaseException:
+        if recorder:
+            recorder.finish()
+        raise
     finally:
         sim.close()
+    if recorder:
+        recorder.finish(summary)
     if args.summary:
         write_summary(summary, args.summary)
     if summary["interrupted"]:
         return EXIT_INTERRUPTED
     return 0 if summary["stable"] else EXIT_DIVERGED
+
+
+def _recorder(args, cfg, transport: str):
+    """The flight recorder for --log PATH (default runs/<time>.mcap), None with --no-log."""
+    if getattr(args, "no_log", False) or not getattr(args, "log", None):
+        return None
+    from .recorder import FlightRecorder
+    return FlightRecorder(args.log, cfg.to_dict(), cfg.seed, transport)
+
+
+def default_log_path() -> str:
+    import time
+    return time.strftime("runs/%Y%m%d-%H%M%S.mcap")
+
+
+def _sigterm_interrupts() -> None:
+    """SIGTERM ends an in-process run like Ctrl-C (the log is finalised)."""
+    import signal
+
+    def handler(_signum, _frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, handler)
 
 
 def _on_stop_signals(stop) -> None:
@@ -110,6 +139,8 @@ def cmd_controller(args) -> int:
 
 
 def cmd_run(args) -> int:
+    if args.log is None and not args.no_log:
+        args.log = default_log_path()
     cfg = _load(args)
     if cfg is None:
         return EXIT_CONFIG
@@ -123,11 +154,23 @@ def cmd_run(args) -> int:
             if (k + 1) % every == 0 or k + 1 == n:
                 bar.n = round((k + 1) * dt, 2)
                 bar.refresh()
-        summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace)
+        recorder = _recorder(args, cfg, "inproc")
+        _sigterm_interrupts()
+        try:
+            summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder)
+        except KeyboardInterrupt:
+            if recorder:
+                recorder.finish()
+                print(f"quadarm-sitl: interrupted; flight log kept: {args.log}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if recorder:
+            recorder.finish(summary)
     print(format_summary(summary))
     if args.summary:
         write_summary(summary, args.summary)
         print(f"  summary written to {args.summary}")
+    if recorder:
+        print(f"  flight log: {args.log} (quadarm-sitl analyze {args.log})")
     return 0 if summary["stable"] else EXIT_DIVERGED
 
 
@@ -137,7 +180,8 @@ def _run_wire(cfg, args) -> int:
     if interface == "udp_multicast" and not in_private_netns():
         return reexec_in_netns(sys.argv[1:] if args.argv is None else args.argv)
     common = _common_argv(args) + ["--can-interface", interface]
-    sim_extra = ["--trace", args.trace] if args.trace else []
+    sim_extra = (["--trace", args.trace] if args.trace else []) + \
+        (["--log", args.log] if args.log and not args.no_log else [])
     rc, sim, controller = run_pair(common, sim_extra,
                                    progress=not args.quiet and sys.stderr.isatty())
     if sim is None:
@@ -149,6 +193,8 @@ def _run_wire(cfg, args) -> int:
     if args.summary:
         write_summary(summary, args.summary)
         print(f"  summary written to {args.summary}")
+    if args.log and not args.no_log:
+        print(f"  flight log: {args.log} (quadarm-sitl analyze {args.log})")
     if summary.get("interrupted"):
         return EXIT_INTERRUPTED
     return 0 if summary["stable"] else EXIT_DIVERGED
@@ -178,6 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(run)
     run.add_argument("--summary", help="write the summary JSON here")
     run.add_argument("--trace", help="write the true EE trajectory here (.npz)")
+    run.add_argument("--log", default=None,
+                     help="flight log (MCAP); default runs/<date>-<time>.mcap")
+    run.add_argument("--no-log", action="store_true", help="do not record the flight")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.set_defaults(func=cmd_run, argv=None)
     sim = sub.add_parser("sim", help="the simulator process (plant and sensors)")
@@ -185,6 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--summary", help="write the summary JSON here")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
     sim.add_argument("--trace", help="write the true EE trajectory here (.npz)")
+    sim.add_argument("--log", help="record the flight to this MCAP file")
     sim.set_defaults(func=cmd_sim)
     ctl = sub.add_parser("controller", help="the controller process (the paper's controller)")
     _add_run_options(ctl)

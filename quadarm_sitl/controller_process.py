@@ -17,7 +17,7 @@ import numpy as np
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointTorque, TICK_MODULO,
                                      drain_bus)
-from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion
+from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion, internals_message
 from quadarm_iface.types import Measurements
 
 from .config import RunConfig
@@ -39,7 +39,7 @@ class _Pose:
 
 class ControllerNode:
     def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
-                 mode: str = "lockstep"):
+                 mode: str = "lockstep", telemetry: bool = True):
         self.cfg, self.wire = cfg, wire
         ids = wire.ids
         self.controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
@@ -54,6 +54,7 @@ class ControllerNode:
         self.states = FrameAssembler("state")
         self.ned = NedConversion(wire.world_frame)
         self.realtime = mode == "realtime"
+        self.telemetry = telemetry
         self.skipped_ticks = 0
         self.pose_arrivals = []      # wall times of complete pose samples
         self.joint_arrivals = []     # wall times of complete joint-state ticks
@@ -94,7 +95,8 @@ class ControllerNode:
     def _drain(self) -> None:
         for data, _addr in self.udp.recv_all():
             for m in self.mav.parse(data):
-                self._on_mavlink(m)
+                if m.get_type() != "HEARTBEAT":
+                    self._on_mavlink(m)
         states = drain_bus(self.bus, self.joints, self.states, self.can_counts)
         if states:
             now = time.perf_counter()
@@ -107,8 +109,9 @@ class ControllerNode:
         self._last_tick16 = tick16
         return self._tick_base + tick16
 
-    def _answer(self, datagram: bytes, frames) -> None:
-        self.udp.send(datagram)
+    def _answer(self, datagrams: list[bytes], frames) -> None:
+        for d in datagrams:
+            self.udp.send(d)
         for f in frames:
             self.bus.send(f)
             self.can_counts["sent"] += 1
@@ -163,12 +166,21 @@ class ControllerNode:
         e = self.controller.internals.clik_error
         self.ik_pos_err_max_m = max(self.ik_pos_err_max_m, float(np.linalg.norm(e[:3])))
         self.ik_rot_err_max_rad = max(self.ik_rot_err_max_rad, float(np.linalg.norm(e[3:])))
-        datagram = (self.mav.pack if answer else self.mav.encode)(self.mav.actuator_controls(
-            k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n))
+        if self.steps == 0:
+            self.mav.mav.seq = 0        # the link's sequence starts with the first answer
+        pack = self.mav.pack if answer else self.mav.encode
+        datagrams = []
+        if not self.realtime and k % round(self.cfg.conditions.control_rate_hz) == 0:
+            datagrams.append(pack(self.mav.heartbeat(vehicle=False)))   # 1 Hz of sim time
+        if self.telemetry:
+            datagrams.append(pack(internals_message(k * self.dt_us,
+                                                    self.controller.internals.as_dict())))
+        datagrams.append(pack(self.mav.actuator_controls(
+            k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n)))
         frames = self.joints.encode_torque(JointTorque(k, cmd.joint_torque_nm, 0))
-        self._cache = (state.tick, datagram, frames)
+        self._cache = (state.tick, datagrams, frames)
         if answer:
-            self._answer(datagram, frames)
+            self._answer(datagrams, frames)
         self.steps += 1
 
     def serve(self, startup_timeout_s: float = 60.0) -> dict:
@@ -180,7 +192,8 @@ class ControllerNode:
         next_heartbeat = 0.0
         while not self.finished:
             now = time.monotonic()
-            if now >= next_heartbeat:
+            if now >= next_heartbeat and (self.realtime or self.steps == 0):
+                # 1 Hz of wall time; in lockstep only until the first tick (then on sim time)
                 self.udp.send(self.mav.pack(self.mav.heartbeat(vehicle=False)))
                 next_heartbeat = now + 1.0
             ready, _, _ = select.select(fds, [], [], min(0.2, self.wire.peer_timeout_s / 4))

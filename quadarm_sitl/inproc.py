@@ -39,7 +39,7 @@ def desired_for_truth(cfg: RunConfig, plant: Plant) -> DesiredTrajectory:
 
 
 def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None,
-               trace_path=None) -> dict:
+               trace_path=None, recorder=None) -> dict:
     plant, sensors = build_plant_and_sensors(cfg)
     controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
     desired = desired_for_truth(cfg, plant)
@@ -53,7 +53,11 @@ def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None
         truth = plant.truth()
         meas, _, _ = sensors.sample(k, truth)
         cmd = controller.step(meas, t)
-        x_e_d, _ = desired(t)
+        x_e_d, x_e_d_dot = desired(t)
+        if recorder:
+            recorder.truth(k, truth, plant.frame_tree(), x_e_d, x_e_d_dot)
+            recorder.commands(t, cmd, "controller")
+            recorder.internals(t, controller.internals.as_dict())
         if not metrics.record(truth, x_e_d, controller.internals.clik_error, cmd):
             sim_time = t
             break

@@ -131,8 +131,6 @@ def merge(sim: dict, controller: dict | None) -> dict:
     sides = wire.pop("simulator")
     wire.update(wire_streams(sides, controller))
     if controller:
-        out["ik_pos_err_max_m"] = controller["ik_pos_err_max_m"]
-        out["ik_rot_err_max_rad"] = controller["ik_rot_err_max_rad"]
         wire["controller"] = {k: controller[k] for k in ("steps", "skipped_ticks", "rates_hz")}
     out["wire"] = wire
     return out

@@ -19,13 +19,14 @@ import numpy as np
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, TICK_MODULO,
                                      drain_bus)
-from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion
+from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion, internals_from
 from quadarm_iface.types import Commands
 
 from .config import RunConfig
 from .inproc import build_plant_and_sensors, desired_for_truth
 from .links import UdpLink, WireConfig, open_joint_bus
 from .metrics import FlightMetrics
+from .recorder import FlightRecorder
 
 
 @dataclass
@@ -46,8 +47,13 @@ class LockstepStats:
 
 
 class Simulator:
-    def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str):
+    def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
+                 recorder: FlightRecorder | None = None):
         self.cfg, self.wire = cfg, wire
+        self.recorder = recorder
+        # the log's view of the joint bus: a second node on it, as a sniffer would be
+        self.sniffer = open_joint_bus(wire, can_interface) if recorder else None
+        self._tick = 0         # the tick being flown (log time of what has no stamp)
         ids = wire.ids
         self.plant, self.sensors = build_plant_and_sensors(cfg)
         self.desired = desired_for_truth(cfg, self.plant)
@@ -58,7 +64,7 @@ class Simulator:
         self.bus = open_joint_bus(wire, can_interface)
         self.mav = MavlinkCodec(ids.sim_system, ids.sim_component,
                                 (ids.controller_system, ids.controller_component),
-                                ("HIL_ACTUATOR_CONTROLS",))
+                                ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY"))
         self.joints = JointBusCodec()
         self.torques = FrameAssembler("torque")
         self.ned = NedConversion(wire.world_frame)
@@ -66,6 +72,7 @@ class Simulator:
         self.can_counts = {"sent": 0, "received": 0, "malformed": 0}
         self._rotor = {}       # tick -> rotor thrusts
         self._torque = {}      # tick mod 65536 -> joint torques
+        self._internals = {}   # tick -> the controller's internals (telemetry)
         self._sent_wall = {}   # tick -> wall time its data went out (real time)
         self._peer_lost = False
         self.tick_starts = []
@@ -77,17 +84,21 @@ class Simulator:
     # -- sending ---------------------------------------------------------------
     def _tick_messages(self, k: int, truth, meas, pose_new: bool, pose_count: int,
                        joint_new: bool, end: bool = False):
-        datagrams = []
+        messages = []
         if pose_new:
             ms = round(k * self.dt * 1e3)
-            datagrams.append(self.mav.pack(self.mav.attitude(
+            messages.append(self.mav.attitude(
                 ms, self.ned.euler_to_ned(meas.euler_zyx_rad),
-                self.ned.body_rate_to_frd(truth.omega_body_rad_s))))
-            datagrams.append(self.mav.pack(self.mav.local_position(
+                self.ned.body_rate_to_frd(truth.omega_body_rad_s)))
+            messages.append(self.mav.local_position(
                 ms, self.ned.position_to_ned(meas.p_world_m),
-                self.ned.position_to_ned(truth.v_world_m_s))))
+                self.ned.position_to_ned(truth.v_world_m_s)))
         if not end and k % round(self.cfg.conditions.control_rate_hz) == 0:
-            datagrams.append(self.mav.pack(self.mav.heartbeat(vehicle=True)))
+            messages.append(self.mav.heartbeat(vehicle=True))
+        datagrams = [self.mav.pack(m) for m in messages]
+        if self.recorder:
+            for m in messages:
+                self.recorder.mavlink(k * self.dt, "/mavlink/sim_to_controller", m)
         frames = self.joints.encode_state(JointState(k, meas.q_joint_rad, pose_count,
                                                      joint_new, end))
         return datagrams, frames
@@ -103,13 +114,32 @@ class Simulator:
     def _drain(self) -> None:
         for data, _addr in self.udp.recv_all():
             for m in self.mav.parse(data):
-                self.arrivals["actuator_controls"].append(time.perf_counter())
-                tick, rem = divmod(m.time_usec, self.dt_us)
-                if rem == 0:
+                kind = m.get_type()
+                tick, rem = (divmod(m.time_usec, self.dt_us) if kind != "HEARTBEAT"
+                             else (self._tick, 0))
+                if self.recorder and self._tick >= 0:
+                    self.recorder.mavlink(tick * self.dt, "/mavlink/controller_to_sim", m)
+                if rem != 0:
+                    continue
+                if kind == "HIL_ACTUATOR_CONTROLS":
+                    self.arrivals["actuator_controls"].append(time.perf_counter())
                     self._rotor[tick] = self.mav.rotor_thrust_from(m, self.wire.thrust_full_scale_n)
+                elif kind == "DEBUG_FLOAT_ARRAY" and m.name == "CTRL":
+                    self._internals[tick] = internals_from(m)
         for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts):
             self.arrivals["joint_torque"].append(time.perf_counter())
             self._torque[done.tick] = done.joint_torque_nm
+
+    def _sniff(self) -> None:
+        """Log every frame the sniffer node saw, at the sim time of the tick it carries."""
+        while (frame := self.sniffer.recv(timeout=0)) is not None:
+            decoded = self.joints.decode(frame)
+            k = self._tick
+            if decoded is not None:
+                k -= (self._tick - decoded[1]) % TICK_MODULO   # the newest tick with that Tick
+                if decoded[2].get("EndOfRun"):
+                    k = self._tick
+            self.recorder.can_frame(k * self.dt, frame, decoded)
 
     def _reply(self, k: int):
         tick16 = k % TICK_MODULO
@@ -150,12 +180,12 @@ class Simulator:
                 deadline = now + w.lockstep_timeout_s
             select.select(fds, [], [], max(0.0, deadline - now))
 
-    def _newest_reply(self) -> Commands | None:
+    def _newest_reply(self) -> tuple[int | None, Commands | None]:
         """Real time: the newest complete answer (any tick), older ones discarded."""
         self._drain()
         ticks = [k for k in self._rotor if k % TICK_MODULO in self._torque]
         if not ticks:
-            return None
+            return None, None
         k = max(ticks)
         sent = self._sent_wall.pop(k, None)
         if sent is not None:
@@ -167,7 +197,9 @@ class Simulator:
             del self._torque[old]
         for old in [t for t in self._sent_wall if t < k]:
             del self._sent_wall[old]
-        return reply
+        for old in [t for t in self._internals if t < k]:
+            del self._internals[old]
+        return k, reply
 
     def _await_answer(self, k: int, until: float) -> None:
         """Real time: give the answer to tick k until `until` (wall) to arrive, so that a
@@ -203,6 +235,8 @@ class Simulator:
         held = None
         failsafe_end = None
         pose_count = 0
+        rec = self.recorder
+        self._tick = -1                 # nothing before tick 0 goes into the log
         self._await_controller()
         wall0 = time.perf_counter()
         fresh_at = wall0 if realtime else 0.0   # when the last answer came (wall or sim time)
@@ -212,6 +246,7 @@ class Simulator:
                 self.interrupted = {"at_s": sim_time, "signal": self.stop_requested}
                 break
             t = k * self.dt
+            self._tick = k
             if realtime:
                 self._pace(wall0 + t)
                 self.tick_starts.append(time.perf_counter())
@@ -225,11 +260,16 @@ class Simulator:
             if realtime:
                 self._sent_wall[k] = time.perf_counter()
                 self._await_answer(k, wall0 + t + w.realtime_reply_window * self.dt)
-                reply = self._newest_reply()
+                answered, reply = self._newest_reply()
                 now = time.perf_counter()
             else:
-                reply = self._wait_reply(k, lambda: self._send(datagrams, frames))
+                def resend():
+                    self._send(datagrams, frames)
+                    if rec:
+                        rec.event(t, "resend", tick=k)
+                answered, reply = k, self._wait_reply(k, resend)
                 now = t
+            internals = self._internals.pop(answered, None) if reply is not None else None
             if reply is not None:
                 held, fresh_at = reply, now
             else:
@@ -239,13 +279,24 @@ class Simulator:
                                  "reason": "controller commands stale",
                                  "action": "rotors at hover share, joint torques zero"}
                 failsafe_end = t + w.failsafe_hold_s
+                if rec:
+                    rec.event(t, "failsafe", **self.failsafe)
             if self.failsafe is not None:
-                cmd = self.failsafe_commands()
+                cmd, source = self.failsafe_commands(), "failsafe"
                 self.stats.failsafe_ticks += 1
+            elif held is None:
+                cmd, source = self.failsafe_commands(), "failsafe"
             else:
-                cmd = held if held is not None else self.failsafe_commands()
-            x_e_d, _ = self.desired(t)
-            if not self.metrics.record(truth, x_e_d, None, cmd):
+                cmd, source = held, ("controller" if reply is not None else "held")
+            x_e_d, x_e_d_dot = self.desired(t)
+            clik_error = None if internals is None else np.asarray(internals["clik_error"])
+            if rec:
+                rec.truth(k, truth, self.plant.frame_tree(), x_e_d, x_e_d_dot)
+                rec.commands(t, cmd, source)
+                if internals is not None:
+                    rec.internals(answered * self.dt, internals)
+                self._sniff()
+            if not self.metrics.record(truth, x_e_d, clik_error, cmd):
                 sim_time = t
                 break
             self.plant.step(cmd.rotor_thrust_n, cmd.joint_torque_nm, self.dt)
@@ -255,7 +306,14 @@ class Simulator:
             if failsafe_end is not None and sim_time >= failsafe_end:
                 break
         wall = time.perf_counter() - wall0
+        self._tick = n_ticks
         self._end_of_run(n_ticks)
+        if rec:
+            end = time.perf_counter() + 0.05
+            while time.perf_counter() < end:
+                self._drain()
+                self._sniff()
+                time.sleep(0.005)
         if trace_path:
             self.metrics.save_trace(trace_path)
         if self.failsafe is not None and self.metrics.diverged_at_s is None:
@@ -291,6 +349,8 @@ class Simulator:
     def close(self) -> None:
         self.udp.close()
         self.bus.shutdown()
+        if self.sniffer is not None:
+            self.sniffer.shutdown()
 
     def _realtime_report(self) -> dict:
         starts = np.asarray(self.tick_starts)

@@ -7,21 +7,21 @@ import math
 from pathlib import Path
 
 
-def _clean(value):
+def clean(value):
     """JSON has no NaN or infinity: write them as null."""
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
+        return {k: clean(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
+        return [clean(v) for v in value]
     return value
 
 
 def write_summary(summary: dict, path: str | Path) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(_clean(summary), indent=2) + "\n")
+    path.write_text(json.dumps(clean(summary), indent=2) + "\n")
 
 
 def format_summary(s: dict) -> str:

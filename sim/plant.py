@@ -15,7 +15,7 @@ import pinocchio as pin
 
 from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
 
-from .description import EE_FRAME, build_plant_model
+from .description import EE_FRAME, LINK_NAMES, build_plant_model
 from .rotors import RotorModel
 from .vehicle import N_JOINTS, VehicleParams
 
@@ -98,6 +98,21 @@ class Plant:
             self.q = pin.integrate(model, q, (v + 2 * k2 + 2 * k3 + k4) * (h / 6))
             self.v = v + (a1 + 2 * a2 + 2 * a3 + a4) * (h / 6)
             self.t_s += h
+
+    def frame_tree(self) -> list[tuple[str, str, np.ndarray, np.ndarray]]:
+        """(parent, child, translation, quaternion xyzw) of every body relative to its parent:
+        world -> body -> link1 ... link5 -> ee, from the last `truth()` (for viewers)."""
+        model, data = self.model, self.data
+        names = ["world", "body", *LINK_NAMES]
+        out = []
+        for j in range(1, model.njoints):
+            M = data.liMi[j]
+            out.append((names[model.parents[j]], names[j], M.translation.copy(),
+                        pin.Quaternion(M.rotation).coeffs().copy()))
+        ee = model.frames[self.ee_frame_id].placement
+        out.append((names[-1], EE_FRAME, ee.translation.copy(),
+                    pin.Quaternion(ee.rotation).coeffs().copy()))
+        return out
 
     def truth(self) -> PlantTruth:
         model, data = self.model, self.data

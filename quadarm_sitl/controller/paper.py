@@ -41,6 +41,18 @@ class ControllerInternals:
     theta_r_rad: float       # eq. (25)
     phi_r_rad: float         # eq. (27)
     alpha: np.ndarray        # [alpha_p, alpha_psi, alpha_theta, alpha_phi, alpha_q] (11)
+    M_norm: float            # Frobenius norm of the nominal M(xi) (Fig. 10)
+    M0_norm: float           # ... with the 2nd and 3rd columns of M_pphi (and rows of
+                             # M_pphi^T) zeroed: the terms (23) leaves out (Fig. 10)
+
+    def as_dict(self) -> dict:
+        """JSON-ready, without t_s (the log and the telemetry carry the time)."""
+        vec = lambda v: [float(x) for x in v]                     # noqa: E731
+        return {"x_e_d": vec(self.x_e_d), "zeta_r": vec(self.zeta_r),
+                "zeta_r_dot": vec(self.zeta_r_dot), "clik_error": vec(self.clik_error),
+                "f_z_n": float(self.f_z_n), "theta_r_rad": float(self.theta_r_rad),
+                "phi_r_rad": float(self.phi_r_rad), "alpha": vec(self.alpha),
+                "M_norm": float(self.M_norm), "M0_norm": float(self.M0_norm)}
 
 
 def _filter_or_none(tau_s: float, dt_s: float, n: int):
@@ -131,7 +143,11 @@ class PaperController:
         tau = joint_torque(M, h, alpha_p, alpha_phib, alpha_q)                    # (33)
         f = self.allocation(f_z, mu_b)                                            # (32)
 
+        M0 = M.copy()
+        M0[0:3, 4:6] = 0.0
+        M0[4:6, 0:3] = 0.0
         self.internals = ControllerInternals(
             t_s, x_d, zeta_r, zeta_r_dot, self.clik.error.copy(), f_z, theta_r, phi_r,
-            np.concatenate([alpha_p, alpha_phib, alpha_q]))
+            np.concatenate([alpha_p, alpha_phib, alpha_q]), float(np.linalg.norm(M)),
+            float(np.linalg.norm(M0)))
         return Commands(rotor_thrust_n=f, joint_torque_nm=tau)

@@ -1,0 +1,235 @@
+"""Flight recorder: every run to MCAP (docs/log-format.md).
+
+log_time is sim time (so lockstep logs repeat exactly), publish_time is wall time. Our own
+channels are JSON with a JSON Schema; the vehicle and the EE poses also go out in
+Foxglove's well-known schemas (Protobuf), so Foxglove shows the vehicle and the arm moving.
+The file is written in small chunks straight to disk: after a SIGKILL it is readable up to
+its last complete chunk; `finish()` (also on SIGINT / SIGTERM) writes the summary section.
+The recorder only writes; `quadarm_sitl.logread` only reads.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from importlib import metadata
+from pathlib import Path
+
+import numpy as np
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.writer import register_schema
+
+from quadarm_iface.frames import zyx_from_rotation
+from quadarm_iface.types import Commands
+from quadarm_sim.plant import PlantTruth
+
+CHUNK_SIZE = 64 * 1024        # ~0.2 s of flight: what a SIGKILL may lose at most
+TF_EVERY = 5                  # FrameTransforms and poses every 5th tick (50 Hz at 250 Hz)
+PACKAGES = ("quadarm-sitl", "pin", "numpy", "pymavlink", "python-can", "cantools", "mcap")
+
+_VEC = {"type": "array", "items": {"type": "number"}}
+
+
+def _vec(n: int) -> dict:
+    return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}
+
+
+def _object(props: dict) -> dict:
+    return {"type": "object", "properties": props, "required": list(props),
+            "additionalProperties": False}
+
+
+JSON_CHANNELS = {
+    "/truth/state": ("quadarm.PlantTruth", _object({
+        "t_s": {"type": "number"}, "p_world_m": _vec(3), "euler_zyx_rad": _vec(3),
+        "v_world_m_s": _vec(3), "omega_body_rad_s": _vec(3), "q_joint_rad": _vec(5),
+        "qd_joint_rad_s": _vec(5), "ee_p_world_m": _vec(3), "ee_R_world": _vec(9),
+        "ee_euler_zyx_rad": _vec(3), "rotor_thrust_n": _vec(4)})),
+    "/desired/ee": ("quadarm.DesiredEE", _object({
+        "t_s": {"type": "number"}, "x_e_d": _vec(6), "x_e_d_dot": _vec(6)})),
+    "/commands/applied": ("quadarm.Commands", _object({
+        "t_s": {"type": "number"}, "rotor_thrust_n": _vec(4), "joint_torque_nm": _vec(5),
+        "source": {"type": "string", "enum": ["controller", "held", "failsafe"]}})),
+    "/controller/internals": ("quadarm.ControllerInternals", _object({
+        "t_s": {"type": "number"}, "x_e_d": _vec(6), "zeta_r": _vec(9), "zeta_r_dot": _vec(9),
+        "clik_error": _vec(6), "f_z_n": {"type": "number"}, "theta_r_rad": {"type": "number"},
+        "phi_r_rad": {"type": "number"}, "alpha": _vec(11),
+        "M_norm": {"type": "number"}, "M0_norm": {"type": "number"}})),
+    "/mavlink/sim_to_controller": ("quadarm.MavlinkMessage", None),
+    "/mavlink/controller_to_sim": ("quadarm.MavlinkMessage", None),
+    "/can/joint_bus": ("quadarm.CanFrame", _object({
+        "t_s": {"type": "number"}, "arbitration_id": {"type": "integer"},
+        "is_extended_id": {"type": "boolean"}, "dlc": {"type": "integer"},
+        "data_hex": {"type": "string"}, "name": {"type": ["string", "null"]},
+        "signals": {"type": ["object", "null"]}})),
+    "/wire/events": ("quadarm.WireEvent", _object({
+        "t_s": {"type": "number"}, "event": {"type": "string"},
+        "detail": {"type": "object"}})),
+}
+JSON_CHANNELS["/mavlink/sim_to_controller"] = ("quadarm.MavlinkMessage", {
+    "type": "object", "required": ["t_s", "msgid", "name", "seq", "sysid", "compid",
+                                   "raw_hex", "fields"],
+    "properties": {"t_s": {"type": "number"}, "msgid": {"type": "integer"},
+                   "name": {"type": "string"}, "seq": {"type": "integer"},
+                   "sysid": {"type": "integer"}, "compid": {"type": "integer"},
+                   "raw_hex": {"type": "string"}, "fields": {"type": "object"}}})
+JSON_CHANNELS["/mavlink/controller_to_sim"] = JSON_CHANNELS["/mavlink/sim_to_controller"]
+
+
+def git_revision() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, timeout=5).stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def package_versions() -> dict[str, str]:
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+class _ChunkFlushingFile:
+    """A buffered file that goes to disk after every large write (a chunk), so that a
+    killed process leaves every complete chunk readable."""
+
+    def __init__(self, f):
+        self._f = f
+
+    def write(self, data) -> int:
+        n = self._f.write(data)
+        if len(data) >= 4096:
+            self._f.flush()
+        return n
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def flush(self) -> None:
+        self._f.flush()
+
+    def close(self) -> None:
+        self._f.close()
+
+
+def _ns(t_s: float) -> int:
+    return round(t_s * 1e9)
+
+
+def _l(v) -> list:
+    return [float(x) for x in np.asarray(v).ravel()]
+
+
+class FlightRecorder:
+    def __init__(self, path: str | Path, config: dict, seed: int, transport: str):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = _ChunkFlushingFile(open(self.path, "wb"))
+        self.writer = Writer(self._file, chunk_size=CHUNK_SIZE,
+                             compression=CompressionType.ZSTD)
+        self.writer.start(profile="", library="quadarm-sitl")
+        self.writer.add_metadata("run", {
+            "seed": str(seed), "transport": transport, "git_revision": git_revision(),
+            "config": json.dumps(config, default=str),
+            "packages": json.dumps(package_versions()),
+            "started_wall_ns": str(time.time_ns())})
+        self._channels = {}
+        for topic, (name, schema) in JSON_CHANNELS.items():
+            sid = self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
+            self._channels[topic] = self.writer.register_channel(topic, "json", sid)
+        for topic, cls in (("/tf", FrameTransforms), ("/ee/desired", PoseInFrame),
+                           ("/ee/actual", PoseInFrame)):
+            sid = register_schema(self.writer, cls)
+            self._channels[topic] = self.writer.register_channel(topic, "protobuf", sid)
+        self.finished = False
+
+    def _write(self, topic: str, t_s: float, data: bytes) -> None:
+        self.writer.add_message(self._channels[topic], log_time=_ns(t_s), data=data,
+                                publish_time=time.time_ns())
+
+    def _json(self, topic: str, t_s: float, obj: dict) -> None:
+        self._write(topic, t_s, json.dumps({"t_s": t_s, **obj}).encode())
+
+    # -- the plant's side -------------------------------------------------------
+    def truth(self, tick: int, truth: PlantTruth, frame_tree, x_e_d, x_e_d_dot) -> None:
+        t = truth.t_s
+        self._json("/truth/state", t, {
+            "p_world_m": _l(truth.p_world_m), "euler_zyx_rad": _l(truth.euler_zyx_rad),
+            "v_world_m_s": _l(truth.v_world_m_s), "omega_body_rad_s": _l(truth.omega_body_rad_s),
+            "q_joint_rad": _l(truth.q_joint_rad), "qd_joint_rad_s": _l(truth.qd_joint_rad_s),
+            "ee_p_world_m": _l(truth.ee_p_world_m), "ee_R_world": _l(truth.ee_R_world),
+            "ee_euler_zyx_rad": _l(zyx_from_rotation(truth.ee_R_world)),
+            "rotor_thrust_n": _l(truth.rotor_thrust_n)})
+        self._json("/desired/ee", t, {"x_e_d": _l(x_e_d), "x_e_d_dot": _l(x_e_d_dot)})
+        if tick % TF_EVERY == 0:
+            self._foxglove(t, truth, frame_tree, x_e_d)
+
+    def _foxglove(self, t: float, truth: PlantTruth, frame_tree, x_e_d) -> None:
+        from quadarm_iface.frames import rotation_from_zyx
+        import pinocchio as pin
+        sec, nsec = divmod(_ns(t), 1_000_000_000)
+        tf = FrameTransforms()
+        for parent, child, p, q in frame_tree:
+            x = tf.transforms.add()
+            x.timestamp.seconds, x.timestamp.nanos = sec, nsec
+            x.parent_frame_id, x.child_frame_id = parent, child
+            x.translation.x, x.translation.y, x.translation.z = (float(v) for v in p)
+            x.rotation.x, x.rotation.y, x.rotation.z, x.rotation.w = (float(v) for v in q)
+        self._write("/tf", t, tf.SerializeToString())
+        for topic, p, R in (("/ee/desired", x_e_d[:3], rotation_from_zyx(x_e_d[3:])),
+                            ("/ee/actual", truth.ee_p_world_m, truth.ee_R_world)):
+            pose = PoseInFrame()
+            pose.timestamp.seconds, pose.timestamp.nanos = sec, nsec
+            pose.frame_id = "world"
+            pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (float(v) for v in p)
+            qx, qy, qz, qw = (float(v) for v in pin.Quaternion(R).coeffs())
+            o = pose.pose.orientation
+            o.x, o.y, o.z, o.w = qx, qy, qz, qw
+            self._write(topic, t, pose.SerializeToString())
+
+    def commands(self, t_s: float, cmd: Commands, source: str) -> None:
+        self._json("/commands/applied", t_s, {"rotor_thrust_n": _l(cmd.rotor_thrust_n),
+                                              "joint_torque_nm": _l(cmd.joint_torque_nm),
+                                              "source": source})
+
+    # -- the controller's side ---------------------------------------------------
+    def internals(self, t_s: float, values: dict) -> None:
+        self._json("/controller/internals", t_s, values)
+
+    # -- the wire -------------------------------------------------------------------
+    def mavlink(self, t_s: float, topic: str, msg) -> None:
+        fields = {k: (v if not isinstance(v, (bytes, bytearray)) else v.hex())
+                  for k, v in msg.to_dict().items() if k != "mavpackettype"}
+        self._json(topic, t_s, {
+            "msgid": msg.get_msgId(), "name": msg.get_type(), "seq": msg.get_seq(),
+            "sysid": msg.get_srcSystem(), "compid": msg.get_srcComponent(),
+            "raw_hex": bytes(msg.get_msgbuf()).hex(), "fields": fields})
+
+    def can_frame(self, t_s: float, frame, decoded) -> None:
+        self._json("/can/joint_bus", t_s, {
+            "arbitration_id": frame.arbitration_id, "is_extended_id": frame.is_extended_id,
+            "dlc": frame.dlc, "data_hex": bytes(frame.data).hex(),
+            "name": decoded[0] if decoded else None,
+            "signals": ({k: float(v) for k, v in decoded[2].items()} if decoded else None)})
+
+    def event(self, t_s: float, event: str, **detail) -> None:
+        self._json("/wire/events", t_s, {"event": event, "detail": detail})
+
+    def finish(self, summary: dict | None = None) -> None:
+        if self.finished:
+            return
+        if summary is not None:
+            from .summary_io import clean
+            self.writer.add_metadata("summary", {"json": json.dumps(clean(summary))})
+        self.writer.finish()
+        self._file.close()
+        self.finished = True
+
