@@ -159,15 +159,18 @@ class FlightRecorder:
         self._write(topic, t_s, json.dumps({"t_s": t_s, **obj}).encode())
 
     # -- the plant's side -------------------------------------------------------
-    def truth(self, tick: int, truth: PlantTruth, frame_tree, x_e_d, x_e_d_dot) -> None:
-        t = truth.t_s
-        self._json("/truth/state", t, {
+    def truth(self, tick: int, t: float, truth: PlantTruth, frame_tree, x_e_d,
+              x_e_d_dot) -> None:
+        """One tick of ground truth at log time t = tick * dt (its own `t_s` is the plant's
+        clock, which the metrics use)."""
+        self._write("/truth/state", t, json.dumps({
+            "t_s": truth.t_s,
             "p_world_m": _l(truth.p_world_m), "euler_zyx_rad": _l(truth.euler_zyx_rad),
             "v_world_m_s": _l(truth.v_world_m_s), "omega_body_rad_s": _l(truth.omega_body_rad_s),
             "q_joint_rad": _l(truth.q_joint_rad), "qd_joint_rad_s": _l(truth.qd_joint_rad_s),
             "ee_p_world_m": _l(truth.ee_p_world_m), "ee_R_world": _l(truth.ee_R_world),
             "ee_euler_zyx_rad": _l(zyx_from_rotation(truth.ee_R_world)),
-            "rotor_thrust_n": _l(truth.rotor_thrust_n)})
+            "rotor_thrust_n": _l(truth.rotor_thrust_n)}).encode())
         self._json("/desired/ee", t, {"x_e_d": _l(x_e_d), "x_e_d_dot": _l(x_e_d_dot)})
         if tick % TF_EVERY == 0:
             self._foxglove(t, truth, frame_tree, x_e_d)

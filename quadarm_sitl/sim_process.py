@@ -291,7 +291,7 @@ class Simulator:
             x_e_d, x_e_d_dot = self.desired(t)
             clik_error = None if internals is None else np.asarray(internals["clik_error"])
             if rec:
-                rec.truth(k, truth, self.plant.frame_tree(), x_e_d, x_e_d_dot)
+                rec.truth(k, t, truth, self.plant.frame_tree(), x_e_d, x_e_d_dot)
                 rec.commands(t, cmd, source)
                 if internals is not None:
                     rec.internals(answered * self.dt, internals)

@@ -1,0 +1,1 @@
+"""Post-flight analysis: everything computed from the flight log alone."""

@@ -1,0 +1,117 @@
+"""Reading a flight log (MCAP) written by the recorder: the analysis side only reads.
+
+`read_log` works on finished files (summary section, indexes) and on files cut short by
+a killed process: it then reads the records in order up to the last complete chunk.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Chunk, Message, Metadata, Schema
+
+from quadarm_iface.types import Commands
+from quadarm_sim.plant import PlantTruth
+
+JSON_TOPICS = ("/truth/state", "/desired/ee", "/commands/applied", "/controller/internals",
+               "/mavlink/sim_to_controller", "/mavlink/controller_to_sim", "/can/joint_bus",
+               "/wire/events")
+
+
+@dataclass
+class FlightLog:
+    path: Path
+    complete: bool                          # False: cut short (no summary section)
+    metadata: dict[str, dict] = field(default_factory=dict)
+    messages: dict[str, list] = field(default_factory=dict)   # topic -> [(log_time_ns, obj)]
+
+    def topic(self, name: str) -> list:
+        return self.messages.get(name, [])
+
+    @property
+    def config(self) -> dict:
+        return json.loads(self.metadata.get("run", {}).get("config", "{}"))
+
+    @property
+    def run_summary(self) -> dict | None:
+        s = self.metadata.get("summary")
+        return json.loads(s["json"]) if s else None
+
+    def truths(self) -> list[PlantTruth]:
+        out = []
+        for _t, d in self.topic("/truth/state"):
+            out.append(PlantTruth(
+                t_s=d["t_s"], p_world_m=np.array(d["p_world_m"]),
+                euler_zyx_rad=np.array(d["euler_zyx_rad"]), v_world_m_s=np.array(d["v_world_m_s"]),
+                omega_body_rad_s=np.array(d["omega_body_rad_s"]),
+                q_joint_rad=np.array(d["q_joint_rad"]), qd_joint_rad_s=np.array(d["qd_joint_rad_s"]),
+                ee_p_world_m=np.array(d["ee_p_world_m"]),
+                ee_R_world=np.array(d["ee_R_world"]).reshape(3, 3),
+                rotor_thrust_n=np.array(d["rotor_thrust_n"])))
+        return out
+
+    def series(self, topic: str, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """(t_s, values) of one field of a JSON topic."""
+        rows = self.topic(topic)
+        return (np.array([d["t_s"] for _t, d in rows]),
+                np.array([d[key] for _t, d in rows], dtype=float))
+
+    def commands(self) -> list[Commands]:
+        return [Commands(np.array(d["rotor_thrust_n"]), np.array(d["joint_torque_nm"]))
+                for _t, d in self.topic("/commands/applied")]
+
+
+def _decode(topic: str, data: bytes):
+    return json.loads(data) if topic in JSON_TOPICS else data
+
+
+def read_log(path: str | Path, topics: tuple[str, ...] | None = None,
+             progress=None) -> FlightLog:
+    path = Path(path)
+    try:
+        with path.open("rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None:
+                raise McapError("no summary")
+            log = FlightLog(path, complete=True)
+            log.metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            for _schema, channel, message in reader.iter_messages(
+                    topics=list(topics) if topics else None, log_time_order=True):
+                log.messages.setdefault(channel.topic, []).append(
+                    (message.log_time, _decode(channel.topic, message.data)))
+                if progress:
+                    progress(1)
+            return log
+    except (McapError, EOFError, OSError, ValueError, AssertionError):
+        return _read_truncated(path, topics)
+
+
+def _read_truncated(path: Path, topics) -> FlightLog:
+    """Records in file order up to the first one that is cut off (a killed run)."""
+    log = FlightLog(path, complete=False)
+    channels: dict[int, str] = {}
+    with path.open("rb") as f:
+        stream = StreamReader(f, skip_magic=False, emit_chunks=False)
+        try:
+            for record in stream.records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Metadata):
+                    log.metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Message):
+                    topic = channels.get(record.channel_id)
+                    if topic is not None and (not topics or topic in topics):
+                        log.messages.setdefault(topic, []).append(
+                            (record.log_time, _decode(topic, record.data)))
+        except Exception:       # the cut: whatever follows the last complete record
+            pass
+    for rows in log.messages.values():
+        rows.sort(key=lambda r: r[0])
+    return log
