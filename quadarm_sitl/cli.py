@@ -176,6 +176,7 @@ def cmd_run(args) -> int:
 
 def _run_wire(cfg, args) -> int:
     from .pair import in_private_netns, merge, reexec_in_netns, run_pair
+    _sigterm_interrupts()
     _wire_cfg, interface = _wire(cfg, args)
     if interface == "udp_multicast" and not in_private_netns():
         return reexec_in_netns(sys.argv[1:] if args.argv is None else args.argv)
@@ -214,6 +215,66 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                         "(deterministic); realtime: paced by the wall clock")
 
 
+def cmd_analyze(args) -> int:
+    from pathlib import Path
+
+    from .analysis.recompute import recompute_summary
+    from .logread import read_log
+    log = _read(args.log)
+    if log is None:
+        return EXIT_CONFIG
+    out = Path(args.out or Path(args.log).with_suffix(""))
+    out.mkdir(parents=True, exist_ok=True)
+    summary = recompute_summary(log)
+    if not log.complete:
+        print(f"quadarm-sitl: {args.log} was cut short (no summary section); "
+              "analysing what it holds", file=sys.stderr)
+    write_summary(summary, out / "summary.json")
+    from .analysis.plots import write_plots
+    from .analysis.report import write_report
+    with _bar(args, "plots") as bar:
+        plots = write_plots(log, out)
+        bar.update(1)
+    report = write_report(log, summary, plots, out)
+    print(format_summary(summary))
+    print(f"  analysis written to {out}/ (report: {report})")
+    return 0
+
+
+def _bar(args, what: str):
+    from tqdm import tqdm
+    return tqdm(total=1, desc=what, disable=args.quiet or not sys.stderr.isatty())
+
+
+def _read(path):
+    from .logread import read_log
+    try:
+        return read_log(path)
+    except FileNotFoundError:
+        print(f"quadarm-sitl: {path}: no such file", file=sys.stderr)
+        return None
+
+
+def cmd_export(args) -> int:
+    from .export import export_can, export_tlog
+    log = _read(args.log)
+    if log is None:
+        return EXIT_CONFIG
+    if not (args.tlog or args.candump or args.blf or args.asc):
+        print("quadarm-sitl export: nothing to do (give --tlog, --candump, --blf or --asc)",
+              file=sys.stderr)
+        return EXIT_CONFIG
+    if args.tlog:
+        print(f"{args.tlog}: {export_tlog(log, args.tlog)} MAVLink messages")
+    for path, ext in ((args.candump, ".log"), (args.blf, ".blf"), (args.asc, ".asc")):
+        if path:
+            if not path.endswith(ext):
+                print(f"quadarm-sitl export: {path} must end in {ext}", file=sys.stderr)
+                return EXIT_CONFIG
+            print(f"{path}: {export_can(log, path)} CAN frames")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="quadarm-sitl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -240,6 +301,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(ctl)
     ctl.add_argument("--report", help="write the controller's report JSON here")
     ctl.set_defaults(func=cmd_controller)
+    an = sub.add_parser("analyze", help="metrics, plots and a report from a flight log alone")
+    an.add_argument("log", help="the flight log (.mcap)")
+    an.add_argument("--out", help="output folder (default: the log's name without .mcap)")
+    an.add_argument("--quiet", action="store_true")
+    an.set_defaults(func=cmd_analyze)
+    ex = sub.add_parser("export", help="the log's wire traffic to tlog / candump / BLF / ASC")
+    ex.add_argument("log", help="the flight log (.mcap)")
+    ex.add_argument("--tlog", help="MAVLink traffic to this .tlog")
+    ex.add_argument("--candump", help="joint-bus frames to this candump .log")
+    ex.add_argument("--blf", help="joint-bus frames to this .blf")
+    ex.add_argument("--asc", help="joint-bus frames to this .asc")
+    ex.set_defaults(func=cmd_export)
     return parser
 
 

@@ -22,6 +22,16 @@ NETNS_ENV = "QUADARM_SITL_NETNS"
 NETNS_SETUP = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""
 
 
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the parent dies (even by SIGKILL), so that
+    a killed run never leaves its processes behind (Linux prctl PR_SET_PDEATHSIG)."""
+    import ctypes
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
 def in_private_netns() -> bool:
     return os.environ.get(NETNS_ENV) == "1"
 
@@ -35,7 +45,7 @@ def reexec_in_netns(argv: list[str]) -> int:
     env = dict(os.environ, **{NETNS_ENV: "1"})
     cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, sys.executable, "-m",
            "quadarm_sitl.cli", *argv]
-    proc = subprocess.Popen(cmd, env=env)
+    proc = subprocess.Popen(cmd, env=env, preexec_fn=_die_with_parent)
     while True:
         try:
             return proc.wait()
@@ -63,9 +73,10 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-sitl-"))
     sim_json, ctl_json = tmp / "sim.json", tmp / "controller.json"
     py = [sys.executable, "-m", "quadarm_sitl.cli"]
-    controller = subprocess.Popen([*py, "controller", *common, "--report", str(ctl_json)])
+    controller = subprocess.Popen([*py, "controller", *common, "--report", str(ctl_json)],
+                                  preexec_fn=_die_with_parent)
     sim = subprocess.Popen([*py, "sim", *common, *sim_extra, "--summary", str(sim_json),
-                            *(["--progress"] if progress else [])])
+                            *(["--progress"] if progress else [])], preexec_fn=_die_with_parent)
     rc = 0
     try:
         while True:
