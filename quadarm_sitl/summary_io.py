@@ -64,7 +64,8 @@ def format_summary(s: dict) -> str:
                          f"({f['action']})")
     return "\n".join([
         head,
-        f"  {verdict}  (wall {s['wall_time_s']:.1f} s, {s['rtf']:.1f}x real time)",
+        f"  {verdict}  " + (f"(wall {s['wall_time_s']:.1f} s, {s['rtf']:.1f}x real time)"
+                            if s.get("wall_time_s") else "(wall time unknown: log cut short)"),
         f"  EE position error    max {s['ee_pos_err_max_m'] * 1e3:7.1f} mm   "
         f"last 5 s mean {s['ee_pos_err_final_m'] * 1e3:6.2f} mm",
         f"  EE orientation error max {s['ee_rot_err_max_rad'] * 1e3:7.1f} mrad "
