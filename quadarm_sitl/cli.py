@@ -218,14 +218,17 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 def cmd_analyze(args) -> int:
     from pathlib import Path
 
-    from .analysis.recompute import recompute_summary
-    from .logread import read_log
+    from .analysis.recompute import LogUnreadable, recompute_summary
     log = _read(args.log)
     if log is None:
         return EXIT_CONFIG
+    try:
+        summary = recompute_summary(log)
+    except LogUnreadable as exc:
+        print(f"quadarm-sitl analyze: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
     out = Path(args.out or Path(args.log).with_suffix(""))
     out.mkdir(parents=True, exist_ok=True)
-    summary = recompute_summary(log)
     if not log.complete:
         print(f"quadarm-sitl: {args.log} was cut short (no summary section); "
               "analysing what it holds", file=sys.stderr)

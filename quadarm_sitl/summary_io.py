@@ -37,6 +37,7 @@ def format_summary(s: dict) -> str:
         verdict = (f"DIVERGED at {s['diverged_at_s']:.2f} s: {s['divergence_reason']}")
     tau = ", ".join(f"{v:.1e}" for v in s["joint_torque_max_nm"])
     lines = []
+    window = f"last {min(5.0, s['sim_time_s']):g} s mean"
     wire = s.get("wire")
     if wire:
         ls = wire["lockstep"]
@@ -67,9 +68,9 @@ def format_summary(s: dict) -> str:
         f"  {verdict}  " + (f"(wall {s['wall_time_s']:.1f} s, {s['rtf']:.1f}x real time)"
                             if s.get("wall_time_s") else "(wall time unknown: log cut short)"),
         f"  EE position error    max {s['ee_pos_err_max_m'] * 1e3:7.1f} mm   "
-        f"last 5 s mean {s['ee_pos_err_final_m'] * 1e3:6.2f} mm",
+        f"{window} {s['ee_pos_err_final_m'] * 1e3:6.2f} mm",
         f"  EE orientation error max {s['ee_rot_err_max_rad'] * 1e3:7.1f} mrad "
-        f"last 5 s mean {s['ee_rot_err_final_rad'] * 1e3:6.2f} mrad",
+        f"{window} {s['ee_rot_err_final_rad'] * 1e3:6.2f} mrad",
         f"  CLIK error           max {s['ik_pos_err_max_m'] * 1e3:7.2f} mm   "
         f"max {s['ik_rot_err_max_rad'] * 1e3:.2f} mrad",
         f"  rotor thrust         {s['rotor_thrust_min_n']:.1f} .. {s['rotor_thrust_max_n']:.1f} N",

@@ -20,8 +20,15 @@ METRIC_KEYS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
                "joint_torque_max_nm", "diverged_at_s", "divergence_reason")
 
 
+class LogUnreadable(ValueError):
+    """The log lacks what the analysis needs (e.g. cut before its run metadata)."""
+
+
 def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
     cfg = log.config
+    if "divergence" not in cfg or "conditions" not in cfg:
+        raise LogUnreadable(f"{log.path}: no run metadata (not a quadarm-sitl log, or cut "
+                            "before its first records)")
     metrics = FlightMetrics(Divergence(**cfg["divergence"]))
     dt = 1.0 / cfg["conditions"]["control_rate_hz"]
     # every per-tick topic is logged at log time = tick * dt: match on it

@@ -1,0 +1,402 @@
+"""The flight report (Markdown), from the log alone: run facts, our numbers beside the
+paper's (design note `paper-notes.md` section 7), the summary metrics, wire health when the
+log has wire traffic, and the figures of `plots.write_plots` linked relative to the report.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+from collections import Counter
+from pathlib import Path
+from urllib.parse import quote
+
+import numpy as np
+
+from ..logread import FlightLog
+from ..metrics import FINAL_WINDOW_S
+from .recompute import METRIC_KEYS
+
+WIRE_TOPICS = ("/mavlink/sim_to_controller", "/mavlink/controller_to_sim", "/can/joint_bus",
+               "/wire/events")
+
+CAPTIONS = {
+    "fig4_path3d": "Fig. 4: end-effector path, desired vs actual",
+    "fig5_clik_errors": "Fig. 5: CLIK error norms (position, orientation)",
+    "fig6_ee_position": "Fig. 6a: end-effector position, desired vs actual",
+    "fig6_ee_orientation": "Fig. 6b: end-effector orientation (ZYX angles), desired vs actual",
+    "fig7_tracking_errors": "Fig. 7: end-effector tracking errors",
+    "fig8_rotor_thrusts": "Fig. 8: rotor thrusts",
+    "fig9_joint_torques": "Fig. 9: joint torques",
+    "fig10_inertia_norm": "Fig. 10: norm of M vs M0",
+    "wire_health": "Wire health: message rates, messages per tick, command sources",
+}
+
+UNITS = {"_m": "m", "_rad": "rad", "_n": "N", "_nm": "N m", "_s": "s"}
+
+
+# -- formatting ---------------------------------------------------------------------------
+def _num(v) -> str:
+    if v is None:
+        return "n/a"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if math.isnan(v):
+            return "n/a"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return f"{v:.3g}" if 1e-2 <= abs(v) < 1e4 or v == 0 else f"{v:.2e}"
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_num(x) for x in v) + "]"
+    return _cell(str(v))
+
+
+def _cell(s: str) -> str:
+    return s.replace("|", "\\|").replace("\n", " ")
+
+
+def _unit(key: str) -> str:
+    for suffix, unit in UNITS.items():
+        if key.endswith(suffix):
+            return unit
+    return ""
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    out = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return out
+
+
+def _finite(x) -> float | None:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None
+
+
+# -- what the log holds -------------------------------------------------------------------
+def _last_time_s(log: FlightLog) -> float | None:
+    rows = log.topic("/truth/state")
+    if rows and isinstance(rows[-1][1], dict):
+        return float(rows[-1][1].get("t_s", rows[-1][0] * 1e-9))
+    ends = [r[-1][0] for r in log.messages.values() if r]
+    return max(ends) * 1e-9 if ends else None
+
+
+def _array(log: FlightLog, topic: str, key: str) -> np.ndarray:
+    vals = [d[key] for _t, d in log.topic(topic) if isinstance(d, dict) and key in d]
+    if not vals:
+        return np.zeros((0,))
+    try:
+        a = np.asarray(vals, dtype=float)
+    except (TypeError, ValueError):
+        return np.zeros((0,))
+    return a
+
+
+def _thrust_percentiles(log: FlightLog) -> tuple[float, float] | None:
+    f = _array(log, "/commands/applied", "rotor_thrust_n")
+    f = f[np.isfinite(f)] if f.size else f
+    if not f.size:
+        return None
+    return float(np.percentile(f, 1)), float(np.percentile(f, 99))
+
+
+def _inertia_norm_gap(log: FlightLog) -> tuple[float, float] | None:
+    """(max over the run of | ||M|| - ||M0|| | / ||M||, the time of that max)."""
+    rows = [(d.get("t_s", t * 1e-9), d["M_norm"], d["M0_norm"])
+            for t, d in log.topic("/controller/internals")
+            if isinstance(d, dict) and "M_norm" in d and "M0_norm" in d]
+    if not rows:
+        return None
+    a = np.asarray(rows, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = np.abs(a[:, 1] - a[:, 2]) / np.abs(a[:, 1])
+    ok = np.isfinite(rel)
+    if not ok.any():
+        return None
+    i = int(np.argmax(np.where(ok, rel, -np.inf)))
+    return float(rel[i]), float(a[i, 0])
+
+
+# -- sections -----------------------------------------------------------------------------
+def _run_facts(log: FlightLog, summary: dict) -> list[str]:
+    run = log.metadata.get("run", {})
+    cfg = log.config
+    scen = cfg.get("scenario") or {}
+    t_last = _last_time_s(log)
+    planned = _finite(scen.get("duration_s"))
+    if log.complete:
+        status = "complete (the file has its summary section)"
+    else:
+        held = (f"up to t = {t_last:.2f} s" if t_last is not None else "no flight data")
+        of = f" of {planned:.2f} s planned" if planned is not None and t_last is not None else ""
+        status = (f"**cut short** (no summary section: the recording process was killed or the "
+                  f"file truncated); the analysis covers what it holds, {held}{of}")
+    if summary.get("stable") is True and not log.complete:
+        outcome = (f"no divergence in the {_num(summary.get('sim_time_s'))} s the log holds "
+                   "(how the run ended is not in the file)")
+    elif summary.get("stable") is True:
+        outcome = f"stable, flew {_num(summary.get('sim_time_s'))} s"
+    elif summary.get("stable") is False:
+        outcome = (f"**diverged** at {_num(summary.get('diverged_at_s'))} s: "
+                   f"{_cell(str(summary.get('divergence_reason')))}")
+    else:
+        outcome = "n/a"
+    started = run.get("started_wall_ns")
+    try:
+        started = _dt.datetime.fromtimestamp(int(started) / 1e9, _dt.timezone.utc) \
+            .strftime("%Y-%m-%d %H:%M:%S UTC")
+    except (TypeError, ValueError, OverflowError, OSError):
+        started = "n/a"
+    run_sum = log.run_summary or {}
+    facts = [
+        ("log file", f"`{log.path.name}`"),
+        ("log", status),
+        ("outcome", outcome),
+        ("scenario", f"{scen.get('name', 'n/a')} ({_num(planned)} s planned; source "
+                     f"{(cfg.get('sources') or {}).get('scenario', 'n/a')})"),
+        ("gains", str(cfg.get("gains_name", "n/a"))),
+        ("conditions", str(cfg.get("conditions_name", "n/a"))
+         + (f" (control {_num((cfg.get('conditions') or {}).get('control_rate_hz'))} Hz, "
+            f"pose {_num((cfg.get('conditions') or {}).get('pose_rate_hz'))} Hz, noise "
+            f"{_num((cfg.get('conditions') or {}).get('sensor_noise'))}, inertia scale "
+            f"{_num((cfg.get('conditions') or {}).get('inertia_scale'))})"
+            if cfg.get("conditions") else "")),
+        ("seed", str(run.get("seed", cfg.get("seed", "n/a")))),
+        ("transport", str(run.get("transport", "n/a"))
+         + (f", {run_sum['mode']}" if run_sum.get("mode") else "")),
+        ("git revision", f"`{run.get('git_revision', 'n/a')}`"),
+        ("recorded", started),
+    ]
+    try:
+        pk = json.loads(run.get("packages", "{}"))
+        if pk:
+            facts.append(("packages", ", ".join(f"{k} {v}" for k, v in pk.items())))
+    except (TypeError, ValueError):
+        pass
+    return ["## Run", ""] + _table(["", ""], [[k, _cell(v)] for k, v in facts]) + [""]
+
+
+def _paper_table(log: FlightLog, summary: dict) -> list[str]:
+    cfg = log.config
+    scen = (cfg.get("scenario") or {}).get("name")
+    cond = cfg.get("conditions_name")
+    gains = cfg.get("gains_name")
+    stable = summary.get("stable")
+    g = summary.get
+
+    def ratio(ours, paper) -> str:
+        ours = _finite(ours)
+        return f"{ours / paper:.2g}x" if ours is not None else "n/a"
+
+    tau = g("joint_torque_max_nm")
+    tau = list(tau) if isinstance(tau, (list, tuple)) and len(tau) == 5 else None
+    rows = []
+    for fig, what, paper, pv, ours, unit in (
+            ("5", "CLIK position error norm, max", "~3e-3 m", 3e-3, g("ik_pos_err_max_m"), "m"),
+            ("5", "CLIK orientation error norm, max", "~9e-3 rad", 9e-3,
+             g("ik_rot_err_max_rad"), "rad"),
+            ("7", "EE position error, transient max", "~4e-2 m", 4e-2,
+             g("ee_pos_err_max_m"), "m"),
+            ("7", "EE orientation error, transient max", "~4e-2 rad", 4e-2,
+             g("ee_rot_err_max_rad"), "rad"),
+            ("7", f"EE position error, steady state (mean of the last {FINAL_WINDOW_S:g} s)",
+             "~1e-3 m (order of the noise mean)", 1e-3, g("ee_pos_err_final_m"), "m"),
+            ("7", f"EE orientation error, steady state (mean of the last {FINAL_WINDOW_S:g} s)",
+             "~1e-3 rad (order of the noise mean)", 1e-3, g("ee_rot_err_final_rad"), "rad")):
+        val = f"{_num(ours)} {unit}" if _finite(ours) is not None else "n/a"
+        if "steady" in what and stable is False:
+            val += " (diverged: not a steady state)"
+        rows.append([fig, what, paper, val, ratio(ours, pv)])
+    fmin, fmax = _finite(g("rotor_thrust_min_n")), _finite(g("rotor_thrust_max_n"))
+    pct = _thrust_percentiles(log)
+    thrust = (f"{fmin:.1f} to {fmax:.1f} N" if fmin is not None and fmax is not None else "n/a")
+    if pct:
+        thrust += f" (1-99 %: {pct[0]:.1f} to {pct[1]:.1f} N)"
+    rows.append(["8", "rotor thrusts, min to max", "roughly -30 to 40 N", thrust, ""])
+    if tau:
+        rows.append(["9", "joint torque max abs, joints 1-3", "~1e-2 N m",
+                     ", ".join(f"{v:.1e}" for v in tau[:3]) + " N m",
+                     ratio(max(tau[:3]), 1e-2)])
+        rows.append(["9", "joint torque max abs, joints 4-5", "~2e-3 N m",
+                     ", ".join(f"{v:.1e}" for v in tau[3:]) + " N m",
+                     ratio(max(tau[3:]), 2e-3)])
+    else:
+        rows += [["9", "joint torque max abs, joints 1-3", "~1e-2 N m", "n/a", ""],
+                 ["9", "joint torque max abs, joints 4-5", "~2e-3 N m", "n/a", ""]]
+    gap = _inertia_norm_gap(log)
+    rows.append(["10", "max relative difference of ‖M‖ and ‖M0‖", "nearly equal",
+                 f"{gap[0]:.2e} (at t = {gap[1]:.2f} s)" if gap else "n/a", ""])
+
+    out = ["## Our numbers beside the paper's", "",
+           "The paper's values are read from its Figs. 5-10 (design note `paper-notes.md`, "
+           "section 7): orders of magnitude, not exact numbers. They are for the 36 s helix "
+           "task in paper conditions. \"ratio\" is ours / paper.", ""]
+    caveats = []
+    if scen != "paper_helix":
+        caveats.append(f"this run flew `{scen}`, not the paper's task (`paper_helix`): "
+                       "the comparison is indicative only")
+    if cond != "paper":
+        caveats.append(f"conditions `{cond}`, not the paper's (Remark 3: ideal conditions "
+                       "lower the paper's error peaks about 10x)")
+    if stable is False:
+        caveats.append("the run diverged: its maxima are those of a divergence, cut at the "
+                       "threshold")
+    if not log.complete:
+        caveats.append("the log was cut short: the numbers cover only the part it holds")
+    if caveats:
+        out += ["Caveats: " + "; ".join(caveats) + ".", ""]
+    out += _table(["Fig.", "quantity", "paper", "this run", "ratio"], rows) + [""]
+    out += ["Note: the paper's plant was, in effect, fully actuated: its numbers are "
+            "reproduced only if the 3-D force u_f is applied straight to the vehicle. Our "
+            "plant is the physical, underactuated vehicle (thrust only along z_b, so it must "
+            "tilt before it accelerates): with it, the paper's Table II gains diverge within "
+            "about 5 s, and the `default` gain profile keeps the paper's controller "
+            "structure with gains that give a stable cascade. The transient EE error peak is "
+            "set by the underactuated dynamics, so it stays above the paper's ~4e-2; the "
+            "steady state is at the noise level. See `docs/gains.md` in the repository."
+            + (" This run uses the Table II gains (`table2`), which are expected to diverge "
+               "on this plant." if gains == "table2" else ""), ""]
+    return out
+
+
+def _metrics_table(log: FlightLog, summary: dict) -> list[str]:
+    own = log.run_summary or {}
+    keys = list(METRIC_KEYS) + ["wall_time_s", "rtf", "log_complete"]
+    keys += [k for k in summary if k not in keys and k != "config"
+             and not isinstance(summary[k], dict)]
+    rows = []
+    for k in keys:
+        if k not in summary:
+            continue
+        v = summary[k]
+        unit = _unit(k) if not isinstance(v, (bool, str)) and v is not None else ""
+        if k == "rtf":
+            unit = "x real time" if _finite(v) is not None else ""
+        row = [f"`{k}`", f"{_num(v)} {unit}".strip()]
+        if own:
+            row.append(_same(v, own[k]) if k in own else "")
+        rows.append(row)
+    header = ["metric", "from the log"] + (["the run's own summary"] if own else [])
+    out = ["## Summary metrics", "",
+           "Recomputed from the log alone (`quadarm_sitl.analysis.recompute`); EE errors are "
+           "ground truth against the desired pose, the orientation error is the norm of the "
+           "wrapped difference of the ZYX angles; \"final\" values are means over the last "
+           f"{FINAL_WINDOW_S:g} s of the run (the whole run when it is shorter)."
+           + ("" if own else " The log has no run summary to compare with (cut short)."), ""]
+    return out + _table(header, rows) + [""]
+
+
+def _same(ours, theirs) -> str:
+    """The run's own value, flagged when the log's recomputation differs from it."""
+    a, b = np.asarray(ours if ours is not None else np.nan, dtype=object), \
+        np.asarray(theirs if theirs is not None else np.nan, dtype=object)
+    try:
+        fa, fb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        same = fa.shape == fb.shape and bool(np.all(
+            np.isclose(fa, fb, rtol=1e-6, atol=0.0) | (np.isnan(fa) & np.isnan(fb))))
+    except (TypeError, ValueError):
+        same = str(ours) == str(theirs)
+    return _num(theirs) + ("" if same else " (**differs**)")
+
+
+def _flatten(d: dict, prefix: str = "") -> list[tuple[str, object]]:
+    out = []
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out += _flatten(v, key + ".")
+        else:
+            out.append((key, v))
+    return out
+
+
+def _wire_section(log: FlightLog) -> list[str]:
+    if not any(log.topic(t) for t in WIRE_TOPICS):
+        return []
+    t_last = _last_time_s(log)
+    duration = (t_last or 0.0) + 1.0 / float(
+        (log.config.get("conditions") or {}).get("control_rate_hz", 250.0))
+    rows = []
+    for topic in WIRE_TOPICS[:3]:
+        msgs = log.topic(topic)
+        names = Counter((d.get("name") if isinstance(d, dict) else None) or "undecoded"
+                        for _t, d in msgs)
+        rows.append([f"`{topic}`", "all", str(len(msgs)),
+                     f"{len(msgs) / duration:.1f}" if duration > 0 else "n/a"])
+        for name, n in sorted(names.items()):
+            rows.append(["", _cell(name), str(n),
+                         f"{n / duration:.1f}" if duration > 0 else "n/a"])
+    out = ["## Wire health", "",
+           f"Messages logged per topic and per message (mean rates over the "
+           f"{duration:.2f} s of log time).", ""]
+    out += _table(["topic", "message", "count", "mean rate [1/s]"], rows) + [""]
+    events = [d for _t, d in log.topic("/wire/events") if isinstance(d, dict)]
+    kinds = Counter(str(d.get("event")) for d in events)
+    if events:
+        out += ["Wire events: " + ", ".join(f"{n} x `{k}`" for k, n in sorted(kinds.items()))
+                + "."]
+        for d in events:
+            if d.get("event") == "failsafe":
+                det = d.get("detail") or {}
+                out += [f"Failsafe engaged at {_num(det.get('engaged_at_s', d.get('t_s')))} s: "
+                        f"{_cell(str(det.get('reason', '')))} "
+                        f"(commands {_num(det.get('commands_age_s'))} s old; "
+                        f"{_cell(str(det.get('action', '')))})."]
+                break
+        out += [""]
+    else:
+        out += ["Wire events: none logged (no re-sends, no failsafe).", ""]
+    sources = Counter(str(d.get("source")) for _t, d in log.topic("/commands/applied")
+                      if isinstance(d, dict) and "source" in d)
+    if sources:
+        out += ["Applied commands by source: "
+                + ", ".join(f"{k} {n}" for k, n in sorted(sources.items())) + " ticks.", ""]
+    wire = (log.run_summary or {}).get("wire")
+    if isinstance(wire, dict) and wire:
+        out += ["The run's own wire counters (its summary):", ""]
+        out += _table(["counter", "value"],
+                      [[f"`{k}`", _num(v)] for k, v in _flatten(wire)]) + [""]
+    return out
+
+
+def _figures(plots: list[Path], out_dir: Path) -> list[str]:
+    out = ["## Figures", ""]
+    if not plots:
+        return out + ["No figure: the log holds none of the topics they need.", ""]
+    for p in plots:
+        p = Path(p)
+        rel = Path(os.path.relpath(p.resolve(), out_dir.resolve())).as_posix()
+        caption = CAPTIONS.get(p.stem, p.stem)
+        out += [f"### {caption}", "", f"![{caption}]({quote(rel)})", ""]
+    return out
+
+
+def write_report(log: FlightLog, summary: dict, plots: list[Path], out_dir: Path) -> Path:
+    """Write out_dir/report.md and return its path."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = summary or {}
+    scen = (log.config.get("scenario") or {}).get("name", "unknown scenario")
+    lines = [f"# Flight report: {scen}, gains {log.config.get('gains_name', 'n/a')}, "
+             f"conditions {log.config.get('conditions_name', 'n/a')}", ""]
+    if not log.complete:
+        lines += ["> **The log was cut short** (no summary section): everything below covers "
+                  "only the part of the flight the file holds.", ""]
+    lines += _run_facts(log, summary)
+    lines += _paper_table(log, summary)
+    lines += _metrics_table(log, summary)
+    lines += _wire_section(log)
+    lines += _figures(plots, out_dir)
+    path = out_dir / "report.md"
+    path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
+    return path
