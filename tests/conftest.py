@@ -26,6 +26,12 @@ def _quadarm_processes() -> list[tuple[int, str]]:
 
 
 @pytest.fixture(autouse=True)
+def in_a_scratch_folder(tmp_path, monkeypatch):
+    """Runs write their default flight logs (runs/...) under the test's own folder."""
+    monkeypatch.chdir(tmp_path)
+
+
+@pytest.fixture(autouse=True)
 def no_process_left_behind():
     before = {pid for pid, _ in _quadarm_processes()}
     yield

@@ -30,12 +30,13 @@ def test_lockstep_flight_over_socketcan_vcan0_in_a_vm(tmp_path):
     vm_summary = tmp_path / "vm.json"
     vm = subprocess.run([str(VM_RUN), "--rwdir", str(tmp_path), "--", "python3", "-m",
                          "quadarm_sitl.cli", "run", "--scenario", "builtin:short_hop", "--quiet",
-                         "--summary", str(vm_summary)],
+                         "--summary", str(vm_summary), "--log", str(tmp_path / "vm.mcap")],
                         capture_output=True, text=True, timeout=1200, stdin=subprocess.DEVNULL)
     if vm.returncode == SKIP:
         pytest.skip(f"the VM did not start: {vm.stderr.strip()[-500:]}")
     assert vm.returncode == 0, vm.stdout[-3000:] + vm.stderr[-3000:]
     in_vm = json.loads(vm_summary.read_text())
+    assert (tmp_path / "vm.mcap").stat().st_size > 0       # the guest logged the flight
     assert in_vm["wire"]["can_interface"] == "socketcan"
     assert in_vm["stable"] and in_vm["wire"]["lockstep"]["ticks"] == 1000
     for stream in ("can_joint_state", "can_joint_torque"):

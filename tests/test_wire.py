@@ -125,7 +125,7 @@ def test_wire_section_counts_every_stream(runs):
     w = runs["wire1"][0]["wire"]
     ticks = w["lockstep"]["ticks"]
     assert ticks == 9000 and w["controller"]["steps"] == 9000
-    assert w["mavlink_controller_to_sim"]["received"] == ticks
+    assert w["mavlink_controller_to_sim"]["received"] == 2 * ticks    # controls + telemetry
     assert w["mavlink_sim_to_controller"]["received"] == 2 * 900     # 25 Hz pose pairs
     assert w["can_joint_torque"]["received"] == 3 * ticks
     assert w["can_joint_state"]["received"] >= 3 * ticks
