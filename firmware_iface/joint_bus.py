@@ -131,8 +131,9 @@ class FrameAssembler:
         parts = self._parts.setdefault(tick, {})
         parts[name] = signals
         if len(parts) < 3:
-            if len(self._parts) > 8:   # forget ticks that will never complete
-                for old in sorted(self._parts, key=lambda k: (k - tick) % TICK_MODULO)[:-8]:
+            if len(self._parts) > 8:   # forget the oldest ticks: they will never complete
+                by_age = sorted(self._parts, key=lambda k: (tick - k) % TICK_MODULO)
+                for old in by_age[8:]:
                     self._parts.pop(old, None)
             return None
         del self._parts[tick]

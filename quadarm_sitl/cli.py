@@ -8,6 +8,7 @@ import sys
 from quadarm_sim.tomlcheck import ConfigError
 
 from .config import load_run_config
+from .faults import parse_fault_options
 from .summary_io import format_summary, write_summary
 
 EXIT_DIVERGED = 1
@@ -25,7 +26,7 @@ def _load(args):
     try:
         return load_run_config(args.config, overrides={
             "gains": args.gains, "conditions": args.conditions, "seed": args.seed,
-            "scenario": args.scenario})
+            "scenario": args.scenario, "faults": parse_fault_options(args.fault)})
     except ConfigError as exc:
         print(f"quadarm-sitl: configuration error: {exc}", file=sys.stderr)
         return None
@@ -38,6 +39,8 @@ def _common_argv(args) -> list[str]:
         value = getattr(args, flag, None)
         if value is not None:
             out += [f"--{flag.replace('_', '-')}", str(value)]
+    for fault in args.fault or []:
+        out += ["--fault", fault]
     return out
 
 
@@ -210,6 +213,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--instance", type=int, help="shift ports and CAN channel/group by N")
     p.add_argument("--can-interface", choices=["auto", "socketcan", "udp_multicast", "virtual"],
                    help="joint bus interface (default: from the config, auto)")
+    p.add_argument("--fault", action="append", metavar="KEY=VALUE",
+                   help="inject a fault, e.g. udp.loss=0.05, can.loss=0.05, udp.delay_s=0.02, "
+                        "sensor.pose_dropout_s=[2,3], kill.controller_at_s=5 (repeatable)")
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
                    help="lockstep: sim time advances when the controller has answered "
                         "(deterministic); realtime: paced by the wall clock")

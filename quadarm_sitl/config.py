@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from quadarm_sim.tomlcheck import ConfigError, Table, load_toml
+from .faults import Faults, faults_from_table, merge_tables
 from .links import WireConfig, wire_from_table
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, N_JOINTS, VehicleParams, load_vehicle
 
@@ -103,6 +104,7 @@ class RunConfig:
     plant_rate_hz: float
     divergence: Divergence
     wire: WireConfig
+    faults: Faults
     sources: dict[str, str]
 
     def ticks_per(self, rate_hz: float) -> int:
@@ -111,6 +113,7 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration, JSON-ready (the summary's `config`)."""
         d = asdict(self)
+        d["faults"] = self.faults.to_dict()
         d["model_decisions"] = MODEL_DECISIONS
         return d
 
@@ -234,7 +237,9 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
     source = path or BUILTIN["run"]
     data = dict(load_toml(source))
     for key, value in (overrides or {}).items():
-        if value is not None:
+        if isinstance(value, dict) and isinstance(data.get(key), dict):
+            data[key] = merge_tables(data[key], value)
+        elif value is not None:
             data[key] = value
     base = None if path is None else Path(path).parent
     root = Table(data, "run")
@@ -257,6 +262,7 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
     )
     d.done()
     wire = wire_from_table(root.table("wire"))
+    faults = faults_from_table(root.table("faults"))
     root.done()
     conditions = load_conditions(conditions_name, _resolve(refs["conditions_file"], base))
     ratio = plant_rate / conditions.control_rate_hz
@@ -274,5 +280,6 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         plant_rate_hz=plant_rate,
         divergence=divergence,
         wire=wire,
+        faults=faults,
         sources={k: str(v) for k, v in refs.items()},
     )

@@ -9,7 +9,9 @@ sent again (a re-send) is answered again from the cache, without stepping again.
 
 from __future__ import annotations
 
+import os
 import select
+import signal
 import time
 from dataclasses import dataclass
 
@@ -22,6 +24,7 @@ from quadarm_iface.types import Measurements
 
 from .config import RunConfig
 from .controller import PaperController
+from .faults import FaultyOutput
 from .links import UdpLink, WireConfig, open_joint_bus
 from .sim_process import rate_hz
 
@@ -45,8 +48,11 @@ class ControllerNode:
         self.controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
         self.dt = 1.0 / cfg.conditions.control_rate_hz
         self.dt_us = round(self.dt * 1e6)
-        self.udp = UdpLink(wire.host, wire.controller_port, wire.sim_port)
+        self.outputs = {}
+        self.udp = UdpLink(wire.host, wire.controller_port, wire.sim_port,
+                           faults=lambda send: self._faulty("udp.controller_to_sim", send))
         self.bus = open_joint_bus(wire, can_interface)
+        self.can_out = self._faulty("can.controller_to_sim", self.bus.send)
         self.mav = MavlinkCodec(ids.controller_system, ids.controller_component,
                                 (ids.sim_system, ids.sim_component),
                                 ("ATTITUDE", "LOCAL_POSITION_NED"))
@@ -54,7 +60,7 @@ class ControllerNode:
         self.states = FrameAssembler("state")
         self.ned = NedConversion(wire.world_frame)
         self.realtime = mode == "realtime"
-        self.telemetry = telemetry
+        self.telemetry = telemetry and wire.telemetry
         self.skipped_ticks = 0
         self.pose_arrivals = []      # wall times of complete pose samples
         self.joint_arrivals = []     # wall times of complete joint-state ticks
@@ -109,11 +115,16 @@ class ControllerNode:
         self._last_tick16 = tick16
         return self._tick_base + tick16
 
+    def _faulty(self, stream: str, send) -> FaultyOutput:
+        out = FaultyOutput(self.cfg.faults.stream(stream), send, self.cfg.seed, stream)
+        self.outputs[stream] = out
+        return out
+
     def _answer(self, datagrams: list[bytes], frames) -> None:
         for d in datagrams:
             self.udp.send(d)
         for f in frames:
-            self.bus.send(f)
+            self.can_out(f)
             self.can_counts["sent"] += 1
 
     def _serve_pending(self) -> None:
@@ -158,6 +169,9 @@ class ControllerNode:
     def _step(self, state, answer: bool = True) -> None:
         k = self._unwrap(state.tick)
         t = k * self.dt
+        kill_at = self.cfg.faults.kill_controller_at_s
+        if kill_at is not None and t >= kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)          # injected fault: the controller dies
         if state.fresh:
             self._joint_stamp = t
         pose_stamp, p, euler = self._pose
@@ -225,7 +239,9 @@ class ControllerNode:
                 "ik_pos_err_max_m": self.ik_pos_err_max_m,
                 "ik_rot_err_max_rad": self.ik_rot_err_max_rad,
                 "mavlink": self.mav.counters.as_dict(),
-                "can": dict(self.can_counts)}
+                "can": dict(self.can_counts), "foreign_datagrams": self.udp.foreign,
+                "datagrams_sent": self.udp.sent,
+                "faults_injected": {k: o.counts for k, o in self.outputs.items()}}
 
     def close(self) -> None:
         self.udp.close()

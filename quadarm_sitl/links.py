@@ -37,6 +37,7 @@ class WireConfig:
     peer_timeout_s: float
     realtime_reply_window: float
     ids: MavlinkIds = MavlinkIds()
+    telemetry: bool = True
     instance: int = 0
 
     def for_instance(self, n: int) -> "WireConfig":
@@ -80,6 +81,7 @@ def wire_from_table(t: Table) -> WireConfig:
             sim_component=t.integer("sim_component_id", 1, lo=1, hi=255),
             controller_system=t.integer("controller_system_id", 1, lo=1, hi=255),
             controller_component=t.integer("controller_component_id", 191, lo=1, hi=255)),
+        telemetry=t.boolean("telemetry", True),
     )
     t.done()
     if not w.can_group.startswith(("224.", "225.", "226.", "227.", "228.", "229.", "23")):
@@ -112,33 +114,50 @@ def open_joint_bus(wire: WireConfig, interface: str) -> can.BusABC:
 class UdpLink:
     """A bound UDP socket with one peer (and optional copies of the output elsewhere)."""
 
-    def __init__(self, host: str, port: int, peer_port: int, extra_ports: tuple[int, ...] = ()):
+    def __init__(self, host: str, port: int, peer_port: int, extra_ports: tuple[int, ...] = (),
+                 faults=None):
+        """`faults(send)`, when given, wraps the sends to the peer (a FaultyOutput)."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.peer = (host, peer_port)
         self.extra = [(host, p) for p in extra_ports if p]
-        self.last_sender = None
+        self.to_peer = faults(self._send_peer) if faults else self._send_peer
+        self.foreign = 0          # datagrams from any address but the peer's: dropped
+        self.sent = 0             # datagrams handed to the peer (re-sends included)
 
     def fileno(self) -> int:
         return self.sock.fileno()
 
+    def _sendto(self, data: bytes, addr) -> None:
+        try:
+            self.sock.sendto(data, addr)
+        except OSError:          # nobody listening (ECONNREFUSED on loopback): a lost datagram
+            pass
+
+    def _send_peer(self, data: bytes) -> None:
+        self._sendto(data, self.peer)
+
     def send(self, data: bytes) -> None:
-        for addr in [self.peer, *self.extra]:
-            try:
-                self.sock.sendto(data, addr)
-            except OSError:      # nobody listening (ECONNREFUSED on loopback): a lost datagram
-                pass
+        self.sent += 1
+        self.to_peer(data)
+        for addr in self.extra:
+            self._sendto(data, addr)
 
     def recv_all(self) -> list[tuple[bytes, tuple]]:
+        """Datagrams from the peer's address; others are counted (`foreign`) and dropped."""
         out = []
         while True:
             try:
-                out.append(self.sock.recvfrom(65535))
+                data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 return out
             except ConnectionRefusedError:
                 continue
+            if addr == self.peer:
+                out.append((data, addr))
+            else:
+                self.foreign += 1
 
     def close(self) -> None:
         self.sock.close()

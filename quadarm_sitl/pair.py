@@ -111,26 +111,35 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
 
 
 def wire_streams(sim: dict, controller: dict | None) -> dict:
-    """Per stream: sent by one side, received / malformed / dropped at the other."""
+    """Per stream: transmissions by one side (re-sends included), arrivals at the other.
+
+    MAVLink: `sent` counts datagrams (one message each), `messages` the distinct messages;
+    `received` counts every accepted arrival, HEARTBEATs included. dropped = sent -
+    received - malformed (duplicates, if injected, make it smaller)."""
     def stream(tx: dict, rx: dict | None, mavlink: bool) -> dict:
-        out = {"sent": tx["sent"]}
         if mavlink:
-            out["heartbeats_sent"] = tx["heartbeat_sent"]
+            out = {"sent": tx["datagrams_sent"],
+                   "messages": tx["mavlink"]["sent"] + tx["mavlink"]["heartbeat_sent"]}
+        else:
+            out = {"sent": tx["can"]["sent"]}
         if rx is not None:
-            out.update(received=rx["received"], malformed=rx["malformed"])
             if mavlink:
-                out.update(heartbeats_received=rx["heartbeat"],
-                           unexpected_sender=rx["unexpected_sender"], unknown=rx["unknown"])
+                m = rx["mavlink"]
+                out.update(received=m["received"] + m["heartbeat"], malformed=m["malformed"],
+                           heartbeats_received=m["heartbeat"],
+                           unexpected_sender=m["unexpected_sender"], unknown=m["unknown"])
+            else:
+                out.update(received=rx["can"]["received"], malformed=rx["can"]["malformed"])
             out["dropped"] = max(0, out["sent"] - out["received"] - out["malformed"])
         return out
 
-    c = controller or {}
+    c = controller
     return {
-        "mavlink_sim_to_controller": stream(sim["mavlink"], c.get("mavlink"), True),
-        "mavlink_controller_to_sim": (stream(c["mavlink"], sim["mavlink"], True) if c
+        "mavlink_sim_to_controller": stream(sim, c, True),
+        "mavlink_controller_to_sim": (stream(c, sim, True) if c
                                       else {"received": sim["mavlink"]["received"]}),
-        "can_joint_state": stream(sim["can"], c.get("can"), False),
-        "can_joint_torque": (stream(c["can"], sim["can"], False) if c
+        "can_joint_state": stream(sim, c, False),
+        "can_joint_torque": (stream(c, sim, False) if c
                              else {"received": sim["can"]["received"]}),
     }
 
@@ -144,4 +153,26 @@ def merge(sim: dict, controller: dict | None) -> dict:
     if controller:
         wire["controller"] = {k: controller[k] for k in ("steps", "skipped_ticks", "rates_hz")}
     out["wire"] = wire
+    out["faults"] = faults_section(out.get("config", {}).get("faults", {}), sides,
+                                   controller, wire)
     return out
+
+
+def faults_section(config: dict, sim: dict, controller: dict | None, wire: dict) -> dict:
+    """Injected (by each sender) and observed (at each receiver) per stream."""
+    injected = dict(sim.get("faults_injected", {}))
+    injected.update((controller or {}).get("faults_injected", {}))
+    observed = {
+        "udp.sim_to_controller": wire["mavlink_sim_to_controller"],
+        "udp.controller_to_sim": wire["mavlink_controller_to_sim"],
+        "can.sim_to_controller": wire["can_joint_state"],
+        "can.controller_to_sim": wire["can_joint_torque"],
+    }
+    observed = {k: {f: v.get(f) for f in ("sent", "received", "dropped", "malformed")}
+                for k, v in observed.items()}
+    observed["lockstep"] = {k: wire["lockstep"][k] for k in ("stalls", "resends", "missed",
+                                                             "failsafe_ticks")}
+    observed["foreign_datagrams"] = {"at_simulator": sim.get("foreign_datagrams", 0),
+                                     "at_controller": (controller or {}).get("foreign_datagrams")}
+    return {"config": config, "injected": injected,
+            "sensor": sim.get("sensor_faults", {}), "observed": observed}

@@ -11,7 +11,9 @@ failsafe, which is flown for `failsafe_hold_s` before the run ends.
 
 from __future__ import annotations
 
+import os
 import select
+import signal
 import time
 from dataclasses import dataclass, field
 
@@ -20,9 +22,10 @@ import numpy as np
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, TICK_MODULO,
                                      drain_bus)
 from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion, internals_from
-from quadarm_iface.types import Commands
+from quadarm_iface.types import Commands, Measurements
 
 from .config import RunConfig
+from .faults import FaultyOutput
 from .inproc import build_plant_and_sensors, desired_for_truth
 from .links import UdpLink, WireConfig, open_joint_bus
 from .metrics import FlightMetrics
@@ -60,8 +63,19 @@ class Simulator:
         self.metrics = FlightMetrics(cfg.divergence)
         self.dt = 1.0 / cfg.conditions.control_rate_hz
         self.dt_us = round(self.dt * 1e6)
-        self.udp = UdpLink(wire.host, wire.sim_port, wire.controller_port, (wire.gcs_port,))
+        faults = cfg.faults
+        self.outputs = {}
+
+        def faulty(stream):
+            def wrap(send):
+                out = FaultyOutput(faults.stream(stream), send, cfg.seed, stream, self._on_fault)
+                self.outputs[stream] = out
+                return out
+            return wrap
+        self.udp = UdpLink(wire.host, wire.sim_port, wire.controller_port, (wire.gcs_port,),
+                           faults=faulty("udp.sim_to_controller"))
         self.bus = open_joint_bus(wire, can_interface)
+        self.can_out = faulty("can.sim_to_controller")(self.bus.send)
         self.mav = MavlinkCodec(ids.sim_system, ids.sim_component,
                                 (ids.controller_system, ids.controller_component),
                                 ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY"))
@@ -77,6 +91,8 @@ class Simulator:
         self._peer_lost = False
         self.tick_starts = []
         self.arrivals = {"actuator_controls": [], "joint_torque": []}   # wall times
+        self.sensor_faults = {"pose_samples_dropped": 0, "joint_ticks_held": 0}
+        self._held_q = None
         self.failsafe = None
         self.stop_requested = None   # set (to a signal name) by a signal handler
         self.interrupted = None
@@ -107,7 +123,7 @@ class Simulator:
         for d in datagrams:
             self.udp.send(d)
         for f in frames:
-            self.bus.send(f)
+            self.can_out(f)
             self.can_counts["sent"] += 1
 
     # -- receiving -------------------------------------------------------------
@@ -130,6 +146,28 @@ class Simulator:
             self.arrivals["joint_torque"].append(time.perf_counter())
             self._torque[done.tick] = done.joint_torque_nm
 
+    def _on_fault(self, stream: str, kind: str) -> None:
+        if self.recorder and self._tick >= 0:
+            self.recorder.event(self._tick * self.dt, "fault", stream=stream, kind=kind)
+
+    def _sensor_dropout(self, t: float, pose_new: bool, joint_new: bool, meas):
+        """Injected sensor dropout: no pose is sent; joints go out held (JointFresh = 0)."""
+        f = self.cfg.faults
+        if f.pose_dropout_s and f.pose_dropout_s[0] <= t < f.pose_dropout_s[1] and pose_new:
+            self.sensor_faults["pose_samples_dropped"] += 1
+            self._on_fault("sensor.pose", "dropout")
+            pose_new = False
+        if f.joint_dropout_s and f.joint_dropout_s[0] <= t < f.joint_dropout_s[1]:
+            if self._held_q is None:
+                self._held_q = meas.q_joint_rad
+            self.sensor_faults["joint_ticks_held"] += 1
+            meas = Measurements(meas.t_s, meas.pose_stamp_s, meas.p_world_m, meas.euler_zyx_rad,
+                                meas.joint_stamp_s, self._held_q)
+            joint_new = False
+        else:
+            self._held_q = None
+        return pose_new, joint_new, meas
+
     def _sniff(self) -> None:
         """Log every frame the sniffer node saw, at the sim time of the tick it carries."""
         while (frame := self.sniffer.recv(timeout=0)) is not None:
@@ -142,8 +180,10 @@ class Simulator:
             self.recorder.can_frame(k * self.dt, frame, decoded)
 
     def _reply(self, k: int):
+        """Lockstep: the complete answer to tick k (controls, torques, and telemetry)."""
         tick16 = k % TICK_MODULO
-        if k in self._rotor and tick16 in self._torque:
+        if k in self._rotor and tick16 in self._torque and \
+                (k in self._internals or not self.wire.telemetry):
             return Commands(self._rotor.pop(k), self._torque.pop(tick16))
         return None
 
@@ -252,7 +292,12 @@ class Simulator:
                 self.tick_starts.append(time.perf_counter())
             truth = self.plant.truth()
             meas, pose_new, joint_new = self.sensors.sample(k, truth)
+            pose_new, joint_new, meas = self._sensor_dropout(t, pose_new, joint_new, meas)
             pose_count += int(pose_new)
+            if cfg.faults.kill_simulator_at_s is not None and t >= cfg.faults.kill_simulator_at_s:
+                if rec:
+                    rec.event(t, "fault", kind="kill_simulator")
+                os.kill(os.getpid(), signal.SIGKILL)
             datagrams, frames = self._tick_messages(k, truth, meas, pose_new, pose_count,
                                                     joint_new)
             self._send(datagrams, frames)
@@ -342,7 +387,11 @@ class Simulator:
 
     def wire_report(self, realtime: bool = False) -> dict:
         """This side's counters (merged with the controller's into streams by the run)."""
-        return {"simulator": {"mavlink": self.mav.counters.as_dict(), "can": dict(self.can_counts)},
+        return {"simulator": {"mavlink": self.mav.counters.as_dict(), "can": dict(self.can_counts),
+                              "foreign_datagrams": self.udp.foreign,
+                              "datagrams_sent": self.udp.sent,
+                              "faults_injected": {k: o.counts for k, o in self.outputs.items()},
+                              "sensor_faults": dict(self.sensor_faults)},
                 "lockstep": self.stats.as_dict(),
                 **({"realtime": self._realtime_report()} if realtime else {})}
 

@@ -125,11 +125,24 @@ def test_wire_section_counts_every_stream(runs):
     w = runs["wire1"][0]["wire"]
     ticks = w["lockstep"]["ticks"]
     assert ticks == 9000 and w["controller"]["steps"] == 9000
-    assert w["mavlink_controller_to_sim"]["received"] == 2 * ticks    # controls + telemetry
-    assert w["mavlink_sim_to_controller"]["received"] == 2 * 900     # 25 Hz pose pairs
+    c2s, s2c = w["mavlink_controller_to_sim"], w["mavlink_sim_to_controller"]
+    assert c2s["received"] == 2 * ticks + c2s["heartbeats_received"]   # controls + telemetry
+    assert s2c["received"] == 2 * 900 + 36       # 25 Hz pose pairs + 1 Hz heartbeats
+    assert c2s["heartbeats_received"] == 36      # lockstep: 1 Hz of sim time
     assert w["can_joint_torque"]["received"] == 3 * ticks
     assert w["can_joint_state"]["received"] >= 3 * ticks
     for stream in ("mavlink_sim_to_controller", "mavlink_controller_to_sim",
                    "can_joint_state", "can_joint_torque"):
         assert w[stream]["malformed"] == 0 and w[stream]["dropped"] == 0, stream
     assert w["lockstep"]["reply_latency_ms"]["p50"] > 0
+
+
+def test_assembler_completes_the_current_tick_however_many_ticks_stay_partial():
+    codec = JointBusCodec()
+    asm = FrameAssembler("state")
+    for tick in range(20):              # 20 ticks whose C frame was lost
+        a, b, _c = codec.encode_state(JointState(tick, np.zeros(5), 0, True, False))
+        assert asm.add(*codec.decode(a)) is None and asm.add(*codec.decode(b)) is None
+    frames = codec.encode_state(JointState(20, np.ones(5), 0, True, False))
+    out = [asm.add(*codec.decode(f)) for f in frames][-1]
+    assert out is not None and out.tick == 20
