@@ -75,6 +75,8 @@ class LinkCounters:
     unexpected_sender: int = 0    # wrong system / component id
     unknown: int = 0              # valid MAVLink, not a message this side consumes
     heartbeat: int = 0            # the peer's HEARTBEATs
+    mavlink1: int = 0             # MAVLink 1 frames (the link is MAVLink 2 only)
+    bad_signature: int = 0        # signing on: unsigned, wrongly signed or replayed
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -84,9 +86,16 @@ class MavlinkCodec:
     """Pack our messages and parse datagrams, counting what is rejected."""
 
     def __init__(self, system: int, component: int, peer: tuple[int, int],
-                 accept: tuple[str, ...]):
+                 accept: tuple[str, ...], signing_key: bytes | None = None, link_id: int = 0):
+        """With `signing_key` (32 bytes) every message sent is signed (MAVLink 2 signing,
+        pymavlink's) and every message received must be, with a newer timestamp."""
         self.mav = make_mav(system, component)
         self._rx = make_mav(system, component)
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.link_id = link_id
+            self.mav.signing.sign_outgoing = True
+            self._rx.signing.secret_key = signing_key
         self.peer = peer
         self.accept = set(accept)
         self.counters = LinkCounters()
@@ -115,7 +124,12 @@ class MavlinkCodec:
             return out
         for m in messages:
             if isinstance(m, mavlink2.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
-                self.counters.malformed += 1
+                if "signature" in str(getattr(m, "reason", "")).lower():
+                    self.counters.bad_signature += 1
+                else:
+                    self.counters.malformed += 1
+            elif m.get_msgbuf()[:1] == b"\xfe":
+                self.counters.mavlink1 += 1
             elif (m.get_srcSystem(), m.get_srcComponent()) != self.peer:
                 self.counters.unexpected_sender += 1
             elif m.get_type() == "HEARTBEAT":

@@ -114,6 +114,8 @@ class RunConfig:
         """The resolved configuration, JSON-ready (the summary's `config`)."""
         d = asdict(self)
         d["faults"] = self.faults.to_dict()
+        if self.wire.signing_key is not None:
+            d["wire"]["signing_key"] = "set (not shown)"
         d["model_decisions"] = MODEL_DECISIONS
         return d
 

@@ -55,7 +55,8 @@ class ControllerNode:
         self.can_out = self._faulty("can.controller_to_sim", self.bus.send)
         self.mav = MavlinkCodec(ids.controller_system, ids.controller_component,
                                 (ids.sim_system, ids.sim_component),
-                                ("ATTITUDE", "LOCAL_POSITION_NED"))
+                                ("ATTITUDE", "LOCAL_POSITION_NED"),
+                                signing_key=wire.signing_key, link_id=2)
         self.joints = JointBusCodec()
         self.states = FrameAssembler("state")
         self.ned = NedConversion(wire.world_frame)

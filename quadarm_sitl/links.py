@@ -38,6 +38,7 @@ class WireConfig:
     realtime_reply_window: float
     ids: MavlinkIds = MavlinkIds()
     telemetry: bool = True
+    signing_key: bytes | None = None
     instance: int = 0
 
     def for_instance(self, n: int) -> "WireConfig":
@@ -82,11 +83,31 @@ def wire_from_table(t: Table) -> WireConfig:
             controller_system=t.integer("controller_system_id", 1, lo=1, hi=255),
             controller_component=t.integer("controller_component_id", 191, lo=1, hi=255)),
         telemetry=t.boolean("telemetry", True),
+        signing_key=_signing_key(t, t.string("signing_key_file", "")),
     )
     t.done()
     if not w.can_group.startswith(("224.", "225.", "226.", "227.", "228.", "229.", "23")):
         raise ConfigError(f"{t.path}.can_group: {w.can_group!r} is not an IPv4 multicast group")
     return w
+
+
+def _signing_key(t: Table, path: str) -> bytes | None:
+    """MAVLink 2 signing key: a file holding 64 hex digits (or 32 raw bytes); "" = off."""
+    if not path:
+        return None
+    field = f"{t.path}.signing_key_file"
+    try:
+        raw = open(path, "rb").read()
+    except OSError as exc:
+        raise ConfigError(f"{field}: cannot read {path!r}: {exc.strerror}") from None
+    text = raw.strip()
+    try:
+        key = bytes.fromhex(text.decode()) if len(text) == 64 else raw
+    except (UnicodeDecodeError, ValueError):
+        key = b""
+    if len(key) != 32:
+        raise ConfigError(f"{field}: {path!r} must hold a 32-byte key (64 hex digits)")
+    return key
 
 
 def vcan_available(channel: str) -> bool:

@@ -174,5 +174,7 @@ def faults_section(config: dict, sim: dict, controller: dict | None, wire: dict)
                                                              "failsafe_ticks")}
     observed["foreign_datagrams"] = {"at_simulator": sim.get("foreign_datagrams", 0),
                                      "at_controller": (controller or {}).get("foreign_datagrams")}
+    observed["input_checks"] = sim.get("input_checks", {})
+    observed["max_command_age_s"] = wire.get("max_command_age_s")
     return {"config": config, "injected": injected,
             "sensor": sim.get("sensor_faults", {}), "observed": observed}

@@ -78,7 +78,8 @@ class Simulator:
         self.can_out = faulty("can.sim_to_controller")(self.bus.send)
         self.mav = MavlinkCodec(ids.sim_system, ids.sim_component,
                                 (ids.controller_system, ids.controller_component),
-                                ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY"))
+                                ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY"),
+                                signing_key=wire.signing_key, link_id=1)
         self.joints = JointBusCodec()
         self.torques = FrameAssembler("torque")
         self.ned = NedConversion(wire.world_frame)
@@ -92,7 +93,10 @@ class Simulator:
         self.tick_starts = []
         self.arrivals = {"actuator_controls": [], "joint_torque": []}   # wall times
         self.sensor_faults = {"pose_samples_dropped": 0, "joint_ticks_held": 0}
+        self.input_checks = {"nonfinite_setpoints": 0, "saturated_setpoints": 0,
+                             "saturated_commands": 0}
         self._held_q = None
+        self.max_command_age_s = 0.0
         self.failsafe = None
         self.stop_requested = None   # set (to a signal name) by a signal handler
         self.interrupted = None
@@ -139,12 +143,34 @@ class Simulator:
                     continue
                 if kind == "HIL_ACTUATOR_CONTROLS":
                     self.arrivals["actuator_controls"].append(time.perf_counter())
-                    self._rotor[tick] = self.mav.rotor_thrust_from(m, self.wire.thrust_full_scale_n)
+                    self._rotor[tick] = self._checked_setpoints(m.controls[:4])
                 elif kind == "DEBUG_FLOAT_ARRAY" and m.name == "CTRL":
                     self._internals[tick] = internals_from(m)
         for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts):
             self.arrivals["joint_torque"].append(time.perf_counter())
             self._torque[done.tick] = done.joint_torque_nm
+
+    def _checked_setpoints(self, controls) -> np.ndarray:
+        """Rotor setpoints from HIL_ACTUATOR_CONTROLS: outside [-1, 1] saturated and counted;
+        NaN or inf counted and kept as NaN, which engages the failsafe."""
+        c = np.asarray(controls, float)
+        if not np.all(np.isfinite(c)):
+            self.input_checks["nonfinite_setpoints"] += 1
+            return np.full(4, np.nan)
+        if np.any(np.abs(c) > 1.0):
+            self.input_checks["saturated_setpoints"] += 1
+            c = np.clip(c, -1.0, 1.0)
+        return c * self.wire.thrust_full_scale_n
+
+    def _saturate(self, cmd: Commands) -> Commands:
+        """The configured vehicle limits (thrust per rotor, joint torque), counted."""
+        r, a = self.cfg.vehicle.rotors, self.cfg.vehicle.arm
+        f = np.clip(cmd.rotor_thrust_n, r.thrust_min_n, r.thrust_max_n)
+        tau = np.clip(cmd.joint_torque_nm, -a.joint_torque_limit_nm, a.joint_torque_limit_nm)
+        if not (np.array_equal(f, cmd.rotor_thrust_n) and np.array_equal(tau, cmd.joint_torque_nm)):
+            self.input_checks["saturated_commands"] += 1
+            return Commands(f, tau)
+        return cmd
 
     def _on_fault(self, stream: str, kind: str) -> None:
         if self.recorder and self._tick >= 0:
@@ -315,10 +341,20 @@ class Simulator:
                 answered, reply = k, self._wait_reply(k, resend)
                 now = t
             internals = self._internals.pop(answered, None) if reply is not None else None
+            if reply is not None and not np.all(np.isfinite(reply.rotor_thrust_n)):
+                if self.failsafe is None:
+                    self.failsafe = {"engaged_at_s": t, "commands_age_s": 0.0,
+                                     "reason": "non-finite rotor setpoint",
+                                     "action": "rotors at hover share, joint torques zero"}
+                    failsafe_end = t + w.failsafe_hold_s
+                    if rec:
+                        rec.event(t, "failsafe", **self.failsafe)
+                reply = None
             if reply is not None:
                 held, fresh_at = reply, now
             else:
                 self.stats.missed += 1
+            self.max_command_age_s = max(self.max_command_age_s, now - fresh_at)
             if self.failsafe is None and now - fresh_at >= w.stale_after_s:
                 self.failsafe = {"engaged_at_s": t, "commands_age_s": now - fresh_at,
                                  "reason": "controller commands stale",
@@ -332,7 +368,7 @@ class Simulator:
             elif held is None:
                 cmd, source = self.failsafe_commands(), "failsafe"
             else:
-                cmd, source = held, ("controller" if reply is not None else "held")
+                cmd, source = self._saturate(held), ("controller" if reply is not None else "held")
             x_e_d, x_e_d_dot = self.desired(t)
             clik_error = None if internals is None else np.asarray(internals["clik_error"])
             if rec:
@@ -391,7 +427,9 @@ class Simulator:
                               "foreign_datagrams": self.udp.foreign,
                               "datagrams_sent": self.udp.sent,
                               "faults_injected": {k: o.counts for k, o in self.outputs.items()},
-                              "sensor_faults": dict(self.sensor_faults)},
+                              "sensor_faults": dict(self.sensor_faults),
+                              "input_checks": dict(self.input_checks)},
+                "max_command_age_s": self.max_command_age_s,
                 "lockstep": self.stats.as_dict(),
                 **({"realtime": self._realtime_report()} if realtime else {})}
 
