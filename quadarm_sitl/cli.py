@@ -13,6 +13,7 @@ from .summary_io import format_summary, write_summary
 
 EXIT_DIVERGED = 1
 EXIT_CONFIG = 2
+EXIT_PROCESS_DIED = 3
 EXIT_INTERRUPTED = 130
 
 
@@ -189,8 +190,8 @@ def _run_wire(cfg, args) -> int:
     rc, sim, controller = run_pair(common, sim_extra,
                                    progress=not args.quiet and sys.stderr.isatty())
     if sim is None:
-        print("quadarm-sitl: the simulator left no summary", file=sys.stderr)
-        return rc or 1
+        print(f"quadarm-sitl: the simulator left no summary (exit status {rc})", file=sys.stderr)
+        return EXIT_PROCESS_DIED
     summary = merge(sim, controller)
     summary["wire"]["can_interface"] = interface
     print(format_summary(summary))
