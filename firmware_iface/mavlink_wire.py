@@ -117,11 +117,20 @@ class MavlinkCodec:
         """Messages of one datagram this side accepts (and the peer's HEARTBEATs);
         everything else is counted and dropped."""
         out = []
+        signing = self._rx.signing
+        streams_before = dict(signing.stream_timestamps) if signing.secret_key else None
         try:
             messages = self._rx.parse_buffer(datagram) or []
         except Exception:          # pymavlink raises on some malformed input
             self.counters.malformed += 1
             return out
+        if streams_before is not None and not any(
+                m.get_type() != "BAD_DATA" for m in messages):
+            # pymavlink records a stream's timestamp before it checks the signature, so a
+            # forged message with a future timestamp would lock the real sender out:
+            # forget what a datagram without one good message did to the timestamps.
+            signing.stream_timestamps.clear()
+            signing.stream_timestamps.update(streams_before)
         for m in messages:
             if isinstance(m, mavlink2.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
                 if "signature" in str(getattr(m, "reason", "")).lower():
@@ -130,6 +139,8 @@ class MavlinkCodec:
                     self.counters.malformed += 1
             elif m.get_msgbuf()[:1] == b"\xfe":
                 self.counters.mavlink1 += 1
+            elif m.get_type().startswith("UNKNOWN_"):
+                self.counters.unknown += 1          # a message id outside the dialect
             elif (m.get_srcSystem(), m.get_srcComponent()) != self.peer:
                 self.counters.unexpected_sender += 1
             elif m.get_type() == "HEARTBEAT":
