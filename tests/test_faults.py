@@ -114,3 +114,25 @@ def test_bad_fault_options_stop_before_anything_starts(tmp_path):
                               text=True, timeout=120)
         assert proc.returncode == 2, bad
         assert field in proc.stderr, (bad, proc.stderr)
+
+
+def test_a_signed_link_flies_and_rejects_nothing_of_its_own(tmp_path):
+    key = tmp_path / "mavlink.key"
+    key.write_text(bytes(range(32)).hex() + "\n")
+    s, _ = fly(tmp_path, "signed", "--scenario", "builtin:short_hop",
+               config=f'[wire]\nsigning_key_file = "{key}"\n')
+    assert s["stable"]
+    assert s["config"]["wire"]["signing_key"] == "set (not shown)"
+    w = s["wire"]
+    assert w["mavlink_controller_to_sim"]["dropped"] == 0
+    assert w["mavlink_sim_to_controller"]["dropped"] == 0
+
+
+def test_a_bad_signing_key_file_names_the_field(tmp_path):
+    key = tmp_path / "short.key"
+    key.write_text("abcd\n")
+    cfg = tmp_path / "run.toml"
+    cfg.write_text(f'[wire]\nsigning_key_file = "{key}"\n')
+    proc = subprocess.run([*CLI, "run", "--no-log", "--config", str(cfg)], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2 and "run.wire.signing_key_file" in proc.stderr
