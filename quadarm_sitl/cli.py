@@ -285,6 +285,16 @@ def cmd_export(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from pathlib import Path
+
+    from .bench import markdown, run_bench
+    result = run_bench(Path(args.out), args.quick, args.repeats)
+    print(markdown(result))
+    print(f"bench written to {args.out}/bench.json and bench.md")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="quadarm-sitl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -323,6 +333,11 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--blf", help="joint-bus frames to this .blf")
     ex.add_argument("--asc", help="joint-bus frames to this .asc")
     ex.set_defaults(func=cmd_export)
+    be = sub.add_parser("bench", help="speed and steadiness against this machine's floor")
+    be.add_argument("--out", default="bench", help="output folder (bench.json, bench.md)")
+    be.add_argument("--quick", action="store_true", help="short flights and baselines")
+    be.add_argument("--repeats", type=int, default=3, help="runs per figure (default 3)")
+    be.set_defaults(func=cmd_bench)
     return parser
 
 

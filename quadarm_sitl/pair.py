@@ -52,9 +52,10 @@ def reexec_in_netns(argv: list[str]) -> int:
         except KeyboardInterrupt:
             # A terminal's Ctrl-C reaches the whole process group; a SIGINT sent to
             # this process alone is passed on after a moment.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)    # one interrupt is enough
             try:
-                return proc.wait(1.0)
-            except (subprocess.TimeoutExpired, KeyboardInterrupt):
+                return proc.wait(10.0)
+            except subprocess.TimeoutExpired:
                 proc.send_signal(signal.SIGINT)
 
 
@@ -96,6 +97,8 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
                   file=sys.stderr)
     except KeyboardInterrupt:
         rc = 130
+        signal.signal(signal.SIGINT, signal.SIG_IGN)        # one interrupt is enough
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
         for proc in (sim, controller):      # let them end the run and write their reports
             try:
                 proc.wait(5)

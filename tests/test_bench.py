@@ -1,0 +1,24 @@
+"""The bench is a tool, not a test: this only keeps it working (no wall time is asserted)."""
+
+import json
+import subprocess
+import sys
+
+KEYS = ("lockstep_rtf_log_on", "lockstep_rtf_log_off", "inproc_rtf", "realtime_deadline_miss_pct",
+        "baseline_pacing_miss_pct", "latency_p50_ms", "latency_p99_ms")
+
+
+def test_quick_bench_writes_json_and_table(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "quadarm_sitl.cli", "bench", "--quick",
+                           "--repeats", "1", "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads((tmp_path / "bench.json").read_text())
+    for key in KEYS:
+        assert set(result[key]) >= {"median", "min", "max"}, key
+        assert result[key]["min"] <= result[key]["median"] <= result[key]["max"]
+    for part in ("plant_step", "controller_step", "mavlink_encode", "mavlink_decode",
+                 "can_encode_3_frames", "can_decode_3_frames", "udp_send_recv", "logging_per_tick"):
+        assert result["breakdown_us_per_tick"][part]["median"] > 0
+    assert result["baseline_floor_rtf"]["median"] > 0 and "ratios" in result
+    assert "| lockstep wire RTF, log on |" in (tmp_path / "bench.md").read_text()
