@@ -182,7 +182,11 @@ class ControllerNode:
         self.ik_pos_err_max_m = max(self.ik_pos_err_max_m, float(np.linalg.norm(e[:3])))
         self.ik_rot_err_max_rad = max(self.ik_rot_err_max_rad, float(np.linalg.norm(e[3:])))
         if self.steps == 0:
-            self.mav.mav.seq = 0        # the link's sequence starts with the first answer
+            self.mav.mav.seq = 0        # the link's sequence starts with the first answer,
+            self.udp.sent = 0           # and so do the accounts: discovery heartbeats sent
+            self.mav.counters.heartbeat_sent = 0    # before tick 0 are not counted
+            out = self.outputs["udp.controller_to_sim"]
+            out.counts = dict.fromkeys(out.counts, 0)
         pack = self.mav.pack if answer else self.mav.encode
         datagrams = []
         if not self.realtime and k % round(self.cfg.conditions.control_rate_hz) == 0:

@@ -304,6 +304,7 @@ class Simulator:
         rec = self.recorder
         self._tick = -1                 # nothing before tick 0 goes into the log
         self._await_controller()
+        self.mav.counters.heartbeat = 0     # the accounts start at tick 0 (not the discovery)
         wall0 = time.perf_counter()
         fresh_at = wall0 if realtime else 0.0   # when the last answer came (wall or sim time)
         sim_time = 0.0

@@ -128,8 +128,7 @@ def test_wire_section_counts_every_stream(runs):
     c2s, s2c = w["mavlink_controller_to_sim"], w["mavlink_sim_to_controller"]
     assert c2s["received"] == 2 * ticks + c2s["heartbeats_received"]   # controls + telemetry
     assert s2c["received"] == 2 * 900 + 36       # 25 Hz pose pairs + 1 Hz heartbeats
-    # lockstep: 1 Hz of sim time (36), after one or two 1 Hz wall-clock ones before tick 0
-    assert c2s["heartbeats_received"] >= 37
+    assert c2s["heartbeats_received"] == 36      # lockstep: 1 Hz of sim time from tick 0
     assert w["can_joint_torque"]["received"] == 3 * ticks
     assert w["can_joint_state"]["received"] >= 3 * ticks
     for stream in ("mavlink_sim_to_controller", "mavlink_controller_to_sim",
