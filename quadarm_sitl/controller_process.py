@@ -76,8 +76,6 @@ class ControllerNode:
         self._last_tick16 = None
         self.steps = 0
         self.can_counts = {"sent": 0, "received": 0, "malformed": 0}
-        self.ik_pos_err_max_m = 0.0
-        self.ik_rot_err_max_rad = 0.0
         self.finished = False
 
     def _on_mavlink(self, m) -> None:
@@ -178,9 +176,6 @@ class ControllerNode:
         pose_stamp, p, euler = self._pose
         meas = Measurements(t, pose_stamp, p, euler, self._joint_stamp, state.q_joint_rad)
         cmd = self.controller.step(meas, t)
-        e = self.controller.internals.clik_error
-        self.ik_pos_err_max_m = max(self.ik_pos_err_max_m, float(np.linalg.norm(e[:3])))
-        self.ik_rot_err_max_rad = max(self.ik_rot_err_max_rad, float(np.linalg.norm(e[3:])))
         if self.steps == 0:
             self.mav.mav.seq = 0        # the link's sequence starts with the first answer,
             self.udp.sent = 0           # and so do the accounts: discovery heartbeats sent
@@ -241,8 +236,6 @@ class ControllerNode:
         return {"steps": self.steps, "skipped_ticks": self.skipped_ticks,
                 "rates_hz": {"pose": rate_hz(self.pose_arrivals),
                              "joint_state": rate_hz(self.joint_arrivals)},
-                "ik_pos_err_max_m": self.ik_pos_err_max_m,
-                "ik_rot_err_max_rad": self.ik_rot_err_max_rad,
                 "mavlink": self.mav.counters.as_dict(),
                 "can": dict(self.can_counts), "foreign_datagrams": self.udp.foreign,
                 "datagrams_sent": self.udp.sent,

@@ -14,7 +14,7 @@ import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
-from mcap.records import Channel, Chunk, Message, Metadata, Schema
+from mcap.records import Channel, Message, Metadata
 
 from quadarm_iface.types import Commands
 from quadarm_sim.plant import PlantTruth

@@ -21,17 +21,15 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.writer import register_schema
+import pinocchio as pin
 
-from quadarm_iface.frames import zyx_from_rotation
+from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
 from quadarm_iface.types import Commands
 from quadarm_sim.plant import PlantTruth
 
 CHUNK_SIZE = 64 * 1024        # ~0.2 s of flight: what a SIGKILL may lose at most
 TF_EVERY = 5                  # FrameTransforms and poses every 5th tick (50 Hz at 250 Hz)
 PACKAGES = ("quadarm-sitl", "pin", "numpy", "pymavlink", "python-can", "cantools", "mcap")
-
-_VEC = {"type": "array", "items": {"type": "number"}}
-
 
 def _vec(n: int) -> dict:
     return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}
@@ -41,6 +39,14 @@ def _object(props: dict) -> dict:
     return {"type": "object", "properties": props, "required": list(props),
             "additionalProperties": False}
 
+
+MAVLINK_SCHEMA = {   # `fields` holds whatever the message has: not closed
+    "type": "object", "required": ["t_s", "msgid", "name", "seq", "sysid", "compid",
+                                   "raw_hex", "fields"],
+    "properties": {"t_s": {"type": "number"}, "msgid": {"type": "integer"},
+                   "name": {"type": "string"}, "seq": {"type": "integer"},
+                   "sysid": {"type": "integer"}, "compid": {"type": "integer"},
+                   "raw_hex": {"type": "string"}, "fields": {"type": "object"}}}
 
 JSON_CHANNELS = {
     "/truth/state": ("quadarm.PlantTruth", _object({
@@ -58,8 +64,8 @@ JSON_CHANNELS = {
         "clik_error": _vec(6), "f_z_n": {"type": "number"}, "theta_r_rad": {"type": "number"},
         "phi_r_rad": {"type": "number"}, "alpha": _vec(11),
         "M_norm": {"type": "number"}, "M0_norm": {"type": "number"}})),
-    "/mavlink/sim_to_controller": ("quadarm.MavlinkMessage", None),
-    "/mavlink/controller_to_sim": ("quadarm.MavlinkMessage", None),
+    "/mavlink/sim_to_controller": ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
+    "/mavlink/controller_to_sim": ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
     "/can/joint_bus": ("quadarm.CanFrame", _object({
         "t_s": {"type": "number"}, "arbitration_id": {"type": "integer"},
         "is_extended_id": {"type": "boolean"}, "dlc": {"type": "integer"},
@@ -69,14 +75,6 @@ JSON_CHANNELS = {
         "t_s": {"type": "number"}, "event": {"type": "string"},
         "detail": {"type": "object"}})),
 }
-JSON_CHANNELS["/mavlink/sim_to_controller"] = ("quadarm.MavlinkMessage", {
-    "type": "object", "required": ["t_s", "msgid", "name", "seq", "sysid", "compid",
-                                   "raw_hex", "fields"],
-    "properties": {"t_s": {"type": "number"}, "msgid": {"type": "integer"},
-                   "name": {"type": "string"}, "seq": {"type": "integer"},
-                   "sysid": {"type": "integer"}, "compid": {"type": "integer"},
-                   "raw_hex": {"type": "string"}, "fields": {"type": "object"}}})
-JSON_CHANNELS["/mavlink/controller_to_sim"] = JSON_CHANNELS["/mavlink/sim_to_controller"]
 
 
 def git_revision() -> str:
@@ -176,8 +174,6 @@ class FlightRecorder:
             self._foxglove(t, truth, frame_tree, x_e_d)
 
     def _foxglove(self, t: float, truth: PlantTruth, frame_tree, x_e_d) -> None:
-        from quadarm_iface.frames import rotation_from_zyx
-        import pinocchio as pin
         sec, nsec = divmod(_ns(t), 1_000_000_000)
         tf = FrameTransforms()
         for parent, child, p, q in frame_tree:

@@ -38,14 +38,13 @@ class LockstepStats:
     stalls: int = 0              # ticks that needed at least one re-send
     resends: int = 0
     missed: int = 0              # ticks that went on with held commands
-    late_replies: int = 0        # replies for a tick already passed
     failsafe_ticks: int = 0
     latency_s: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
         pct = percentiles(np.asarray(self.latency_s) * 1e3)
         return {"ticks": self.ticks, "stalls": self.stalls, "resends": self.resends,
-                "missed": self.missed, "late_replies": self.late_replies,
+                "missed": self.missed,
                 "failsafe_ticks": self.failsafe_ticks, "reply_latency_ms": pct}
 
 
@@ -63,19 +62,11 @@ class Simulator:
         self.metrics = FlightMetrics(cfg.divergence)
         self.dt = 1.0 / cfg.conditions.control_rate_hz
         self.dt_us = round(self.dt * 1e6)
-        faults = cfg.faults
         self.outputs = {}
-
-        def faulty(stream):
-            def wrap(send):
-                out = FaultyOutput(faults.stream(stream), send, cfg.seed, stream, self._on_fault)
-                self.outputs[stream] = out
-                return out
-            return wrap
         self.udp = UdpLink(wire.host, wire.sim_port, wire.controller_port, (wire.gcs_port,),
-                           faults=faulty("udp.sim_to_controller"))
+                           faults=lambda send: self._faulty("udp.sim_to_controller", send))
         self.bus = open_joint_bus(wire, can_interface)
-        self.can_out = faulty("can.sim_to_controller")(self.bus.send)
+        self.can_out = self._faulty("can.sim_to_controller", self.bus.send)
         self.mav = MavlinkCodec(ids.sim_system, ids.sim_component,
                                 (ids.controller_system, ids.controller_component),
                                 ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY"),
@@ -171,6 +162,12 @@ class Simulator:
             self.input_checks["saturated_commands"] += 1
             return Commands(f, tau)
         return cmd
+
+    def _faulty(self, stream: str, send) -> FaultyOutput:
+        out = FaultyOutput(self.cfg.faults.stream(stream), send, self.cfg.seed, stream,
+                           self._on_fault)
+        self.outputs[stream] = out
+        return out
 
     def _on_fault(self, stream: str, kind: str) -> None:
         if self.recorder and self._tick >= 0:
