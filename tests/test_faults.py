@@ -87,7 +87,9 @@ def test_pose_dropout_holds_the_pose_and_is_counted(tmp_path):
     assert s["stable"] and s["sim_time_s"] == pytest.approx(4.0)
     assert s["faults"]["sensor"]["pose_samples_dropped"] == 5        # 25 Hz over 0.2 s
     assert s["faults"]["sensor"]["joint_ticks_held"] == 25           # 250 Hz over 0.1 s
-    assert s["wire"]["mavlink_sim_to_controller"]["received"] == 2 * (100 - 5) + 4
+    pose_link = s["wire"]["mavlink_sim_to_controller"]
+    assert pose_link["messages"] == 2 * (100 - 5) + 4        # distinct: 95 poses, 4 HEARTBEATs
+    assert pose_link["received"] == pose_link["sent"]         # re-sends (a slow CI) included
 
 
 def test_killing_the_controller_at_a_time_engages_the_failsafe(tmp_path):

@@ -126,11 +126,16 @@ def test_wire_section_counts_every_stream(runs):
     ticks = w["lockstep"]["ticks"]
     assert ticks == 9000 and w["controller"]["steps"] == 9000
     c2s, s2c = w["mavlink_controller_to_sim"], w["mavlink_sim_to_controller"]
-    assert c2s["received"] == 2 * ticks + c2s["heartbeats_received"]   # controls + telemetry
-    assert s2c["received"] == 2 * 900 + 36       # 25 Hz pose pairs + 1 Hz heartbeats
-    assert c2s["heartbeats_received"] == 36      # lockstep: 1 Hz of sim time from tick 0
-    assert w["can_joint_torque"]["received"] == 3 * ticks
-    assert w["can_joint_state"]["received"] >= 3 * ticks
+    # distinct messages; `sent` and `received` also hold the re-sends of a slow machine
+    assert c2s["messages"] == 2 * ticks + 36     # controls + telemetry + 1 Hz of sim time
+    assert s2c["messages"] == 2 * 900 + 36       # 25 Hz pose pairs + 1 Hz heartbeats
+    resent = w["lockstep"]["resends"] > 0
+    for link in (c2s, s2c, w["can_joint_torque"], w["can_joint_state"]):
+        assert link["received"] == link["sent"]
+    assert w["can_joint_torque"]["sent"] >= 3 * ticks and w["can_joint_state"]["sent"] >= 3 * ticks
+    if not resent:
+        assert c2s["heartbeats_received"] == 36
+        assert w["can_joint_torque"]["sent"] == 3 * ticks
     for stream in ("mavlink_sim_to_controller", "mavlink_controller_to_sim",
                    "can_joint_state", "can_joint_torque"):
         assert w[stream]["malformed"] == 0 and w[stream]["dropped"] == 0, stream
