@@ -6,6 +6,8 @@ import copy
 import math
 import re
 
+from dataclasses import asdict
+
 import pytest
 
 from quadarm_sim.tomlcheck import ConfigError, load_toml
@@ -31,6 +33,13 @@ def write(path, text):
 def test_config_error_is_the_same_class_everywhere():
     assert cfg.ConfigError is ConfigError
     assert issubclass(ConfigError, ValueError)
+
+
+def test_delay_tolerant_profile_is_default_with_a_slower_attitude_loop():
+    fast, slow = asdict(load_gains("default")), asdict(load_gains("delay_tolerant"))
+    changed = {k for k in fast if fast[k] != slow[k]}
+    assert changed == {"pitch_kp", "pitch_kv", "roll_kp", "roll_kv"}
+    assert (slow["pitch_kp"], slow["pitch_kv"]) == (slow["roll_kp"], slow["roll_kv"]) == (15.0, 6.0)
 
 
 def test_table2_profile_is_the_paper_exactly():

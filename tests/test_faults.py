@@ -60,15 +60,23 @@ def test_duplicated_and_reordered_datagrams_change_nothing_in_lockstep(tmp_path)
     assert inj["duplicated"] > 0 and inj["reordered"] > 0
 
 
-def test_realtime_with_10ms_command_delay_and_2pct_loss_completes_without_failsafe(tmp_path):
-    # 20 ms (the figure) is marginal with the default gains: see docs/faults.md
-    s, _ = fly(tmp_path, "rt", "--mode", "realtime", "--fault", "udp.controller_to_sim.delay_s=0.01",
+def test_realtime_with_20ms_delay_and_2pct_loss_completes_without_failsafe(tmp_path):
+    # 20 ms on all four streams (a 40 ms round trip): the delay-tolerant profile flies it;
+    # the default one loses its attitude damping at about 40 ms (docs/gains.md)
+    s, _ = fly(tmp_path, "rt", "--mode", "realtime", "--gains", "delay_tolerant",
+               "--fault", "udp.delay_s=0.02", "--fault", "can.delay_s=0.02",
                "--fault", "udp.loss=0.02", config="")
     assert s["stable"] and s["sim_time_s"] == pytest.approx(36.0)
     assert s["failsafe"] is None                       # the staleness rule never met
     assert s["faults"]["observed"]["max_command_age_s"] < 0.09
-    assert s["faults"]["injected"]["udp.controller_to_sim"]["delayed"] > 0
-    assert s["wire"]["lockstep"]["reply_latency_ms"]["p50"] > 10.0
+    injected = s["faults"]["injected"]
+    for stream in ("udp.sim_to_controller", "udp.controller_to_sim",
+                   "can.sim_to_controller", "can.controller_to_sim"):
+        assert injected[stream]["delayed"] > 0, stream
+    for stream in ("udp.sim_to_controller", "udp.controller_to_sim"):
+        assert injected[stream]["dropped"] / injected[stream]["offered"] == pytest.approx(
+            0.02, abs=0.01), stream
+    assert s["wire"]["lockstep"]["reply_latency_ms"]["p50"] > 40.0   # the round trip
 
 
 def test_realtime_commands_older_than_90ms_engage_the_failsafe(tmp_path):

@@ -9,6 +9,13 @@ With Remark 2's feedforward (theta'' = k_V (theta_r_dot_f - theta') + k_P (theta
 theta_r_dot_f = s / (tau s + 1) theta_r) the polynomial becomes
 s^2 (tau s + 1)(s^2 + k_V s + k_P) + (k_V s + k_P (tau s + 1))(Kp,V s + Kp,P) = 0.
 Continuous time, no sensor sampling or filters: a first look, not the last word.
+
+Delay margin: the same loop with every measurement delayed by T and the velocities taken
+through the first-order filter s / (tau_v s + 1): 1 + exp(-s T) L(s) = 0 with
+L = (k_V D + k_P) / s^2 + (k_V F + k_P)(Kp,V D + Kp,P) / s^4, D = s / (tau_v s + 1),
+F = s / (tau s + 1) (0 without feedforward). The margin is the smallest T that puts a root
+on the imaginary axis. The flown margin is smaller (25 Hz hold, noise, the arm): compare
+the profiles by it, and fly them (docs/gains.md) for the figure that counts.
 Usage: python tools/hover_poles.py [gains.toml]
 """
 
@@ -30,6 +37,19 @@ def poles(kp_att: float, kv_att: float, kp_pos: float, kv_pos: float,
     return np.roots(P.polyadd(lhs, rhs)[::-1])
 
 
+def delay_margin_s(kp_att: float, kv_att: float, kp_pos: float, kv_pos: float,
+                   ff_tau: float, vel_tau: float) -> float:
+    w = np.logspace(-2, 3, 200_000)
+    s = 1j * w
+    D = s / (vel_tau * s + 1)
+    F = s / (ff_tau * s + 1) if ff_tau > 0 else 0.0 * s
+    L = (kv_att * D + kp_att) / s**2 + (kv_att * F + kp_att) * (kv_pos * D + kp_pos) / s**4
+    crossings = np.nonzero(np.diff(np.sign(np.abs(L) - 1.0)))[0]
+    if crossings.size == 0:
+        return float("inf")
+    return float(min((np.pi + np.angle(L[i])) % (2 * np.pi) / w[i] for i in crossings))
+
+
 def main() -> None:
     profiles = load_toml(sys.argv[1] if len(sys.argv) > 1 else BUILTIN["gains"])
     for name, g in profiles.items():
@@ -38,7 +58,11 @@ def main() -> None:
                       g["attitude_feedforward_tau_s"])
             verdict = "UNSTABLE" if np.any(r.real > 0) else "stable"
             roots = ", ".join(f"{z.real:+.2f}{z.imag:+.2f}j" for z in r)
-            print(f"{name:8s} {axis:5s}: {verdict:8s} poles {roots}")
+            margin = "" if verdict == "UNSTABLE" else "  delay margin %.0f ms" % (1e3 * (
+                delay_margin_s(g[f"{axis}_kp"], g[f"{axis}_kv"], g["position_kp"],
+                               g["position_kv"], g["attitude_feedforward_tau_s"],
+                               g["velocity_filter_tau_s"])))
+            print(f"{name:14s} {axis:5s}: {verdict:8s} poles {roots}{margin}")
 
 
 if __name__ == "__main__":

@@ -1,0 +1,77 @@
+#!/usr/bin/env python3
+"""How much loop delay a gain profile flies with: the in-process loop with an added delay.
+
+The commands of tick k act at tick k + d (a delay line of d control ticks, 4 ms each at
+250 Hz), which is what a wire with d * 4 ms of round-trip delay does to the loop: in real
+time the controller answers each tick with the data it carries, so a delay on the way out
+and one on the way back add up. Paper conditions; the run stops at the divergence limits.
+
+Usage: python tools/delay_sweep.py [--gains default] [--seeds 1 2 3] [--delays 0 5 10 15 18]
+           [--set pitch_kp=15 ...]
+"""
+
+import argparse
+import collections
+import dataclasses
+
+import numpy as np
+
+from quadarm_iface.types import Commands
+from quadarm_sitl.config import load_run_config
+from quadarm_sitl.controller import PaperController
+from quadarm_sitl.inproc import build_plant_and_sensors, desired_for_truth
+from quadarm_sitl.metrics import FlightMetrics
+
+
+def fly_with_delay(cfg, delay_ticks: int) -> dict:
+    plant, sensors = build_plant_and_sensors(cfg)
+    controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
+    desired = desired_for_truth(cfg, plant)
+    metrics = FlightMetrics(cfg.divergence)
+    dt = 1.0 / cfg.conditions.control_rate_hz
+    line = collections.deque()          # (tick it acts at, commands)
+    weight_n = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2
+    held = Commands(np.full(4, weight_n / 4.0), np.zeros(5))   # until the first answer lands
+    sim_time = 0.0
+    for k in range(round(cfg.scenario.duration_s / dt)):
+        t = k * dt
+        truth = plant.truth()
+        meas, _, _ = sensors.sample(k, truth)
+        line.append((k + delay_ticks, controller.step(meas, t)))
+        while line and line[0][0] <= k:
+            held = line.popleft()[1]
+        x_e_d, _ = desired(t)
+        if not metrics.record(truth, x_e_d, controller.internals.clik_error, held):
+            sim_time = t
+            break
+        plant.step(held.rotor_thrust_n, held.joint_torque_nm, dt)
+        sim_time = t + dt
+    return metrics.summary(sim_time, 0.0, {})
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gains", default="default")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    ap.add_argument("--delays", type=int, nargs="+", default=[0, 5, 10, 15, 18],
+                    help="added loop delay in control ticks (4 ms at 250 Hz)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="GAIN=VALUE",
+                    help="override gains of the profile, e.g. pitch_kp=15")
+    args = ap.parse_args()
+    cfg = load_run_config(overrides={"gains": args.gains})
+    over = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
+    cfg = dataclasses.replace(cfg, gains=dataclasses.replace(cfg.gains, **over))
+    tick_ms = 1e3 / cfg.conditions.control_rate_hz
+    print("delay_ms seed  stable  flew_s  ee_pos_max_m  ee_rot_max_rad  ee_pos_final_m  "
+          "thrust_n")
+    for d in args.delays:
+        for seed in args.seeds:
+            s = fly_with_delay(dataclasses.replace(cfg, seed=seed), d)
+            print(f"{d * tick_ms:8.0f} {seed:4d}  {str(s['stable']):6s}  {s['sim_time_s']:6.2f}  "
+                  f"{s['ee_pos_err_max_m']:12.3f}  {s['ee_rot_err_max_rad']:14.3f}  "
+                  f"{s['ee_pos_err_final_m']:14.4f}  {s['rotor_thrust_min_n']:6.1f} .. "
+                  f"{s['rotor_thrust_max_n']:.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
