@@ -38,7 +38,8 @@ class StreamFaults:
 
     @property
     def active(self) -> bool:
-        return any(v > 0 for v in asdict(self).values())
+        return (self.loss > 0 or self.delay_s > 0 or self.jitter_s > 0 or self.duplicate > 0
+                or self.reorder > 0)
 
 
 @dataclass(frozen=True)
@@ -166,6 +167,7 @@ class FaultyOutput:
 
     def __init__(self, faults: StreamFaults, send, seed: int, stream: str, on_fault=None):
         self.faults, self._send, self.stream = faults, send, stream
+        self.active = faults.active            # read once: it is asked at every message
         self.rng = np.random.default_rng([seed, STREAMS.index(stream)])
         self.counts = {"offered": 0, "dropped": 0, "duplicated": 0, "delayed": 0,
                        "reordered": 0}
@@ -193,7 +195,7 @@ class FaultyOutput:
     def __call__(self, payload) -> None:
         f = self.faults
         self.counts["offered"] += 1
-        if not f.active:
+        if not self.active:
             self._send(payload)
             return
         if f.loss > 0 and self.rng.random() < f.loss:

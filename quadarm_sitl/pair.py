@@ -69,14 +69,21 @@ def _end(proc: subprocess.Popen, timeout_s: float = 3.0) -> None:
             proc.wait()
 
 
+def _python(role: str) -> list[str]:
+    """The interpreter line of one process; with QUADARM_SITL_PROFILE=DIR it runs under
+    cProfile and leaves DIR/<role>.prof (for `python -m pstats`)."""
+    out = os.environ.get("QUADARM_SITL_PROFILE")
+    profile = ["-m", "cProfile", "-o", str(Path(out) / f"{role}.prof")] if out else []
+    return [sys.executable, *profile, "-m", "quadarm_sitl.cli"]
+
+
 def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[int, dict | None, dict | None]:
     """Start controller and simulator with the same options; wait; return their reports."""
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-sitl-"))
     sim_json, ctl_json = tmp / "sim.json", tmp / "controller.json"
-    py = [sys.executable, "-m", "quadarm_sitl.cli"]
-    controller = subprocess.Popen([*py, "controller", *common, "--report", str(ctl_json)],
-                                  preexec_fn=_die_with_parent)
-    sim = subprocess.Popen([*py, "sim", *common, *sim_extra, "--summary", str(sim_json),
+    controller = subprocess.Popen([*_python("controller"), "controller", *common,
+                                   "--report", str(ctl_json)], preexec_fn=_die_with_parent)
+    sim = subprocess.Popen([*_python("sim"), "sim", *common, *sim_extra, "--summary", str(sim_json),
                             *(["--progress"] if progress else [])], preexec_fn=_die_with_parent)
     rc = 0
     try:

@@ -16,6 +16,7 @@ import pinocchio as pin
 from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
 
 from .description import EE_FRAME, LINK_NAMES, build_plant_model
+from .linalg import solve
 from .rotors import RotorModel
 from .vehicle import N_JOINTS, VehicleParams
 
@@ -61,42 +62,47 @@ class Plant:
     def _accel(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return pin.aba(self.model, self.data, q, v, self._tau)
 
-    def _to_tangent_at_q(self, q: np.ndarray, w: np.ndarray, v_at: np.ndarray) -> np.ndarray:
-        """The velocity v_at, given at integrate(q, w), as a rate of w: dexp_w^-1 v_at."""
-        J = pin.dIntegrate(self.model, q, w, pin.ARG1)
+    @staticmethod
+    def _to_tangent_at_q(w: np.ndarray, v_at: np.ndarray) -> np.ndarray:
+        """The velocity v_at, given at integrate(q, w), as a rate of w: dexp_w^-1 v_at.
+
+        For the free-flyer, integrate is q * exp6(w) and its Jacobian in w is Jexp6(w)
+        (pinocchio's dIntegrate, ARG1); the joints' block is the identity."""
         out = v_at.copy()
-        out[:6] = np.linalg.solve(J[:6, :6], v_at[:6])     # the joints' block is identity
+        out[:6] = solve(pin.Jexp6(w[:6]), v_at[:6])
         return out
 
     def step(self, rotor_cmd_n: np.ndarray, joint_torque_nm: np.ndarray, duration_s: float) -> None:
         """Hold the commands for `duration_s` (a whole number of plant steps)."""
         n = max(1, round(duration_s / self.dt_s))
-        tau_q = np.clip(joint_torque_nm, -self.torque_limit_nm, self.torque_limit_nm)
-        h = self.dt_s
+        tau = self._tau
+        tau[6:] = np.clip(joint_torque_nm, -self.torque_limit_nm, self.torque_limit_nm)
+        command_n = np.asarray(rotor_cmd_n, float)
+        lag = self.rotors.params.motor_time_constant_s > 0.0
+        h, hh, h6 = self.dt_s, self.dt_s / 2, self.dt_s / 6
         model = self.model
-        for _ in range(n):
-            thrust = self.rotors.advance(np.asarray(rotor_cmd_n, float), h)
-            f_z, mu_b = self.rotors.body_wrench(thrust)
-            # Generalized force of the free-flyer: the body wrench in the body frame.
-            self._tau[:6] = (0.0, 0.0, f_z, mu_b[0], mu_b[1], mu_b[2])
-            self._tau[6:] = tau_q
+        for i in range(n):
+            if i == 0 or lag:       # ideal rotors: the same thrust over the whole hold
+                # Generalized force of the free-flyer: the body wrench [0, 0, f_z; mu_b]
+                # in the body frame, eq. (15).
+                tau[2:6] = self.rotors.wrench(self.rotors.advance(command_n, h))
             q, v = self.q, self.v
             # RK4 on the Lie group (Munthe-Kaas form): each stage's velocity, taken at
             # q_i = integrate(q, w_i), is mapped back to the tangent space at q through
-            # dIntegrate before the stages are combined; without it the free-flyer pose
+            # dexp^-1 before the stages are combined; without it the free-flyer pose
             # is only second-order accurate.
             a1 = self._accel(q, v)
-            w2 = v * (h / 2); q2 = pin.integrate(model, q, w2); v2 = v + a1 * (h / 2)
-            a2 = self._accel(q2, v2)
-            k2 = self._to_tangent_at_q(q, w2, v2)
-            w3 = k2 * (h / 2); q3 = pin.integrate(model, q, w3); v3 = v + a2 * (h / 2)
-            a3 = self._accel(q3, v3)
-            k3 = self._to_tangent_at_q(q, w3, v3)
-            w4 = k3 * h; q4 = pin.integrate(model, q, w4); v4 = v + a3 * h
-            a4 = self._accel(q4, v4)
-            k4 = self._to_tangent_at_q(q, w4, v4)
-            self.q = pin.integrate(model, q, (v + 2 * k2 + 2 * k3 + k4) * (h / 6))
-            self.v = v + (a1 + 2 * a2 + 2 * a3 + a4) * (h / 6)
+            w2 = v * hh
+            a2 = self._accel(pin.integrate(model, q, w2), v2 := v + a1 * hh)
+            k2 = self._to_tangent_at_q(w2, v2)
+            w3 = k2 * hh
+            a3 = self._accel(pin.integrate(model, q, w3), v3 := v + a2 * hh)
+            k3 = self._to_tangent_at_q(w3, v3)
+            w4 = k3 * h
+            a4 = self._accel(pin.integrate(model, q, w4), v4 := v + a3 * h)
+            k4 = self._to_tangent_at_q(w4, v4)
+            self.q = pin.integrate(model, q, (v + 2 * (k2 + k3) + k4) * h6)
+            self.v = v + (a1 + 2 * (a2 + a3) + a4) * h6
             self.t_s += h
 
     def frame_tree(self) -> list[tuple[str, str, np.ndarray, np.ndarray]]:

@@ -44,7 +44,11 @@ class RotorModel:
             self.thrust_n = target + (self.thrust_n - target) * math.exp(-dt_s / tau)
         return self.thrust_n
 
+    def wrench(self, thrust_n: np.ndarray) -> np.ndarray:
+        """eq. (15): [f_z; mu_b] = N f (f_z along z_b, mu_b the body torque)."""
+        return self.N @ thrust_n
+
     def body_wrench(self, thrust_n: np.ndarray) -> tuple[float, np.ndarray]:
         """eq. (15): total thrust f_z along z_b and body torque mu_b."""
-        w = self.N @ thrust_n
+        w = self.wrench(thrust_n)
         return float(w[0]), w[1:]

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -34,6 +35,14 @@ def test_default_gains_paper_conditions_meet_the_bar(paper_runs, seed):
     assert s["ee_rot_err_max_rad"] <= 0.07
     assert s["ee_pos_err_final_m"] <= 0.01
     assert s["ee_rot_err_final_rad"] <= 0.01
+
+
+def test_speed_work_leaves_the_reference_flight_as_it_was(paper_runs):
+    """The numbers of seed 1 as the code before the optimisations flew them (issue 6:
+    speed never changes the results): equal to rounding, 1e-9 relative."""
+    ref = json.loads((Path(__file__).parent / "data" / "reference_flight.json").read_text())
+    for key, value in ref["metrics"].items():
+        assert paper_runs[1][key] == pytest.approx(value, rel=1e-9, abs=1e-15), key
 
 
 def test_seeds_change_the_noise_and_the_same_seed_repeats(paper_runs):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from quadarm_iface.frames import euler_rate_map, wrap_angle, zyx_from_rotation
+from quadarm_sim.linalg import solve
 
 from .dynamics import SIGMA_COLS, ZETA_COLS, NominalModel, xi_from
 
@@ -45,7 +46,7 @@ class Clik:
         if sigma_b_dot is not None:
             rhs -= J[:, SIGMA_COLS] @ sigma_b_dot                        # - J_sigma sigma_b_dot
         J_zeta = J[:, ZETA_COLS]
-        zeta_r_dot = J_zeta.T @ np.linalg.solve(J_zeta @ J_zeta.T, rhs)  # J_zeta^+ (eq. 16)
+        zeta_r_dot = J_zeta.T @ solve(J_zeta @ J_zeta.T, rhs)  # J_zeta^+ (eq. 16)
         zeta_r = self.zeta_r.copy()
         self.zeta_r = zeta_r + self.dt * zeta_r_dot
         return zeta_r, zeta_r_dot

@@ -34,14 +34,15 @@ class NominalModel:
         self.model = build_xi_model(params)
         self.data = self.model.createData()
         self.ee_frame_id = self.model.getFrameId(EE_FRAME)
+        self._upper = np.triu(np.ones((self.model.nv, self.model.nv), bool))
         self.inertia_scale = inertia_scale
         self.gravity_scale = inertia_scale if scale_gravity else 1.0
 
     def dynamics(self, xi: np.ndarray, xi_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nominal M(xi) (11x11, symmetric) and h = C(xi, xi_dot) xi_dot + g(xi) (eq. 12)."""
         model, data = self.model, self.data
-        M = pin.crba(model, data, xi)
-        M = np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(model, data, xi)               # the upper triangle
+        M = np.where(self._upper, M, M.T)
         nle = pin.nonLinearEffects(model, data, xi, xi_dot)
         g = pin.computeGeneralizedGravity(model, data, xi)
         s = self.inertia_scale

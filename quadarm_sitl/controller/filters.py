@@ -30,6 +30,7 @@ class DirtyDerivative:
         self.v = np.zeros(n)
         self.x_prev = None
         self.wrap = np.zeros(n, bool) if wrap is None else np.asarray(wrap, bool)
+        self._any_wrap = bool(self.wrap.any())
 
     def __call__(self, x: np.ndarray, dt_s: float | None = None) -> np.ndarray:
         """Update with sample x taken dt_s after the previous one (default: the fixed step)."""
@@ -38,7 +39,7 @@ class DirtyDerivative:
             self.x_prev = x.copy()
             return self.v
         dx = x - self.x_prev
-        if self.wrap.any():
+        if self._any_wrap:
             dx[self.wrap] = (dx[self.wrap] + np.pi) % (2 * np.pi) - np.pi
         self.v = (self.tau * self.v + dx) / (self.tau + (self.dt if dt_s is None else dt_s))
         self.x_prev = x.copy()

@@ -10,6 +10,7 @@ desired EE trajectory; it never sees the plant's state.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,11 +144,10 @@ class PaperController:
         tau = joint_torque(M, h, alpha_p, alpha_phib, alpha_q)                    # (33)
         f = self.allocation(f_z, mu_b)                                            # (32)
 
-        M0 = M.copy()
-        M0[0:3, 4:6] = 0.0
-        M0[4:6, 0:3] = 0.0
+        m_sq = float(M.ravel() @ M.ravel())
+        m_pphi = M[0:3, 4:6].ravel()           # and its transpose: what M0 leaves out
         self.internals = ControllerInternals(
             t_s, x_d, zeta_r, zeta_r_dot, self.clik.error.copy(), f_z, theta_r, phi_r,
-            np.concatenate([alpha_p, alpha_phib, alpha_q]), float(np.linalg.norm(M)),
-            float(np.linalg.norm(M0)))
+            np.concatenate([alpha_p, alpha_phib, alpha_q]), math.sqrt(m_sq),
+            math.sqrt(max(0.0, m_sq - 2.0 * float(m_pphi @ m_pphi))))
         return Commands(rotor_thrust_n=f, joint_torque_nm=tau)
