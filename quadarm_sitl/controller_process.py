@@ -26,6 +26,7 @@ from .config import RunConfig
 from .controller import PaperController
 from .faults import FaultyOutput
 from .links import UdpLink, WireConfig, open_joint_bus
+from .realtime import pin_to_cpu, wait_readable
 from .sim_process import rate_hz
 
 
@@ -63,6 +64,7 @@ class ControllerNode:
         self.realtime = mode == "realtime"
         self.telemetry = telemetry and wire.telemetry
         self.skipped_ticks = 0
+        self.cpu = None              # real time: the CPU this process runs on
         self.pose_arrivals = []      # wall times of complete pose samples
         self.joint_arrivals = []     # wall times of complete joint-state ticks
         self.poses_received = 0
@@ -202,6 +204,8 @@ class ControllerNode:
         quiet for `peer_timeout_s` (or never starts within `startup_timeout_s`)."""
         last_rx = None
         started = time.monotonic()
+        if self.realtime:
+            self.cpu = pin_to_cpu("controller", self.wire.instance, self.wire.cpu_affinity)
         fds = [self.udp, self.bus]
         next_heartbeat = 0.0
         while not self.finished:
@@ -210,7 +214,7 @@ class ControllerNode:
                 # 1 Hz of wall time; in lockstep only until the first tick (then on sim time)
                 self.udp.send(self.mav.pack(self.mav.heartbeat(vehicle=False)))
                 next_heartbeat = now + 1.0
-            ready, _, _ = select.select(fds, [], [], min(0.2, self.wire.peer_timeout_s / 4))
+            ready = wait_readable(fds, *self._wait_window())
             now = time.monotonic()
             if ready:
                 last_rx = now
@@ -225,6 +229,19 @@ class ControllerNode:
         self._linger()
         return self.report()
 
+    def _wait_window(self) -> tuple[float, float]:
+        """(until, poll_from) of the next wait, perf_counter clock: asleep at most 0.2 s;
+        in real time polling from `realtime_spin_s` before the next tick's data is due
+        (a tick after the last one came) until a tick after that."""
+        now = time.perf_counter()
+        until = now + min(0.2, self.wire.peer_timeout_s / 4)
+        spin = self.wire.realtime_spin_s
+        if self.realtime and spin > 0 and self.joint_arrivals:
+            due = self.joint_arrivals[-1] + self.dt
+            if now < due + self.dt:
+                return min(until, due + self.dt), due - spin
+        return until, until
+
     def _linger(self, seconds: float = 0.2) -> None:
         """After EndOfRun: read what is still on its way (the repeats), then stop."""
         end = time.monotonic() + seconds
@@ -238,6 +255,7 @@ class ControllerNode:
                              "joint_state": rate_hz(self.joint_arrivals)},
                 "mavlink": self.mav.counters.as_dict(),
                 "can": dict(self.can_counts), "foreign_datagrams": self.udp.foreign,
+                "cpu": self.cpu,
                 "datagrams_sent": self.udp.sent,
                 "faults_injected": {k: o.counts for k, o in self.outputs.items()}}
 

@@ -36,6 +36,8 @@ class WireConfig:
     failsafe_hold_s: float
     peer_timeout_s: float
     realtime_reply_window: float
+    realtime_spin_s: float = 0.0005
+    cpu_affinity: str = "auto"
     ids: MavlinkIds = MavlinkIds()
     telemetry: bool = True
     signing_key: bytes | None = None
@@ -77,6 +79,8 @@ def wire_from_table(t: Table) -> WireConfig:
         failsafe_hold_s=t.number("failsafe_hold_s", 0.5, lo=0.0, hi=60.0),
         peer_timeout_s=t.number("peer_timeout_s", 2.0, lo=0.1, hi=600.0),
         realtime_reply_window=t.number("realtime_reply_window", 0.5, lo=0.0, hi=0.9),
+        realtime_spin_s=t.number("realtime_spin_s", 0.0005, lo=0.0, hi=0.01),
+        cpu_affinity=t.string("cpu_affinity", "auto", choices=("auto", "off")),
         ids=MavlinkIds(
             sim_system=t.integer("sim_system_id", 1, lo=1, hi=255),
             sim_component=t.integer("sim_component_id", 1, lo=1, hi=255),

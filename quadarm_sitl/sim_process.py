@@ -29,6 +29,7 @@ from .faults import FaultyOutput
 from .inproc import build_plant_and_sensors, desired_for_truth
 from .links import UdpLink, WireConfig, open_joint_bus
 from .metrics import FlightMetrics
+from .realtime import pin_to_cpu, wait_readable
 from .recorder import FlightRecorder
 
 
@@ -90,6 +91,7 @@ class Simulator:
         self.max_command_age_s = 0.0
         self.failsafe = None
         self.stop_requested = None   # set (to a signal name) by a signal handler
+        self.cpu = None              # real time: the CPU this process runs on
         self.interrupted = None
 
     # -- sending ---------------------------------------------------------------
@@ -268,20 +270,17 @@ class Simulator:
         """Real time: give the answer to tick k until `until` (wall) to arrive, so that a
         prompt controller acts within the tick; a late one is held for the next tick."""
         tick16 = k % TICK_MODULO
+        poll_from = time.perf_counter() if self.wire.realtime_spin_s > 0 else until
         while not (k in self._rotor and tick16 in self._torque):
-            left = until - time.perf_counter()
-            if left <= 0:
+            if time.perf_counter() >= until:
                 return
-            select.select([self.udp, self.bus], [], [], left)
+            wait_readable([self.udp, self.bus], until, poll_from)
             self._drain()
 
     def _pace(self, deadline: float) -> None:
         """Real time: wait for the tick's wall-clock deadline, serving arrivals meanwhile."""
-        while True:
-            now = time.perf_counter()
-            if now >= deadline:
-                return
-            select.select([self.udp, self.bus], [], [], deadline - now)
+        while time.perf_counter() < deadline:
+            wait_readable([self.udp, self.bus], deadline, deadline - self.wire.realtime_spin_s)
             self._drain()
 
     def failsafe_commands(self) -> Commands:
@@ -300,6 +299,8 @@ class Simulator:
         pose_count = 0
         rec = self.recorder
         self._tick = -1                 # nothing before tick 0 goes into the log
+        if realtime:
+            self.cpu = pin_to_cpu("simulator", w.instance, w.cpu_affinity)
         self._await_controller()
         self.mav.counters.heartbeat = 0     # the accounts start at tick 0 (not the discovery)
         wall0 = time.perf_counter()
@@ -423,7 +424,7 @@ class Simulator:
         """This side's counters (merged with the controller's into streams by the run)."""
         return {"simulator": {"mavlink": self.mav.counters.as_dict(), "can": dict(self.can_counts),
                               "foreign_datagrams": self.udp.foreign,
-                              "datagrams_sent": self.udp.sent,
+                              "datagrams_sent": self.udp.sent, "cpu": self.cpu,
                               "faults_injected": {k: o.counts for k, o in self.outputs.items()},
                               "sensor_faults": dict(self.sensor_faults),
                               "input_checks": dict(self.input_checks)},
