@@ -154,7 +154,7 @@ def tick_breakdown_us(n: int = 300) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         rec = FlightRecorder(Path(tmp) / "b.mcap", {}, 1, "bench")
         truth = plant.truth()
-        tree = plant.frame_tree()
+        tree = plant.frame_tree
         x = np.zeros(6)
         from quadarm_iface.types import Commands
         cmd = Commands(np.full(4, 5.0), np.zeros(5))

@@ -204,8 +204,7 @@ class ControllerNode:
         quiet for `peer_timeout_s` (or never starts within `startup_timeout_s`)."""
         last_rx = None
         started = time.monotonic()
-        if self.realtime:
-            self.cpu = pin_to_cpu("controller", self.wire.instance, self.wire.cpu_affinity)
+        self.cpu = pin_to_cpu("controller", self.wire.instance, self.wire.cpu_affinity)
         fds = [self.udp, self.bus]
         next_heartbeat = 0.0
         while not self.finished:
@@ -230,12 +229,15 @@ class ControllerNode:
         return self.report()
 
     def _wait_window(self) -> tuple[float, float]:
-        """(until, poll_from) of the next wait, perf_counter clock: asleep at most 0.2 s;
-        in real time polling from `realtime_spin_s` before the next tick's data is due
-        (a tick after the last one came) until a tick after that."""
+        """(until, poll_from) of the next wait, perf_counter clock: asleep at most 0.2 s.
+        Lockstep, on a CPU of its own: polling once the run is on. Real time: polling from
+        `realtime_spin_s` before the next tick's data is due (a tick after the last one
+        came) until a tick after that."""
         now = time.perf_counter()
         until = now + min(0.2, self.wire.peer_timeout_s / 4)
         spin = self.wire.realtime_spin_s
+        if not self.realtime and self.cpu is not None and self.steps > 0:
+            return until, now            # lockstep on a CPU of its own: poll
         if self.realtime and spin > 0 and self.joint_arrivals:
             due = self.joint_arrivals[-1] + self.dt
             if now < due + self.dt:

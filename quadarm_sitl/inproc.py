@@ -55,7 +55,7 @@ def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None
         cmd = controller.step(meas, t)
         x_e_d, x_e_d_dot = desired(t)
         if recorder:
-            recorder.truth(k, t, truth, plant.frame_tree(), x_e_d, x_e_d_dot)
+            recorder.truth(k, t, truth, plant.frame_tree, x_e_d, x_e_d_dot)
             recorder.commands(t, cmd, "controller")
             recorder.internals(t, controller.internals.as_dict())
         if not metrics.record(truth, x_e_d, controller.internals.clik_error, cmd):

@@ -17,6 +17,7 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+import orjson
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from mcap.writer import CompressionType, Writer
@@ -122,6 +123,14 @@ def _ns(t_s: float) -> int:
     return round(t_s * 1e9)
 
 
+def _dumps(obj: dict) -> bytes:
+    """A record's JSON: orjson (15x faster than json on float-heavy records), except for the
+    rare record with a null, where json.dumps writes what orjson cannot: NaN and inf stay
+    NaN and inf (orjson would turn them into null)."""
+    data = orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY)
+    return data if b"null" not in data else json.dumps(obj, default=_l).encode()
+
+
 def _l(v) -> list:
     return [float(x) for x in np.asarray(v).ravel()]
 
@@ -154,24 +163,25 @@ class FlightRecorder:
                                 publish_time=time.time_ns())
 
     def _json(self, topic: str, t_s: float, obj: dict) -> None:
-        self._write(topic, t_s, json.dumps({"t_s": t_s, **obj}).encode())
+        self._write(topic, t_s, _dumps({"t_s": t_s, **obj}))
 
     # -- the plant's side -------------------------------------------------------
     def truth(self, tick: int, t: float, truth: PlantTruth, frame_tree, x_e_d,
               x_e_d_dot) -> None:
         """One tick of ground truth at log time t = tick * dt (its own `t_s` is the plant's
-        clock, which the metrics use)."""
-        self._write("/truth/state", t, json.dumps({
+        clock, which the metrics use). `frame_tree()` gives the bodies' placements (asked
+        for on the ticks that log them)."""
+        self._write("/truth/state", t, _dumps({
             "t_s": truth.t_s,
-            "p_world_m": _l(truth.p_world_m), "euler_zyx_rad": _l(truth.euler_zyx_rad),
-            "v_world_m_s": _l(truth.v_world_m_s), "omega_body_rad_s": _l(truth.omega_body_rad_s),
-            "q_joint_rad": _l(truth.q_joint_rad), "qd_joint_rad_s": _l(truth.qd_joint_rad_s),
-            "ee_p_world_m": _l(truth.ee_p_world_m), "ee_R_world": _l(truth.ee_R_world),
-            "ee_euler_zyx_rad": _l(zyx_from_rotation(truth.ee_R_world)),
-            "rotor_thrust_n": _l(truth.rotor_thrust_n)}).encode())
-        self._json("/desired/ee", t, {"x_e_d": _l(x_e_d), "x_e_d_dot": _l(x_e_d_dot)})
+            "p_world_m": truth.p_world_m, "euler_zyx_rad": truth.euler_zyx_rad,
+            "v_world_m_s": truth.v_world_m_s, "omega_body_rad_s": truth.omega_body_rad_s,
+            "q_joint_rad": truth.q_joint_rad, "qd_joint_rad_s": truth.qd_joint_rad_s,
+            "ee_p_world_m": truth.ee_p_world_m, "ee_R_world": truth.ee_R_world.ravel(),
+            "ee_euler_zyx_rad": zyx_from_rotation(truth.ee_R_world),
+            "rotor_thrust_n": truth.rotor_thrust_n}))
+        self._json("/desired/ee", t, {"x_e_d": x_e_d, "x_e_d_dot": x_e_d_dot})
         if tick % TF_EVERY == 0:
-            self._foxglove(t, truth, frame_tree, x_e_d)
+            self._foxglove(t, truth, frame_tree(), x_e_d)
 
     def _foxglove(self, t: float, truth: PlantTruth, frame_tree, x_e_d) -> None:
         sec, nsec = divmod(_ns(t), 1_000_000_000)
@@ -195,8 +205,8 @@ class FlightRecorder:
             self._write(topic, t, pose.SerializeToString())
 
     def commands(self, t_s: float, cmd: Commands, source: str) -> None:
-        self._json("/commands/applied", t_s, {"rotor_thrust_n": _l(cmd.rotor_thrust_n),
-                                              "joint_torque_nm": _l(cmd.joint_torque_nm),
+        self._json("/commands/applied", t_s, {"rotor_thrust_n": cmd.rotor_thrust_n,
+                                              "joint_torque_nm": cmd.joint_torque_nm,
                                               "source": source})
 
     # -- the controller's side ---------------------------------------------------

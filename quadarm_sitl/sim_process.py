@@ -193,6 +193,16 @@ class Simulator:
             self._held_q = None
         return pose_new, joint_new, meas
 
+    def _log_answer(self, t, cmd=None, source=None, answered=None, internals=None) -> None:
+        """Log a tick's applied commands and the answer's telemetry, and what the sniffer
+        saw; `t` None: nothing to log."""
+        if t is None:
+            return
+        self.recorder.commands(t, cmd, source)
+        if internals is not None:
+            self.recorder.internals(answered * self.dt, internals)
+        self._sniff()
+
     def _sniff(self) -> None:
         """Log every frame the sniffer node saw, at the sim time of the tick it carries."""
         while (frame := self.sniffer.recv(timeout=0)) is not None:
@@ -243,7 +253,8 @@ class Simulator:
                     self.stats.stalls += 1
                 resend()
                 deadline = now + w.lockstep_timeout_s
-            select.select(fds, [], [], max(0.0, deadline - now))
+            # with a CPU of its own the simulator polls: no wake-up to wait for
+            wait_readable(fds, deadline, now if self.cpu is not None else deadline)
 
     def _newest_reply(self) -> tuple[int | None, Commands | None]:
         """Real time: the newest complete answer (any tick), older ones discarded."""
@@ -299,13 +310,13 @@ class Simulator:
         pose_count = 0
         rec = self.recorder
         self._tick = -1                 # nothing before tick 0 goes into the log
-        if realtime:
-            self.cpu = pin_to_cpu("simulator", w.instance, w.cpu_affinity)
+        self.cpu = pin_to_cpu("simulator", w.instance, w.cpu_affinity)
         self._await_controller()
         self.mav.counters.heartbeat = 0     # the accounts start at tick 0 (not the discovery)
         wall0 = time.perf_counter()
         fresh_at = wall0 if realtime else 0.0   # when the last answer came (wall or sim time)
         sim_time = 0.0
+        log_later = (None,)             # (t, commands, source, answered tick, internals)
         for k in range(n_ticks):
             if self.stop_requested:
                 self.interrupted = {"at_s": sim_time, "signal": self.stop_requested}
@@ -327,6 +338,13 @@ class Simulator:
                                                     joint_new)
             self._send(datagrams, frames)
             self.stats.ticks += 1
+            # What does not wait for the answer is done while the controller works on it:
+            # the log of the last tick's answer and of this tick's truth.
+            x_e_d, x_e_d_dot = self.desired(t)
+            if rec:
+                self._log_answer(*log_later)
+                log_later = (None,)
+                rec.truth(k, t, truth, self.plant.frame_tree, x_e_d, x_e_d_dot)
             if realtime:
                 self._sent_wall[k] = time.perf_counter()
                 self._await_answer(k, wall0 + t + w.realtime_reply_window * self.dt)
@@ -368,14 +386,8 @@ class Simulator:
                 cmd, source = self.failsafe_commands(), "failsafe"
             else:
                 cmd, source = self._saturate(held), ("controller" if reply is not None else "held")
-            x_e_d, x_e_d_dot = self.desired(t)
             clik_error = None if internals is None else np.asarray(internals["clik_error"])
-            if rec:
-                rec.truth(k, t, truth, self.plant.frame_tree(), x_e_d, x_e_d_dot)
-                rec.commands(t, cmd, source)
-                if internals is not None:
-                    rec.internals(answered * self.dt, internals)
-                self._sniff()
+            log_later = (t, cmd, source, answered, internals)
             if not self.metrics.record(truth, x_e_d, clik_error, cmd):
                 sim_time = t
                 break
@@ -386,6 +398,8 @@ class Simulator:
             if failsafe_end is not None and sim_time >= failsafe_end:
                 break
         wall = time.perf_counter() - wall0
+        if rec:
+            self._log_answer(*log_later)
         self._tick = n_ticks
         self._end_of_run(n_ticks)
         if rec:
