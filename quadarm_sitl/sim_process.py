@@ -92,6 +92,7 @@ class Simulator:
         self.failsafe = None
         self.stop_requested = None   # set (to a signal name) by a signal handler
         self.cpu = None              # real time: the CPU this process runs on
+        self._mavlink_to_log = []    # (t_s, topic, message): logged off the critical path
         self.interrupted = None
 
     # -- sending ---------------------------------------------------------------
@@ -111,7 +112,7 @@ class Simulator:
         datagrams = [self.mav.pack(m) for m in messages]
         if self.recorder:
             for m in messages:
-                self.recorder.mavlink(k * self.dt, "/mavlink/sim_to_controller", m)
+                self._mavlink_to_log.append((k * self.dt, "/mavlink/sim_to_controller", m))
         frames = self.joints.encode_state(JointState(k, meas.q_joint_rad, pose_count,
                                                      joint_new, end))
         return datagrams, frames
@@ -131,7 +132,7 @@ class Simulator:
                 tick, rem = (divmod(m.time_usec, self.dt_us) if kind != "HEARTBEAT"
                              else (self._tick, 0))
                 if self.recorder and self._tick >= 0:
-                    self.recorder.mavlink(tick * self.dt, "/mavlink/controller_to_sim", m)
+                    self._mavlink_to_log.append((tick * self.dt, "/mavlink/controller_to_sim", m))
                 if rem != 0:
                     continue
                 if kind == "HIL_ACTUATOR_CONTROLS":
@@ -194,8 +195,11 @@ class Simulator:
         return pose_new, joint_new, meas
 
     def _log_answer(self, t, cmd=None, source=None, answered=None, internals=None) -> None:
-        """Log a tick's applied commands and the answer's telemetry, and what the sniffer
-        saw; `t` None: nothing to log."""
+        """Log the MAVLink messages of the wire since the last call, a tick's applied
+        commands and the answer's telemetry (`t` None: none), and what the sniffer saw."""
+        for record in self._mavlink_to_log:
+            self.recorder.mavlink(*record)
+        self._mavlink_to_log.clear()
         if t is None:
             return
         self.recorder.commands(t, cmd, source)
@@ -408,6 +412,7 @@ class Simulator:
                 self._drain()
                 self._sniff()
                 time.sleep(0.005)
+            self._log_answer(None)
         if trace_path:
             self.metrics.save_trace(trace_path)
         if self.failsafe is not None and self.metrics.diverged_at_s is None:
