@@ -185,18 +185,21 @@ class ControllerNode:
             out = self.outputs["udp.controller_to_sim"]
             out.counts = dict.fromkeys(out.counts, 0)
         pack = self.mav.pack if answer else self.mav.encode
+        telemetry = lambda: pack(internals_message(                        # noqa: E731
+            k * self.dt_us, self.controller.internals.as_dict()))
         datagrams = []
         if not self.realtime and k % round(self.cfg.conditions.control_rate_hz) == 0:
             datagrams.append(pack(self.mav.heartbeat(vehicle=False)))   # 1 Hz of sim time
-        if self.telemetry:
-            datagrams.append(pack(internals_message(k * self.dt_us,
-                                                    self.controller.internals.as_dict())))
+        if self.telemetry and not self.realtime:
+            datagrams.append(telemetry())            # lockstep: part of the answer
         datagrams.append(pack(self.mav.actuator_controls(
             k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n)))
         frames = self.joints.encode_torque(JointTorque(k, cmd.joint_torque_nm, 0))
         self._cache = (state.tick, datagrams, frames)
         if answer:
             self._answer(datagrams, frames)
+            if self.telemetry and self.realtime:     # real time: after the commands
+                self.udp.send(telemetry())
         self.steps += 1
 
     def serve(self, startup_timeout_s: float = 60.0) -> dict:

@@ -33,6 +33,9 @@ from .realtime import pin_to_cpu, wait_readable
 from .recorder import FlightRecorder
 
 
+TELEMETRY_GRACE_S = 0.001     # real time: how long the telemetry may trail the commands
+
+
 @dataclass
 class LockstepStats:
     ticks: int = 0
@@ -292,6 +295,14 @@ class Simulator:
             wait_readable([self.udp, self.bus], until, poll_from)
             self._drain()
 
+    def _await_internals(self, k: int, until: float) -> None:
+        """Real time: the telemetry of tick k comes after its commands; wait for it a
+        little (for the log and the CLIK metrics), polling if so configured."""
+        poll_from = time.perf_counter() if self.wire.realtime_spin_s > 0 else until
+        while k not in self._internals and time.perf_counter() < until:
+            wait_readable([self.udp, self.bus], until, poll_from)
+            self._drain()
+
     def _pace(self, deadline: float) -> None:
         """Real time: wait for the tick's wall-clock deadline, serving arrivals meanwhile."""
         while time.perf_counter() < deadline:
@@ -342,10 +353,11 @@ class Simulator:
                                                     joint_new)
             self._send(datagrams, frames)
             self.stats.ticks += 1
-            # What does not wait for the answer is done while the controller works on it:
-            # the log of the last tick's answer and of this tick's truth.
             x_e_d, x_e_d_dot = self.desired(t)
-            if rec:
+            # The log of the last tick's answer and of this tick's truth: in lockstep
+            # written while the controller works on the answer, in real time after it
+            # (so that it does not delay the answer; the tick has time to spare).
+            if rec and not realtime:
                 self._log_answer(*log_later)
                 log_later = (None,)
                 rec.truth(k, t, truth, self.plant.frame_tree, x_e_d, x_e_d_dot)
@@ -354,6 +366,12 @@ class Simulator:
                 self._await_answer(k, wall0 + t + w.realtime_reply_window * self.dt)
                 answered, reply = self._newest_reply()
                 now = time.perf_counter()
+                if reply is not None and w.telemetry:
+                    self._await_internals(answered, now + TELEMETRY_GRACE_S)
+                if rec:
+                    self._log_answer(*log_later)
+                    log_later = (None,)
+                    rec.truth(k, t, truth, self.plant.frame_tree, x_e_d, x_e_d_dot)
             else:
                 def resend():
                     self._send(datagrams, frames)
