@@ -76,20 +76,22 @@ class JointBusCodec:
                                       is_extended_id=False))
         return frames
 
+    # Five values a frame set: plain floats are faster here than numpy's small-array calls.
     def encode_state(self, s: JointState) -> list[can.Message]:
-        q = np.clip(np.asarray(s.q_joint_rad, float), *self._q_lim)
+        lo, hi = self._q_lim
+        q = [min(max(v, lo), hi) for v in np.asarray(s.q_joint_rad, float).tolist()]
         tail = {"PoseCount": s.pose_count % 256, "JointFresh": int(s.fresh),
                 "EndOfRun": int(s.end_of_run)}
         return self._frames(self._state, _Q_NAMES, q, {"Tick": s.tick % TICK_MODULO}, tail)
 
     def encode_torque(self, t: JointTorque) -> list[can.Message]:
-        tau = np.asarray(t.joint_torque_nm, float)
+        tau = np.asarray(t.joint_torque_nm, float).tolist()
         lo, hi = self._tau_lim
         mask = 0
         for i, v in enumerate(tau):
-            if not lo <= v <= hi:
+            if not lo <= v <= hi:             # out of range, inf or NaN
                 mask |= 1 << i
-        clipped = np.clip(np.nan_to_num(tau, nan=0.0), lo, hi)
+        clipped = [0.0 if v != v else min(max(v, lo), hi) for v in tau]     # NaN -> 0
         tail = {"Saturated": mask | t.saturated_mask}
         return self._frames(self._torque, _TAU_NAMES, clipped, {"Tick": t.tick % TICK_MODULO},
                             tail)

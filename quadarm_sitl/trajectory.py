@@ -34,6 +34,7 @@ class DesiredTrajectory:
         self.spec = spec
         self.p0 = np.asarray(ee_start_p_world_m, float)
         self.e0 = np.asarray(ee_start_euler_zyx_rad, float)
+        self._p0, self._e0 = self.p0.tolist(), self.e0.tolist()
 
     def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """x_e,d(t) (6) and its time derivative (6)."""
@@ -43,19 +44,23 @@ class DesiredTrajectory:
         return self._waypoints(t_s)
 
     def _helix(self, t_s: float):
+        # Plain floats: one array each at the end instead of a dozen small numpy calls
+        # (the same operations in the same order, so the same bits).
         spec = self.spec
         T = spec.move_duration_s
         s, ds = time_law(spec.time_law, (t_s - spec.start_s) / T)
         sdot = ds / T
         r, w = spec.radius_m, 2 * math.pi * spec.turns
         angle = w * s
-        centre = self.p0 - np.array([r, 0.0, 0.0])
-        p = centre + np.array([r * math.cos(angle), r * math.sin(angle),
-                               spec.pitch_m_per_turn * spec.turns * s])
-        dp = np.array([-r * w * math.sin(angle), r * w * math.cos(angle),
-                       spec.pitch_m_per_turn * spec.turns]) * sdot
-        de = np.asarray(spec.ee_euler_change_rad)
-        return np.concatenate([p, self.e0 + de * s]), np.concatenate([dp, de * sdot])
+        c, sn = math.cos(angle), math.sin(angle)
+        x0, y0, z0 = self._p0
+        rise = spec.pitch_m_per_turn * spec.turns
+        e0, de = self._e0, spec.ee_euler_change_rad
+        x = np.array([x0 - r + r * c, y0 - 0.0 + r * sn, z0 - 0.0 + rise * s,
+                      e0[0] + de[0] * s, e0[1] + de[1] * s, e0[2] + de[2] * s])
+        x_dot = np.array([-r * w * sn * sdot, r * w * c * sdot, rise * sdot,
+                          de[0] * sdot, de[1] * sdot, de[2] * sdot])
+        return x, x_dot
 
     def _waypoints(self, t_s: float):
         spec = self.spec
