@@ -67,10 +67,10 @@ class Plant:
         """The velocity v_at, given at integrate(q, w), as a rate of w: dexp_w^-1 v_at.
 
         For the free-flyer, integrate is q * exp6(w) and its Jacobian in w is Jexp6(w)
-        (pinocchio's dIntegrate, ARG1); the joints' block is the identity."""
-        out = v_at.copy()
-        out[:6] = solve(pin.Jexp6(w[:6]), v_at[:6])
-        return out
+        (pinocchio's dIntegrate, ARG1); the joints' block is the identity. In place:
+        v_at is the stage's own vector, not needed after."""
+        v_at[:6] = solve(pin.Jexp6(w[:6]), v_at[:6])
+        return v_at
 
     def step(self, rotor_cmd_n: np.ndarray, joint_torque_nm: np.ndarray, duration_s: float) -> None:
         """Hold the commands for `duration_s` (a whole number of plant steps)."""
