@@ -64,7 +64,7 @@ class ControllerNode:
         self.realtime = mode == "realtime"
         self.telemetry = telemetry and wire.telemetry
         self.skipped_ticks = 0
-        self.cpu = None              # real time: the CPU this process runs on
+        self.cpu = None              # the CPU this process is pinned to (or None)
         self.pose_arrivals = []      # wall times of complete pose samples
         self.joint_arrivals = []     # wall times of complete joint-state ticks
         self.poses_received = 0

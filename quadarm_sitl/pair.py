@@ -162,6 +162,8 @@ def merge(sim: dict, controller: dict | None) -> dict:
     wire.update(wire_streams(sides, controller))
     if controller:
         wire["controller"] = {k: controller[k] for k in ("steps", "skipped_ticks", "rates_hz")}
+    wire["cpus"] = {"simulator": sides.get("cpu"),                 # null: not pinned
+                    "controller": (controller or {}).get("cpu")}
     out["wire"] = wire
     out["faults"] = faults_section(out.get("config", {}).get("faults", {}), sides,
                                    controller, wire)

@@ -94,7 +94,7 @@ class Simulator:
         self.max_command_age_s = 0.0
         self.failsafe = None
         self.stop_requested = None   # set (to a signal name) by a signal handler
-        self.cpu = None              # real time: the CPU this process runs on
+        self.cpu = None              # the CPU this process is pinned to (or None)
         self._mavlink_to_log = []    # (t_s, topic, message): logged off the critical path
         self.interrupted = None
 

@@ -113,6 +113,10 @@ def test_realtime_flight_of_the_paper_task(tmp_path):
     assert rates["actuator_controls"] == pytest.approx(250.0, rel=0.02)
     assert rates["joint_torque"] == pytest.approx(250.0, rel=0.02)
     assert w["realtime"]["tick_period_ms"]["p50"] == pytest.approx(4.0, rel=0.02)
+    cpus = os.sched_getaffinity(0)
+    if len(cpus) >= 2:                       # cpu_affinity = "auto": a CPU each
+        assert w["cpus"]["simulator"] in cpus and w["cpus"]["controller"] in cpus
+        assert w["cpus"]["simulator"] != w["cpus"]["controller"]
 
 
 def test_ctrl_c_ends_both_processes_and_keeps_the_summary(tmp_path):
