@@ -185,13 +185,11 @@ class ControllerNode:
             out = self.outputs["udp.controller_to_sim"]
             out.counts = dict.fromkeys(out.counts, 0)
         pack = self.mav.pack if answer else self.mav.encode
-        telemetry = lambda: pack(internals_message(                        # noqa: E731
-            k * self.dt_us, self.controller.internals.as_dict()))
         datagrams = []
         if not self.realtime and k % round(self.cfg.conditions.control_rate_hz) == 0:
             datagrams.append(pack(self.mav.heartbeat(vehicle=False)))   # 1 Hz of sim time
         if self.telemetry and not self.realtime:
-            datagrams.append(telemetry())            # lockstep: part of the answer
+            datagrams.append(self._telemetry(k, pack))     # lockstep: part of the answer
         datagrams.append(pack(self.mav.actuator_controls(
             k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n)))
         frames = self.joints.encode_torque(JointTorque(k, cmd.joint_torque_nm, 0))
@@ -199,8 +197,12 @@ class ControllerNode:
         if answer:
             self._answer(datagrams, frames)
             if self.telemetry and self.realtime:     # real time: after the commands
-                self.udp.send(telemetry())
+                self.udp.send(self._telemetry(k, pack))
         self.steps += 1
+
+    def _telemetry(self, k: int, pack) -> bytes:
+        """The controller's internals of tick k as DEBUG_FLOAT_ARRAY (SPEC.md)."""
+        return pack(internals_message(k * self.dt_us, self.controller.internals.as_dict()))
 
     def serve(self, startup_timeout_s: float = 60.0) -> dict:
         """Answer ticks until EndOfRun. Raises SimulatorSilent when the simulator goes

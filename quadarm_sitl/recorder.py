@@ -127,7 +127,10 @@ def _dumps(obj: dict) -> bytes:
     """A record's JSON: orjson (15x faster than json on float-heavy records), except for the
     rare record with a null, where json.dumps writes what orjson cannot: NaN and inf stay
     NaN and inf (orjson would turn them into null)."""
-    data = orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY)
+    try:
+        data = orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY)
+    except orjson.JSONEncodeError:          # e.g. a non-contiguous array
+        data = b"null"
     return data if b"null" not in data else json.dumps(obj, default=_l).encode()
 
 
