@@ -424,12 +424,15 @@ class Simulator:
             self._log_answer(*log_later)
         self._tick = n_ticks
         self._end_of_run(n_ticks)
-        if rec:
-            end = time.perf_counter() + 0.05
-            while time.perf_counter() < end:
-                self._drain()
+        # What is still on its way (an answer to a re-send, the last frames) is counted
+        # as received, not as lost, and logged.
+        end = time.perf_counter() + 0.05
+        while time.perf_counter() < end:
+            self._drain()
+            if rec:
                 self._sniff()
-                time.sleep(0.005)
+            time.sleep(0.005)
+        if rec:
             self._log_answer(None)
         if trace_path:
             self.metrics.save_trace(trace_path)
