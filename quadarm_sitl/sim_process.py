@@ -229,15 +229,14 @@ class Simulator:
             return Commands(self._rotor.pop(k), self._torque.pop(tick16))
         return None
 
-    def _wait_reply(self, k: int, resend) -> Commands | None:
+    def _wait_reply(self, k: int, resend, t_sent: float) -> Commands | None:
         """Lockstep: the answer to tick k, re-sending the tick's data on time-outs.
 
         After `lockstep_max_resends` the controller is taken as lost: later ticks look
         for an answer once, without waiting, until one arrives again.
         """
         w = self.wire
-        t_sent = time.perf_counter()
-        deadline = t_sent + w.lockstep_timeout_s
+        deadline = t_sent + w.lockstep_timeout_s      # t_sent: when the tick's data went out
         resends = 0
         fds = [self.udp, self.bus]
         while True:
@@ -352,6 +351,7 @@ class Simulator:
             datagrams, frames = self._tick_messages(k, truth, meas, pose_new, pose_count,
                                                     joint_new)
             self._send(datagrams, frames)
+            sent_at = time.perf_counter()
             self.stats.ticks += 1
             x_e_d, x_e_d_dot = self.desired(t)
             # The log of the last tick's answer and of this tick's truth: in lockstep
@@ -362,7 +362,7 @@ class Simulator:
                 log_later = (None,)
                 rec.truth(k, t, truth, self.plant.frame_tree, x_e_d, x_e_d_dot)
             if realtime:
-                self._sent_wall[k] = time.perf_counter()
+                self._sent_wall[k] = sent_at
                 self._await_answer(k, wall0 + t + w.realtime_reply_window * self.dt)
                 answered, reply = self._newest_reply()
                 now = time.perf_counter()
@@ -377,7 +377,7 @@ class Simulator:
                     self._send(datagrams, frames)
                     if rec:
                         rec.event(t, "resend", tick=k)
-                answered, reply = k, self._wait_reply(k, resend)
+                answered, reply = k, self._wait_reply(k, resend, sent_at)
                 now = t
             internals = self._internals.pop(answered, None) if reply is not None else None
             if reply is not None and not np.all(np.isfinite(reply.rotor_thrust_n)):
