@@ -159,22 +159,23 @@ def cmd_run(args) -> int:
                 bar.n = round((k + 1) * dt, 2)
                 bar.refresh()
         recorder = _recorder(args, cfg, "inproc")
-        _sigterm_interrupts()
+        stop = []                # a signal ends the run at the next tick, never mid-write
+        _on_stop_signals(stop.append)
+        summary = None
         try:
-            summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder)
-        except KeyboardInterrupt:
+            summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder,
+                                 stop_requested=lambda: stop[0] if stop else None)
+        finally:
             if recorder:
-                recorder.finish()
-                print(f"quadarm-sitl: interrupted; flight log kept: {args.log}", file=sys.stderr)
-            return EXIT_INTERRUPTED
-        if recorder:
-            recorder.finish(summary)
+                recorder.finish(summary)
     print(format_summary(summary))
     if args.summary:
         write_summary(summary, args.summary)
         print(f"  summary written to {args.summary}")
     if recorder:
         print(f"  flight log: {args.log} (quadarm-sitl analyze {args.log})")
+    if summary["interrupted"]:
+        return EXIT_INTERRUPTED
     return 0 if summary["stable"] else EXIT_DIVERGED
 
 

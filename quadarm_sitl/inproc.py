@@ -39,7 +39,10 @@ def desired_for_truth(cfg: RunConfig, plant: Plant) -> DesiredTrajectory:
 
 
 def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None,
-               trace_path=None, recorder=None) -> dict:
+               trace_path=None, recorder=None,
+               stop_requested: Callable[[], str | None] | None = None) -> dict:
+    """Fly the scenario. `stop_requested()` (a signal's name, or None) is asked at every
+    tick: a stop ends the run there, the summary says `interrupted`, the log is whole."""
     plant, sensors = build_plant_and_sensors(cfg)
     controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
     desired = desired_for_truth(cfg, plant)
@@ -48,7 +51,11 @@ def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None
     n_ticks = round(cfg.scenario.duration_s / dt)
     wall0 = time.perf_counter()
     sim_time = 0.0
+    interrupted = None
     for k in range(n_ticks):
+        if stop_requested and (signal_name := stop_requested()):
+            interrupted = {"at_s": sim_time, "signal": signal_name}
+            break
         t = k * dt
         truth = plant.truth()
         meas, _, _ = sensors.sample(k, truth)
@@ -68,4 +75,6 @@ def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None
     wall = time.perf_counter() - wall0
     if trace_path:
         metrics.save_trace(trace_path)
-    return metrics.summary(sim_time, wall, cfg.to_dict())
+    summary = metrics.summary(sim_time, wall, cfg.to_dict())
+    summary["interrupted"] = interrupted
+    return summary
