@@ -47,8 +47,3 @@ class RotorModel:
     def wrench(self, thrust_n: np.ndarray) -> np.ndarray:
         """eq. (15): [f_z; mu_b] = N f (f_z along z_b, mu_b the body torque)."""
         return self.N @ thrust_n
-
-    def body_wrench(self, thrust_n: np.ndarray) -> tuple[float, np.ndarray]:
-        """eq. (15): total thrust f_z along z_b and body torque mu_b."""
-        w = self.wrench(thrust_n)
-        return float(w[0]), w[1:]

@@ -400,7 +400,8 @@ def test_rotor_model_wrench_and_lag(vehicle, rng):
     rm = RotorModel(vehicle.rotors)
     for _ in range(10):
         f = rng.uniform(0.0, 10.0, 4)
-        f_z, mu = rm.body_wrench(f)
+        w = rm.wrench(f)
+        f_z, mu = w[0], w[1:]
         ez, emu = independent_wrench(vehicle.rotors.arm_length_m, vehicle.rotors.drag_to_thrust_m, f)
         assert f_z == pytest.approx(ez, abs=1e-13)
         np.testing.assert_allclose(mu, emu, atol=1e-13, rtol=0)
