@@ -197,6 +197,13 @@ class Simulator:
             self._held_q = None
         return pose_new, joint_new, meas
 
+    def _log_tick(self, log_later: tuple, k: int, t: float, truth, x_e_d, x_e_d_dot) -> tuple:
+        """Log the last tick's answer (`log_later`) and this tick's truth; returns the
+        empty `log_later`."""
+        self._log_answer(*log_later)
+        self.recorder.truth(k, t, truth, self.plant.frame_tree, x_e_d, x_e_d_dot)
+        return (None,)
+
     def _log_answer(self, t, cmd=None, source=None, answered=None, internals=None) -> None:
         """Log the MAVLink messages of the wire since the last call, a tick's applied
         commands and the answer's telemetry (`t` None: none), and what the sniffer saw."""
@@ -283,30 +290,32 @@ class Simulator:
             del self._internals[old]
         return k, reply
 
+    def _serve_until(self, until: float, poll_from: float, done=lambda: False) -> None:
+        """Real time: read arrivals until `done()` or the clock (perf_counter) reaches
+        `until`, asleep in select() before `poll_from` and polling after it."""
+        while not done() and time.perf_counter() < until:
+            wait_readable([self.udp, self.bus], until, poll_from)
+            self._drain()
+
+    def _poll_from_now(self, until: float) -> float:
+        return time.perf_counter() if self.wire.realtime_spin_s > 0 else until
+
     def _await_answer(self, k: int, until: float) -> None:
         """Real time: give the answer to tick k until `until` (wall) to arrive, so that a
         prompt controller acts within the tick; a late one is held for the next tick."""
         tick16 = k % TICK_MODULO
-        poll_from = time.perf_counter() if self.wire.realtime_spin_s > 0 else until
-        while not (k in self._rotor and tick16 in self._torque):
-            if time.perf_counter() >= until:
-                return
-            wait_readable([self.udp, self.bus], until, poll_from)
-            self._drain()
+        self._serve_until(until, self._poll_from_now(until),
+                          lambda: k in self._rotor and tick16 in self._torque)
 
     def _await_internals(self, k: int, until: float) -> None:
         """Real time: the telemetry of tick k comes after its commands; wait for it a
         little (for the log and the CLIK metrics), polling if so configured."""
-        poll_from = time.perf_counter() if self.wire.realtime_spin_s > 0 else until
-        while k not in self._internals and time.perf_counter() < until:
-            wait_readable([self.udp, self.bus], until, poll_from)
-            self._drain()
+        self._serve_until(until, self._poll_from_now(until), lambda: k in self._internals)
 
     def _pace(self, deadline: float) -> None:
-        """Real time: wait for the tick's wall-clock deadline, serving arrivals meanwhile."""
-        while time.perf_counter() < deadline:
-            wait_readable([self.udp, self.bus], deadline, deadline - self.wire.realtime_spin_s)
-            self._drain()
+        """Real time: wait for the tick's wall-clock deadline, serving arrivals meanwhile
+        (polling for the last `realtime_spin_s`)."""
+        self._serve_until(deadline, deadline - self.wire.realtime_spin_s)
 
     def failsafe_commands(self) -> Commands:
         """Documented failsafe: every rotor at the hover share of the weight, arm limp."""
@@ -358,9 +367,7 @@ class Simulator:
             # written while the controller works on the answer, in real time after it
             # (so that it does not delay the answer; the tick has time to spare).
             if rec and not realtime:
-                self._log_answer(*log_later)
-                log_later = (None,)
-                rec.truth(k, t, truth, self.plant.frame_tree, x_e_d, x_e_d_dot)
+                log_later = self._log_tick(log_later, k, t, truth, x_e_d, x_e_d_dot)
             if realtime:
                 self._sent_wall[k] = sent_at
                 self._await_answer(k, wall0 + t + w.realtime_reply_window * self.dt)
@@ -369,9 +376,7 @@ class Simulator:
                 if reply is not None and w.telemetry:
                     self._await_internals(answered, now + TELEMETRY_GRACE_S)
                 if rec:
-                    self._log_answer(*log_later)
-                    log_later = (None,)
-                    rec.truth(k, t, truth, self.plant.frame_tree, x_e_d, x_e_d_dot)
+                    log_later = self._log_tick(log_later, k, t, truth, x_e_d, x_e_d_dot)
             else:
                 def resend():
                     self._send(datagrams, frames)
