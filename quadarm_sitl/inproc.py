@@ -40,11 +40,15 @@ def desired_for_truth(cfg: RunConfig, plant: Plant) -> DesiredTrajectory:
 
 def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None,
                trace_path=None, recorder=None,
-               stop_requested: Callable[[], str | None] | None = None) -> dict:
+               stop_requested: Callable[[], str | None] | None = None,
+               controller=None) -> dict:
     """Fly the scenario. `stop_requested()` (a signal's name, or None) is asked at every
-    tick: a stop ends the run there, the summary says `interrupted`, the log is whole."""
+    tick: a stop ends the run there, the summary says `interrupted`, the log is whole.
+    `controller`: anything with `step(measurements, t) -> Commands` and `internals`
+    (default: the paper's controller for cfg)."""
     plant, sensors = build_plant_and_sensors(cfg)
-    controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
+    if controller is None:
+        controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
     desired = desired_for_truth(cfg, plant)
     metrics = FlightMetrics(cfg.divergence)
     dt = 1.0 / cfg.conditions.control_rate_hz

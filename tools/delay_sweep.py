@@ -19,34 +19,35 @@ import numpy as np
 from quadarm_iface.types import Commands
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.controller import PaperController
-from quadarm_sitl.inproc import build_plant_and_sensors, desired_for_truth
-from quadarm_sitl.metrics import FlightMetrics
+from quadarm_sitl.inproc import run_inproc
+
+
+class DelayedCommands:
+    """The paper's controller behind a delay line: the commands of tick k act at k + d;
+    before the first of them lands, the hover share of the weight (the failsafe's)."""
+
+    def __init__(self, cfg, delay_ticks: int):
+        self.controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
+        self.delay_ticks = delay_ticks
+        self.line = collections.deque()          # (tick it acts at, commands)
+        weight_n = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2
+        self.held = Commands(np.full(4, weight_n / 4.0), np.zeros(5))
+        self.tick = 0
+
+    @property
+    def internals(self):
+        return self.controller.internals
+
+    def step(self, meas, t_s: float) -> Commands:
+        self.line.append((self.tick + self.delay_ticks, self.controller.step(meas, t_s)))
+        while self.line and self.line[0][0] <= self.tick:
+            self.held = self.line.popleft()[1]
+        self.tick += 1
+        return self.held
 
 
 def fly_with_delay(cfg, delay_ticks: int) -> dict:
-    plant, sensors = build_plant_and_sensors(cfg)
-    controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
-    desired = desired_for_truth(cfg, plant)
-    metrics = FlightMetrics(cfg.divergence)
-    dt = 1.0 / cfg.conditions.control_rate_hz
-    line = collections.deque()          # (tick it acts at, commands)
-    weight_n = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2
-    held = Commands(np.full(4, weight_n / 4.0), np.zeros(5))   # until the first answer lands
-    sim_time = 0.0
-    for k in range(round(cfg.scenario.duration_s / dt)):
-        t = k * dt
-        truth = plant.truth()
-        meas, _, _ = sensors.sample(k, truth)
-        line.append((k + delay_ticks, controller.step(meas, t)))
-        while line and line[0][0] <= k:
-            held = line.popleft()[1]
-        x_e_d, _ = desired(t)
-        if not metrics.record(truth, x_e_d, controller.internals.clik_error, held):
-            sim_time = t
-            break
-        plant.step(held.rotor_thrust_n, held.joint_torque_nm, dt)
-        sim_time = t + dt
-    return metrics.summary(sim_time, 0.0, {})
+    return run_inproc(cfg, controller=DelayedCommands(cfg, delay_ticks))
 
 
 def main() -> None:
