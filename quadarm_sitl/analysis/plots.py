@@ -150,22 +150,29 @@ def fig4_path3d(log: FlightLog, out: Path) -> Path | None:
     return _finish(fig, out / "fig4_path3d.png")
 
 
-def fig6_ee_position(log: FlightLog, out: Path) -> Path | None:
-    t, xd, p, _e = _ee_pairs(log)
-    if not t.size:
-        return None
-    fig, axes = plt.subplots(3, 1, figsize=(8.0, 7.0), sharex=True)
+def _desired_vs_actual(t, desired, actual, ylabels, title: str, path: Path) -> Path:
+    """One panel per component: desired dashed, actual solid (Fig. 6 of the paper)."""
+    fig, axes = plt.subplots(len(ylabels), 1, figsize=(8.0, 7.0), sharex=True)
     for i, ax in enumerate(axes):
-        ax.plot(t, xd[:, i], "--", color=_COLORS[0], lw=1.5, label="desired")
-        ax.plot(t, p[:, i], "-", color=_COLORS[1], lw=1.0, label="actual")
-        ax.set_ylabel(f"$p_{{e,{XYZ_NAMES[i]}}}$ [m]")
+        ax.plot(t, desired[:, i], "--", color=_COLORS[0], lw=1.5, label="desired")
+        ax.plot(t, actual[:, i], "-", color=_COLORS[1], lw=1.0, label="actual")
+        ax.set_ylabel(ylabels[i])
         _time_axes(ax, t)
         ax.legend(loc="best", fontsize=8)
     for ax in axes[:-1]:
         ax.set_xlabel("")
-    axes[0].set_title("Fig. 6a: end-effector position, world frame\n" + _title(log),
-                      fontsize=10)
-    return _finish(fig, out / "fig6_ee_position.png")
+    axes[0].set_title(title, fontsize=10)
+    return _finish(fig, path)
+
+
+def fig6_ee_position(log: FlightLog, out: Path) -> Path | None:
+    t, xd, p, _e = _ee_pairs(log)
+    if not t.size:
+        return None
+    ylabels = [f"$p_{{e,{n}}}$ [m]" for n in XYZ_NAMES]
+    return _desired_vs_actual(t, xd[:, :3], p, ylabels,
+                              "Fig. 6a: end-effector position, world frame\n" + _title(log),
+                              out / "fig6_ee_position.png")
 
 
 def fig6_ee_orientation(log: FlightLog, out: Path) -> Path | None:
@@ -176,18 +183,9 @@ def fig6_ee_orientation(log: FlightLog, out: Path) -> Path | None:
     ed = np.unwrap(np.nan_to_num(xd[:, 3:]), axis=0)
     ea = np.unwrap(np.nan_to_num(e), axis=0)
     ea += 2 * np.pi * np.round((ed[:1] - ea[:1]) / (2 * np.pi))
-    fig, axes = plt.subplots(3, 1, figsize=(8.0, 7.0), sharex=True)
-    for i, ax in enumerate(axes):
-        ax.plot(t, ed[:, i], "--", color=_COLORS[0], lw=1.5, label="desired")
-        ax.plot(t, ea[:, i], "-", color=_COLORS[1], lw=1.0, label="actual")
-        ax.set_ylabel(f"{ZYX_NAMES[i]} [rad]")
-        _time_axes(ax, t)
-        ax.legend(loc="best", fontsize=8)
-    for ax in axes[:-1]:
-        ax.set_xlabel("")
-    axes[0].set_title("Fig. 6b: end-effector orientation, ZYX angles\n" + _title(log),
-                      fontsize=10)
-    return _finish(fig, out / "fig6_ee_orientation.png")
+    return _desired_vs_actual(t, ed, ea, [f"{n} [rad]" for n in ZYX_NAMES],
+                              "Fig. 6b: end-effector orientation, ZYX angles\n" + _title(log),
+                              out / "fig6_ee_orientation.png")
 
 
 def fig7_tracking_errors(log: FlightLog, out: Path) -> Path | None:
