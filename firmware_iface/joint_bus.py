@@ -104,16 +104,32 @@ class JointBusCodec:
     def is_torque(frame: can.Message) -> bool:
         return frame.arbitration_id in TORQUE_IDS
 
-    def decode(self, frame: can.Message) -> tuple[str, int, dict] | None:
-        """(message name, tick, signals) of a known, well-formed frame; None otherwise."""
-        msg = self._by_id.get(frame.arbitration_id)
-        if msg is None or frame.is_extended_id or frame.dlc != msg.length \
-                or len(frame.data) != msg.length or frame.is_remote_frame:
-            return None
+    def classify(self, frame: can.Message) -> tuple[str, tuple | None]:
+        """("ok", (message name, tick, signals)) for a frame of ours; otherwise
+        ("foreign", None) for an id the DBC does not name (an extended id included) and
+        ("malformed", None) for one of our ids in the wrong shape: CAN FD, remote, error
+        frame, a DLC other than the DBC's, or a signal that decodes to NaN / inf."""
+        msg = None if frame.is_extended_id else self._by_id.get(frame.arbitration_id)
+        if msg is None:
+            return "foreign", None
+        if frame.is_fd or frame.is_remote_frame or frame.is_error_frame \
+                or frame.dlc != msg.length or len(frame.data) != msg.length:
+            return "malformed", None
         signals = msg.decode(bytes(frame.data), scaling=True, decode_choices=False)
         if any(isinstance(v, float) and not math.isfinite(v) for v in signals.values()):
-            return None
-        return msg.name, int(signals["Tick"]), signals
+            return "malformed", None
+        return "ok", (msg.name, int(signals["Tick"]), signals)
+
+    def decode(self, frame: can.Message) -> tuple[str, int, dict] | None:
+        """(message name, tick, signals) of a well-formed frame of ours; None otherwise."""
+        return self.classify(frame)[1]
+
+
+def ticks_ahead(tick16: int, ref16: int) -> int:
+    """How far tick16 lies after ref16 on the 16-bit tick circle: 0 the same tick,
+    1..32767 ahead, -32768..-1 behind."""
+    d = (tick16 - ref16) % TICK_MODULO
+    return d if d < TICK_MODULO // 2 else d - TICK_MODULO
 
 
 class FrameAssembler:
@@ -148,26 +164,53 @@ class FrameAssembler:
         return JointTorque(tick, tau, int(c["Saturated"]))
 
 
+def read_frames(bus: can.BusABC, counts: dict, limit: int = 1000):
+    """Every frame waiting on the bus (at most `limit`). What the interface cannot read as
+    a frame (on udp_multicast: a datagram that is not python-can's msgpack) is counted in
+    counts["unreadable"] and dropped; the bus goes on."""
+    for _ in range(limit):
+        try:
+            frame = bus.recv(timeout=0)
+        except can.CanOperationError:
+            counts["unreadable"] += 1
+            continue
+        if frame is None:
+            return
+        yield frame
+
+
+def new_bus_counts() -> dict:
+    """The joint-bus accounts of one endpoint (SPEC.md, "Joint bus: what a receiver
+    accepts"): frames sent; frames of ours received in the tick window; and, dropped,
+    frames of ours in the wrong shape, frames of ids not ours, datagrams that are no
+    frame, and frames of ours for a tick outside the window."""
+    return {"sent": 0, "received": 0, "malformed": 0, "foreign": 0, "unreadable": 0,
+            "out_of_window": 0}
+
+
 def drain_bus(bus: can.BusABC, codec: JointBusCodec, assembler: FrameAssembler,
-              counts: dict) -> list:
+              counts: dict, in_window=None) -> list:
     """Read every waiting frame; return the ticks the assembler completed.
 
-    Frames of our own direction (seen on the shared bus) are skipped; unknown or malformed
-    frames are counted in counts["malformed"], good ones in counts["received"].
+    Frames of our own direction (seen on the shared bus) are skipped. A frame of the other
+    direction is counted under one of the accounts of `new_bus_counts()`; only a
+    well-formed frame whose Tick passes `in_window(tick16)` (when given) reaches the
+    assembler and counts as received.
     """
     own = codec.is_torque if assembler.kind == "state" else codec.is_state
     done = []
-    while True:
-        frame = bus.recv(timeout=0)
-        if frame is None:
-            return done
-        if own(frame):
+    for frame in read_frames(bus, counts):
+        if own(frame) and not frame.is_extended_id:
             continue
-        decoded = codec.decode(frame)
-        if decoded is None:
-            counts["malformed"] += 1
+        kind, decoded = codec.classify(frame)
+        if kind != "ok":
+            counts[kind] += 1
+            continue
+        if in_window is not None and not in_window(decoded[1]):
+            counts["out_of_window"] += 1
             continue
         counts["received"] += 1
         value = assembler.add(*decoded)
         if value is not None:
             done.append(value)
+    return done

@@ -117,6 +117,9 @@ class MavlinkCodec:
         """Messages of one datagram this side accepts (and the peer's HEARTBEATs);
         everything else is counted and dropped."""
         out = []
+        if not datagram:           # an empty datagram is no frame at all
+            self.counters.malformed += 1
+            return out
         signing = self._rx.signing
         streams_before = dict(signing.stream_timestamps) if signing.secret_key else None
         try:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointTorque, TICK_MODULO,
-                                     drain_bus)
+                                     drain_bus, new_bus_counts, ticks_ahead)
 from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion, internals_message
 from quadarm_iface.types import Measurements
 
@@ -77,7 +77,10 @@ class ControllerNode:
         self._tick_base = 0          # unwrapping of the 16-bit tick
         self._last_tick16 = None
         self.steps = 0
-        self.can_counts = {"sent": 0, "received": 0, "malformed": 0}
+        self.can_counts = new_bus_counts()
+        self.late_window_ticks = round(cfg.conditions.control_rate_hz)   # 1 s, as the sim's
+        self._ref_wall = None        # when the last tick was stepped (or the sim first heard)
+        self.forged_end_of_run = 0   # EndOfRun frames of a tick already answered: ignored
         self.finished = False
 
     def _on_mavlink(self, m) -> None:
@@ -99,16 +102,49 @@ class ControllerNode:
             self._pose = (stamp * 1e-3, self.ned.position_from_ned(p_ned),
                           self.ned.euler_from_ned(euler_ned))
 
-    def _drain(self) -> None:
+    def _drain(self) -> bool:
+        """Read what has arrived; True when it held a valid message of the simulator (a
+        MAVLink message of its ids, or a joint-state frame in the tick window)."""
+        heard = False
         for data, _addr in self.udp.recv_all():
             for m in self.mav.parse(data):
+                heard = True
                 if m.get_type() != "HEARTBEAT":
                     self._on_mavlink(m)
-        states = drain_bus(self.bus, self.joints, self.states, self.can_counts)
+        received = self.can_counts["received"]
+        states = drain_bus(self.bus, self.joints, self.states, self.can_counts,
+                           self._state_in_window)
+        heard = heard or self.can_counts["received"] > received
+        if heard and self._ref_wall is None:
+            self._ref_wall = time.perf_counter()
         if states:
             now = time.perf_counter()
             self.joint_arrivals += [now] * sum(not s.end_of_run for s in states)
             self._pending += states
+        return heard
+
+    def _state_in_window(self, tick16: int) -> bool:
+        """A JointState frame belongs to a tick the simulator can have reached: the tick
+        last answered (a re-send), up to `late_window_ticks` before it (a late duplicate),
+        or ahead of it by no more than 2 + twice the ticks of the wall time since then
+        (SPEC.md). Frames of far past or far future ticks are dropped."""
+        last16 = self._cache[0] if self._cache is not None else TICK_MODULO - 1
+        ahead = ticks_ahead(tick16, last16)
+        if ahead <= 0:               # no tick before 0: the unwrapped tick stays >= 0
+            last = self._tick_base + last16 if self._cache is not None else -1
+            return ahead >= -self.late_window_ticks and last + ahead >= 0
+        since = 0.0 if self._ref_wall is None else time.perf_counter() - self._ref_wall
+        return ahead <= 2 + 2 * since / self.dt
+
+    def _ends_the_run(self, state) -> bool:
+        """EndOfRun counts when it belongs to the run's end: its Tick is the tick after
+        the last one answered, or later. One of an answered tick is counted and ignored."""
+        if not state.end_of_run:
+            return False
+        if self._cache is not None and ticks_ahead(state.tick, self._cache[0]) <= 0:
+            self.forged_end_of_run += 1
+            return False
+        return True
 
     def _unwrap(self, tick16: int) -> int:
         if self._last_tick16 is not None and tick16 < self._last_tick16 - TICK_MODULO // 2:
@@ -134,9 +170,11 @@ class ControllerNode:
             return
         keep = []
         for state in self._pending:
-            if state.end_of_run:
+            if self._ends_the_run(state):
                 self.finished = True
                 return
+            if state.end_of_run:
+                continue
             if self._cache is not None:
                 behind = (self._cache[0] - state.tick) % TICK_MODULO
                 if behind == 0:
@@ -154,9 +192,10 @@ class ControllerNode:
         """Real time: step through every new tick with the latest pose (the controller's
         filters and integrators keep their fixed step), answer only the newest."""
         pending, self._pending = self._pending, []
-        if any(state.end_of_run for state in pending):
+        if any(self._ends_the_run(state) for state in pending):
             self.finished = True
             return
+        pending = [state for state in pending if not state.end_of_run]
         if not pending or self._pose is None:
             self._pending = pending[-1:]
             return
@@ -182,8 +221,7 @@ class ControllerNode:
             self.mav.mav.seq = 0        # the link's sequence starts with the first answer,
             self.udp.sent = 0           # and so do the accounts: discovery heartbeats sent
             self.mav.counters.heartbeat_sent = 0    # before tick 0 are not counted
-            out = self.outputs["udp.controller_to_sim"]
-            out.counts = dict.fromkeys(out.counts, 0)
+            self.outputs["udp.controller_to_sim"].reset_counts()
         pack = self.mav.pack if answer else self.mav.encode
         datagrams = []
         if not self.realtime and k % round(self.cfg.conditions.control_rate_hz) == 0:
@@ -194,6 +232,7 @@ class ControllerNode:
             k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n)))
         frames = self.joints.encode_torque(JointTorque(k, cmd.joint_torque_nm, 0))
         self._cache = (state.tick, datagrams, frames)
+        self._ref_wall = time.perf_counter()
         if answer:
             self._answer(datagrams, frames)
             if self.telemetry and self.realtime:     # real time: after the commands
@@ -221,10 +260,10 @@ class ControllerNode:
             ready = wait_readable(fds, *self._wait_window())
             now = time.monotonic()
             if ready:
-                last_rx = now
-                self._drain()
+                if self._drain():            # only the simulator's own messages count
+                    last_rx = now
                 self._serve_pending()
-            elif last_rx is None and now - started > startup_timeout_s:
+            if last_rx is None and now - started > startup_timeout_s:
                 raise SimulatorSilent(f"no data from the simulator within {startup_timeout_s} s")
             elif last_rx is not None and now - last_rx > self.wire.peer_timeout_s:
                 raise SimulatorSilent(f"the simulator has been silent for "
@@ -262,10 +301,13 @@ class ControllerNode:
                              "joint_state": rate_hz(self.joint_arrivals)},
                 "mavlink": self.mav.counters.as_dict(),
                 "can": dict(self.can_counts), "foreign_datagrams": self.udp.foreign,
+                "forged_end_of_run": self.forged_end_of_run,
                 "cpu": self.cpu,
                 "datagrams_sent": self.udp.sent,
                 "faults_injected": {k: o.counts for k, o in self.outputs.items()}}
 
     def close(self) -> None:
+        for out in self.outputs.values():
+            out.close()
         self.udp.close()
         self.bus.shutdown()

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, TICK_MODULO,
-                                     drain_bus)
+                                     drain_bus, new_bus_counts, read_frames, ticks_ahead)
 from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion, internals_from
 from quadarm_iface.types import Commands, Measurements
 
@@ -79,7 +79,11 @@ class Simulator:
         self.torques = FrameAssembler("torque")
         self.ned = NedConversion(wire.world_frame)
         self.stats = LockstepStats()
-        self.can_counts = {"sent": 0, "received": 0, "malformed": 0}
+        self.can_counts = new_bus_counts()
+        self.sniffer_counts = new_bus_counts()    # the log's node: only `unreadable` is used
+        # answers to ticks up to a second old are late but real (re-sends, delays); frames
+        # for older ticks, or for ticks not yet flown, are out of the window and dropped
+        self.late_window_ticks = round(cfg.conditions.control_rate_hz)
         self._rotor = {}       # tick -> rotor thrusts
         self._torque = {}      # tick mod 65536 -> joint torques
         self._internals = {}   # tick -> the controller's internals (telemetry)
@@ -143,9 +147,22 @@ class Simulator:
                     self._rotor[tick] = self._checked_setpoints(m.controls[:4])
                 elif kind == "DEBUG_FLOAT_ARRAY" and m.name == "CTRL":
                     self._internals[tick] = internals_from(m)
-        for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts):
+        for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts,
+                              self._torque_in_window):
             self.arrivals["joint_torque"].append(time.perf_counter())
             self._torque[done.tick] = done.joint_torque_nm
+
+    def _tick_flown(self, tick16: int) -> int | None:
+        """The tick a frame's 16-bit Tick names when it is one flown: this one, or one at
+        most `late_window_ticks` older (SPEC.md); None for any other."""
+        ahead = ticks_ahead(tick16, self._tick % TICK_MODULO)
+        if -self.late_window_ticks <= ahead <= 0 and self._tick + ahead >= 0:
+            return self._tick + ahead
+        return None
+
+    def _torque_in_window(self, tick16: int) -> bool:
+        """A JointTorque frame answers a tick flown (late answers to re-sends included)."""
+        return self._tick_flown(tick16) is not None
 
     def _checked_setpoints(self, controls) -> np.ndarray:
         """Rotor setpoints from HIL_ACTUATOR_CONTROLS: outside [-1, 1] saturated and counted;
@@ -218,15 +235,16 @@ class Simulator:
         self._sniff()
 
     def _sniff(self) -> None:
-        """Log every frame the sniffer node saw, at the sim time of the tick it carries."""
-        while (frame := self.sniffer.recv(timeout=0)) is not None:
+        """Log every frame the sniffer node saw: a frame of ours for a recent tick at that
+        tick's sim time, anything else (EndOfRun, foreign, out of the window) at the sim
+        time of the tick being flown."""
+        for frame in read_frames(self.sniffer, self.sniffer_counts):
             decoded = self.joints.decode(frame)
             k = self._tick
-            if decoded is not None:
-                k -= (self._tick - decoded[1]) % TICK_MODULO   # the newest tick with that Tick
-                if decoded[2].get("EndOfRun"):
-                    k = self._tick
-            self.recorder.can_frame(k * self.dt, frame, decoded)
+            if decoded is not None and not decoded[2].get("EndOfRun"):
+                k = self._tick_flown(decoded[1])
+                k = self._tick if k is None else k
+            self.recorder.can_frame(max(k, 0) * self.dt, frame, decoded)
 
     def _reply(self, k: int):
         """Lockstep: the complete answer to tick k (controls, torques, and telemetry)."""
@@ -340,6 +358,7 @@ class Simulator:
         fresh_at = wall0 if realtime else 0.0   # when the last answer came (wall or sim time)
         sim_time = 0.0
         log_later = (None,)             # (t, commands, source, answered tick, internals)
+        end_tick = 0                    # the tick after the last one flown: EndOfRun's Tick
         for k in range(n_ticks):
             if self.stop_requested:
                 self.interrupted = {"at_s": sim_time, "signal": self.stop_requested}
@@ -415,6 +434,7 @@ class Simulator:
                 cmd, source = self._saturate(held), ("controller" if reply is not None else "held")
             clik_error = None if internals is None else np.asarray(internals["clik_error"])
             log_later = (t, cmd, source, answered, internals)
+            end_tick = k + 1
             if not self.metrics.record(truth, x_e_d, clik_error, cmd):
                 sim_time = t
                 break
@@ -427,8 +447,8 @@ class Simulator:
         wall = time.perf_counter() - wall0
         if rec:
             self._log_answer(*log_later)
-        self._tick = n_ticks
-        self._end_of_run(n_ticks)
+        self._tick = end_tick           # an early end is stamped where it happened
+        self._end_of_run(end_tick)
         # What is still on its way (an answer to a re-send, the last frames) is counted
         # as received, not as lost, and logged.
         end = time.perf_counter() + 0.05
@@ -478,6 +498,8 @@ class Simulator:
                 **({"realtime": self._realtime_report()} if realtime else {})}
 
     def close(self) -> None:
+        for out in self.outputs.values():
+            out.close()
         self.udp.close()
         self.bus.shutdown()
         if self.sniffer is not None:

@@ -24,10 +24,11 @@ def have_netns() -> bool:
     return probe.returncode == 0
 
 
-def run_job(job: str, *args: str, timeout: float = 300) -> dict:
+def run_job(job: str, *args: str, timeout: float = 300, jobs: str = JOBS.name) -> dict:
+    """Run `job` of tests/<jobs> (netns_jobs.py, or fuzz_jobs.py) in a namespace of its own."""
     env = dict(os.environ, **{NETNS_ENV: "1"})
     proc = subprocess.run(["unshare", "-rn", "sh", "-c", NETNS_SETUP, sys.executable,
-                           str(JOBS), job, *args],
+                           str(JOBS.with_name(jobs)), job, *args],
                           capture_output=True, text=True, timeout=timeout, env=env)
     assert proc.returncode == 0, f"job {job} failed:\n{proc.stdout}\n{proc.stderr}"
     return json.loads(proc.stdout.strip().splitlines()[-1])

@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v10 import common as mavlink1
 from pymavlink.dialects.v20 import common as mavlink2
 
-from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointState, drain_bus
+from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, drain_bus,
+                                     new_bus_counts)
 from quadarm_iface.mavlink_wire import MavlinkCodec
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.controller_process import ControllerNode
@@ -88,9 +89,10 @@ def test_bad_can_frames_are_counted_and_dropped():
            can.Message(arbitration_id=0x111, is_remote_frame=True, dlc=8, is_extended_id=False)]
     for f in bad + good:
         bus_a.send(f)
-    counts = {"received": 0, "malformed": 0}
+    counts = new_bus_counts()
     done = drain_bus(bus_b, codec, FrameAssembler("state"), counts)
-    assert counts == {"received": 3, "malformed": 4}
+    # a project id in the wrong shape is malformed; an id not ours (extended ids too) foreign
+    assert (counts["received"], counts["malformed"], counts["foreign"]) == (3, 2, 2)
     assert len(done) == 1 and done[0].tick == 3
     bus_a.shutdown()
     bus_b.shutdown()
