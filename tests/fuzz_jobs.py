@@ -248,18 +248,26 @@ def job_fuzz(mode: str) -> dict:
     attacker = Attacker()
     sim, ctl = start_pair(tmp, "fuzzed", cfg, mode)
     started = wait_for_flight(attacker, sim)
-    pause = 0.002 if mode == "lockstep" else 0.02      # ~12 datagrams and 15 frames a round
-    rounds = 0
+    # paced by the flight: three rounds (~80 datagrams and frames) per pose sample the
+    # ground station sees (10 ticks), and in real time no more than 50 rounds a second,
+    # so that the receivers read everything as a busy link would bring it
+    pause = 0.0 if mode == "lockstep" else 0.02
+    rounds, budget, seen = 0, 3, attacker.flight_tick
     # the attack ends 150 ticks before the flight does, so that both processes still
     # read all of it: every item is then counted
     while started and sim.poll() is None and attacker.flight_tick < STOP_AT_TICK:
-        attacker.udp_round()
-        attacker.can_round()
-        if rounds % 10 == 0:
-            attacker.forge_end_of_run()
-        rounds += 1
-        time.sleep(pause)
-        attacker.watch()
+        if budget == 0:
+            time.sleep(0.0002)
+        else:
+            attacker.udp_round()
+            attacker.can_round()
+            if rounds % 10 == 0:
+                attacker.forge_end_of_run()
+            rounds += 1
+            budget -= 1
+            time.sleep(pause)
+        if attacker.watch() != seen:
+            seen, budget = attacker.flight_tick, 3
     attacker.close()
     out["fuzzed"] = results(tmp, "fuzzed", finish(sim, 120), finish(ctl, 30))
     out.update(started=started, rounds=rounds, sent=attacker.sent,

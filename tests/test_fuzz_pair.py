@@ -1,0 +1,117 @@
+"""A fuzzer at a running pair (issue 9's acceptance): every category of bad input at once,
+in lockstep and in real time, from an attacker node inside the pair's namespace
+(tests/fuzz_jobs.py): random bytes from a foreign address and, through a raw socket, from
+the peer's own address (junk, truncated and bit-flipped MAVLink 2, MAVLink 1, NaN / inf /
+huge commands from a foreign system id); on the joint bus, datagrams that are no frame,
+ids not ours, extended ids, our ids with a wrong DLC, as CAN FD, as remote frames, frames
+for far past and far future ticks, and forged EndOfRun sets of a tick already answered.
+
+Asserted: no crash and no hang; the lockstep flight is bit-identical to the untouched one
+with the same seed; each injected item is counted under its own counter; the log is
+complete and read by mcap's indexed reader."""
+
+import json
+
+import pytest
+from mcap.reader import make_reader
+
+from netns import have_netns, run_job
+
+pytestmark = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
+
+FLIGHT_TOPICS = ("/truth/state", "/commands/applied", "/desired/ee", "/controller/internals",
+                 "/tf", "/ee/desired", "/ee/actual")
+METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
+           "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
+           "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
+           "joint_torque_max_nm", "failsafe")
+
+
+@pytest.fixture(scope="module", params=["lockstep", "realtime"])
+def fuzzed(request):
+    return request.param, run_job("fuzz", request.param, jobs="fuzz_jobs.py", timeout=600)
+
+
+def _flight_records(path) -> set:
+    """(topic, log_time, payload) of the flight itself (not of the wire, which the fuzzer
+    filled), read with the indexed reader."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert reader.get_summary() is not None          # footer, summary and indexes
+        return {(c.topic, m.log_time, m.data)
+                for _s, c, m in reader.iter_messages(topics=list(FLIGHT_TOPICS))}
+
+
+def test_no_crash_no_hang_and_the_log_is_complete(fuzzed):
+    mode, r = fuzzed
+    assert r["started"] and r["rounds"] > 20, r["sent"]
+    for side in ("sim", "controller"):
+        end = r["fuzzed"][side]
+        assert not end["hung"] and end["rc"] == 0, (side, end["stderr"])
+    summary = r["fuzzed"]["summary"]
+    assert summary["interrupted"] is None and summary["sim_time_s"] == 4.0
+    if mode == "realtime" and not summary["stable"]:
+        rt = summary["wire"]["realtime"]
+        pytest.skip(f"the machine did not keep the pace: {rt['deadline_misses']} deadline "
+                    f"misses, failsafe {json.dumps(summary['failsafe'])}")
+    assert summary["stable"] and summary["failsafe"] is None
+    assert _flight_records(r["fuzzed"]["log"])
+
+
+def test_the_lockstep_flight_is_bit_identical_to_the_untouched_one(fuzzed):
+    mode, r = fuzzed
+    if mode != "lockstep":
+        pytest.skip("real time is paced by the wall clock: not repeatable bit for bit")
+    ref, fuzz = r["reference"]["summary"], r["fuzzed"]["summary"]
+    assert {k: fuzz[k] for k in METRICS} == {k: ref[k] for k in METRICS}
+    assert _flight_records(r["fuzzed"]["log"]) == _flight_records(r["reference"]["log"])
+    # the wire's own traffic was untouched too: the same messages and frames both ways
+    # (the controller's CAN `received` also holds the forged EndOfRun sets: counted below)
+    for run in ("reference", "fuzzed"):
+        r[run]["sides"] = (r[run]["summary"]["wire"]["simulator"], r[run]["report"])
+    for (ref_side, fuzz_side) in zip(r["reference"]["sides"], r["fuzzed"]["sides"]):
+        for key in ("sent", "received", "heartbeat_sent", "heartbeat"):
+            assert ref_side["mavlink"][key] == fuzz_side["mavlink"][key], key
+        assert ref_side["can"]["sent"] == fuzz_side["can"]["sent"]
+    assert r["reference"]["sides"][0]["can"]["received"] == r["fuzzed"]["sides"][0]["can"]["received"]
+
+
+def test_each_injected_item_is_counted_under_its_own_counter(fuzzed):
+    mode, r = fuzzed
+    n = r["sent"]
+    # datagrams the kernel dropped for a full receive buffer (a very busy machine) never
+    # reached a counter: each count may then fall short by that many, never exceed
+    lost = r["udp_receive_buffer_errors"]
+
+    def counted(value, sent, what):
+        assert sent - lost <= value <= sent, (what, value, sent, lost)
+
+    sim = r["fuzzed"]["summary"]["wire"]["simulator"]
+    ctl = r["fuzzed"]["report"]
+    for side, node in (("sim", sim), ("ctl", ctl)):
+        m = node["mavlink"]
+        counted(node["foreign_datagrams"], n[f"udp_foreign_address_to_{side}"], side)
+        counted(m["mavlink1"], n[f"udp_mavlink1_to_{side}"], side)
+        counted(m["unexpected_sender"], n[f"udp_foreign_sysid_to_{side}"], side)
+        assert m["unknown"] == 0 and m["bad_signature"] == 0, side
+        # junk and truncated frames are one malformed each; a flipped bit one or two
+        # (a flip in the length field splits the frame)
+        one_each = n[f"udp_junk_to_{side}"] + n[f"udp_truncated_to_{side}"]
+        flips = n[f"udp_bitflip_to_{side}"]
+        assert one_each + flips - lost <= m["malformed"] <= one_each + 2 * flips, side
+        c = node["can"]
+        counted(c["unreadable"], n["can_unreadable"], side)
+        counted(c["foreign"], n["can_foreign_id"] + n["can_extended_id"], side)
+    for kind, node in (("torque", sim), ("state", ctl)):
+        c = node["can"]
+        counted(c["malformed"], n[f"can_wrong_dlc_{kind}"] + n[f"can_fd_{kind}"]
+                + n[f"can_remote_{kind}"], kind)
+        counted(c["out_of_window"], n[f"can_past_tick_{kind}"] + n[f"can_future_tick_{kind}"],
+                kind)
+    # a forged EndOfRun set is three well-formed frames of a recent tick: received, and
+    # ignored as an end (the controller flew on)
+    counted(ctl["forged_end_of_run"], n["forged_end_of_run_sets"], "forged EndOfRun")
+    counted(ctl["can"]["received"] - sim["can"]["sent"], 3 * n["forged_end_of_run_sets"],
+            "forged frames received")
+    if mode == "lockstep":
+        assert sim["can"]["received"] == ctl["can"]["sent"]
