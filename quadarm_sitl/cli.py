@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from dataclasses import asdict
 
 from quadarm_sim.tomlcheck import ConfigError
 
-from .config import load_run_config
-from .faults import parse_fault_options
+from .config import check_instance, load_run_config
+from .faults import Faults, parse_fault_options
 from .summary_io import format_summary, write_summary
 
 EXIT_DIVERGED = 1
 EXIT_CONFIG = 2
 EXIT_PROCESS_DIED = 3
 EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141          # 128 + SIGPIPE: what a tool killed by a closed pipe returns
 
 
 def _progress(total_s: float, enabled: bool):
@@ -25,12 +28,42 @@ def _progress(total_s: float, enabled: bool):
 
 def _load(args):
     try:
-        return load_run_config(args.config, overrides={
+        cfg = load_run_config(args.config, overrides={
             "gains": args.gains, "conditions": args.conditions, "seed": args.seed,
             "scenario": args.scenario, "faults": parse_fault_options(args.fault)})
+        check_instance(cfg.wire, args.instance or 0)
+        return cfg
     except ConfigError as exc:
-        print(f"quadarm-sitl: configuration error: {exc}", file=sys.stderr)
+        _config_error(exc)
         return None
+
+
+def _config_error(message) -> None:
+    print(f"quadarm-sitl: configuration error: {message}", file=sys.stderr)
+
+
+def fault_keys(faults: Faults) -> list[str]:
+    """The `--fault` keys of what `faults` injects: `udp.loss` when both directions have
+    it alike, `udp.sim_to_controller.loss` when one has it."""
+    keys = []
+    for bus in ("udp", "can"):
+        down = asdict(faults.stream(f"{bus}.sim_to_controller"))
+        up = asdict(faults.stream(f"{bus}.controller_to_sim"))
+        for name in down:
+            if down[name] and down[name] == up[name]:
+                keys.append(f"{bus}.{name}")
+                continue
+            if down[name]:
+                keys.append(f"{bus}.sim_to_controller.{name}")
+            if up[name]:
+                keys.append(f"{bus}.controller_to_sim.{name}")
+    for key, value in (("sensor.pose_dropout_s", faults.pose_dropout_s),
+                       ("sensor.joint_dropout_s", faults.joint_dropout_s),
+                       ("kill.controller_at_s", faults.kill_controller_at_s),
+                       ("kill.simulator_at_s", faults.kill_simulator_at_s)):
+        if value is not None:
+            keys.append(key)
+    return keys
 
 
 def _common_argv(args) -> list[str]:
@@ -150,6 +183,11 @@ def cmd_run(args) -> int:
         return EXIT_CONFIG
     if args.transport == "wire":
         return _run_wire(cfg, args)
+    if fault_keys(cfg.faults):
+        _config_error(f"{', '.join(fault_keys(cfg.faults))}: faults act on the wire run only "
+                      "(the simulator and controller processes inject them); the in-process "
+                      "run applies none: drop them or fly with --transport wire")
+        return EXIT_CONFIG
     from .inproc import run_inproc
     dt = 1.0 / cfg.conditions.control_rate_hz
     every = max(1, round(0.5 / dt))
@@ -168,13 +206,19 @@ def cmd_run(args) -> int:
         finally:
             if recorder:
                 recorder.finish(summary)
-    print(format_summary(summary))
+    return _end_of_run(summary, args, logged=recorder is not None)
+
+
+def _end_of_run(summary: dict, args, logged: bool) -> int:
+    """Write the summary file, then print: a closed stdout cannot cost the file."""
     if args.summary:
         write_summary(summary, args.summary)
+    print(format_summary(summary))
+    if args.summary:
         print(f"  summary written to {args.summary}")
-    if recorder:
+    if logged:
         print(f"  flight log: {args.log} (quadarm-sitl analyze {args.log})")
-    if summary["interrupted"]:
+    if summary.get("interrupted"):
         return EXIT_INTERRUPTED
     return 0 if summary["stable"] else EXIT_DIVERGED
 
@@ -195,15 +239,18 @@ def _run_wire(cfg, args) -> int:
         return EXIT_PROCESS_DIED
     summary = merge(sim, controller)
     summary["wire"]["can_interface"] = interface
-    print(format_summary(summary))
-    if args.summary:
-        write_summary(summary, args.summary)
-        print(f"  summary written to {args.summary}")
-    if args.log and not args.no_log:
-        print(f"  flight log: {args.log} (quadarm-sitl analyze {args.log})")
-    if summary.get("interrupted"):
-        return EXIT_INTERRUPTED
-    return 0 if summary["stable"] else EXIT_DIVERGED
+    return _end_of_run(summary, args, logged=bool(args.log and not args.no_log))
+
+
+def _instance_number(text: str) -> int:
+    """argparse type of --instance: a whole number, 0 or more."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{n}: instances are numbered 0, 1, 2, ...")
+    return n
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
@@ -212,7 +259,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
     p.add_argument("--gains", help="default | delay_tolerant | table2 (or a profile in the gains file)")
     p.add_argument("--seed", type=int, help="random seed of the sensor noise")
-    p.add_argument("--instance", type=int, help="shift ports and CAN channel/group by N")
+    p.add_argument("--instance", type=_instance_number,
+                   help="shift ports and CAN channel/group by N (0, 1, 2, ...)")
     p.add_argument("--can-interface", choices=["auto", "socketcan", "udp_multicast", "virtual"],
                    help="joint bus interface (default: from the config, auto)")
     p.add_argument("--fault", action="append", metavar="KEY=VALUE",
@@ -236,10 +284,19 @@ def cmd_analyze(args) -> int:
         print(f"quadarm-sitl analyze: {exc}", file=sys.stderr)
         return EXIT_CONFIG
     out = Path(args.out or Path(args.log).with_suffix(""))
-    out.mkdir(parents=True, exist_ok=True)
-    if not log.complete:
-        print(f"quadarm-sitl: {args.log} was cut short (no summary section); "
-              "analysing what it holds", file=sys.stderr)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"quadarm-sitl analyze: {out}: cannot create the output folder "
+              f"({exc.strerror}); give another with --out", file=sys.stderr)
+        return EXIT_CONFIG
+    if log.recovered_from and not log.complete:
+        print(f"quadarm-sitl: {args.log} is a recovered copy of {log.recovered_from}, a log "
+              "cut short; analysing what it holds", file=sys.stderr)
+    elif not log.complete:
+        print(f"quadarm-sitl: {args.log} was cut short (no summary section); analysing what "
+              f"it holds; `quadarm-sitl recover {args.log}` writes an indexed copy",
+              file=sys.stderr)
     write_summary(summary, out / "summary.json")
     from .analysis.plots import write_plots
     from .analysis.report import write_report
@@ -258,32 +315,70 @@ def _bar(args, what: str):
 
 
 def _read(path):
-    from .logread import read_log
+    from .logread import NotAFlightLog, read_log
     try:
         return read_log(path)
-    except FileNotFoundError:
-        print(f"quadarm-sitl: {path}: no such file", file=sys.stderr)
+    except NotAFlightLog as exc:
+        print(f"quadarm-sitl: {exc}", file=sys.stderr)
         return None
 
 
 def cmd_export(args) -> int:
-    from .export import export_can, export_tlog
-    log = _read(args.log)
-    if log is None:
-        return EXIT_CONFIG
+    from .export import ExportError, check_exportable, export_can, export_tlog
     if not (args.tlog or args.candump or args.blf or args.asc):
         print("quadarm-sitl export: nothing to do (give --tlog, --candump, --blf or --asc)",
               file=sys.stderr)
         return EXIT_CONFIG
-    if args.tlog:
-        print(f"{args.tlog}: {export_tlog(log, args.tlog)} MAVLink messages")
-    for path, ext in ((args.candump, ".log"), (args.blf, ".blf"), (args.asc, ".asc")):
-        if path:
-            if not path.endswith(ext):
-                print(f"quadarm-sitl export: {path} must end in {ext}", file=sys.stderr)
-                return EXIT_CONFIG
+    can_outputs = [(path, ext) for path, ext in
+                   ((args.candump, ".log"), (args.blf, ".blf"), (args.asc, ".asc")) if path]
+    for path, ext in can_outputs:
+        if not path.endswith(ext):
+            print(f"quadarm-sitl export: {path} must end in {ext}", file=sys.stderr)
+            return EXIT_CONFIG
+    log = _read(args.log)
+    if log is None:
+        return EXIT_CONFIG
+    try:
+        check_exportable(log)
+        if args.tlog:
+            print(f"{args.tlog}: {export_tlog(log, args.tlog)} MAVLink messages")
+        for path, _ext in can_outputs:
             print(f"{path}: {export_can(log, path)} CAN frames")
+    except ExportError as exc:
+        print(f"quadarm-sitl export: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
     return 0
+
+
+def cmd_recover(args) -> int:
+    from .logread import NotAFlightLog
+    from .recover import RecoverError, default_output, recover_log
+    out = args.out or default_output(args.log)
+    try:
+        result = recover_log(args.log, out)
+    except (NotAFlightLog, RecoverError) as exc:
+        print(f"quadarm-sitl recover: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+    print(_recovered_text(args.log, result))
+    return 0
+
+
+def _recovered_text(log, result) -> str:
+    if result.messages:
+        span = (f", log time {result.first_log_time_ns * 1e-9:.3f} .. "
+                f"{result.last_log_time_ns * 1e-9:.3f} s")
+    else:
+        span = ""
+    lines = [f"{result.path}: kept {result.messages} messages on {result.channels} channels"
+             f"{span}, {result.metadata} metadata, {result.attachments} attachments "
+             f"(indexed MCAP)"]
+    if result.was_complete:
+        lines.append(f"  {log} was complete already: the copy holds all of it")
+    if result.orphan_messages:
+        lines.append(f"  left out {result.orphan_messages} messages on channels the log "
+                     "never declared")
+    lines.append(f"  quadarm-sitl analyze {result.path}")
+    return "\n".join(lines)
 
 
 def cmd_bench(args) -> int:
@@ -334,6 +429,11 @@ def build_parser() -> argparse.ArgumentParser:
     ex.add_argument("--blf", help="joint-bus frames to this .blf")
     ex.add_argument("--asc", help="joint-bus frames to this .asc")
     ex.set_defaults(func=cmd_export)
+    rc = sub.add_parser("recover", help="rewrite a log cut short by a kill as a complete, "
+                                        "indexed MCAP")
+    rc.add_argument("log", help="the cut flight log (.mcap)")
+    rc.add_argument("-o", "--out", help="the copy (default: <name>-recovered.mcap beside it)")
+    rc.set_defaults(func=cmd_recover)
     be = sub.add_parser("bench", help="speed and steadiness against this machine's floor")
     be.add_argument("--out", default="bench", help="output folder (bench.json, bench.md)")
     be.add_argument("--quick", action="store_true", help="short flights and baselines")
@@ -344,7 +444,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    return args.func(args)
+    try:
+        status = args.func(args)
+        sys.stdout.flush()           # a closed pipe shows here at the latest, not at exit
+    except BrokenPipeError:
+        _stdout_to_devnull()
+        return EXIT_BROKEN_PIPE
+    return status
+
+
+def _stdout_to_devnull() -> None:
+    """The reader of stdout has gone (`... | head -2`): what is still buffered goes to
+    /dev/null, so that Python's flush at exit does not fail again."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
 
 
 if __name__ == "__main__":

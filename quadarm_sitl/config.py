@@ -1,7 +1,10 @@
 """Run configuration: the run file, gain profiles, conditions and scenarios, checked on load.
 
 Every file is TOML with the paper's values as defaults (package data under `data/`);
-every error names the field and the allowed range (`ConfigError`).
+every error names the file (as given, or `builtin:NAME`), the field and the allowed range
+(`ConfigError`), e.g. `run.toml: run.wire.sim_port: 70000 out of range [0, 65535]`.
+Values given on the command line are checked on their own first: their errors say
+`command line:` instead of a file.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from quadarm_sim.tomlcheck import ConfigError, Table, load_toml
+from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
 from .faults import Faults, faults_from_table, merge_tables
 from .links import WireConfig, wire_from_table
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, N_JOINTS, VehicleParams, load_vehicle
@@ -133,6 +136,15 @@ MODEL_DECISIONS = {
 }
 
 
+def source_name(source) -> str:
+    """How an error names a configuration file: `builtin:NAME` for the packaged ones, else
+    the path as given."""
+    for name, builtin in BUILTIN.items():
+        if source == builtin:
+            return f"builtin:{name}"
+    return str(source)
+
+
 def _resolve(ref: str, base: Path | None):
     if ref.startswith("builtin:"):
         name = ref.removeprefix("builtin:")
@@ -165,14 +177,23 @@ def gains_from_table(t: Table) -> Gains:
 
 
 def load_gains(profile: str, path=None) -> Gains:
-    root = Table(load_toml(path or BUILTIN["gains"]), "gains")
-    if not root.has(profile):
-        raise ConfigError(f"gains: no profile {profile!r}; profiles: {', '.join(root.keys())}")
-    return gains_from_table(root.table(profile))
+    source = path or BUILTIN["gains"]
+    with errors_name_source(source_name(source)):
+        root = Table(load_toml(source), "gains")
+        if not root.has(profile):
+            raise ConfigError(f"gains: no profile {profile!r}; "
+                              f"profiles: {', '.join(root.keys())}")
+        return gains_from_table(root.table(profile))
 
 
 def load_conditions(name: str, path=None) -> Conditions:
-    root = Table(load_toml(path or BUILTIN["conditions"]), "conditions")
+    source = path or BUILTIN["conditions"]
+    with errors_name_source(source_name(source)):
+        return _conditions_from_file(name, source)
+
+
+def _conditions_from_file(name: str, source) -> Conditions:
+    root = Table(load_toml(source), "conditions")
     if not root.has(name):
         raise ConfigError(f"conditions: no entry {name!r}; entries: {', '.join(root.keys())}")
     t = root.table(name)
@@ -195,7 +216,13 @@ def load_conditions(name: str, path=None) -> Conditions:
 
 
 def load_scenario(path=None) -> Scenario:
-    root = Table(load_toml(path or BUILTIN["paper_helix"]), "scenario")
+    source = path or BUILTIN["paper_helix"]
+    with errors_name_source(source_name(source)):
+        return _scenario_from_file(source)
+
+
+def _scenario_from_file(source) -> Scenario:
+    root = Table(load_toml(source), "scenario")
     name = root.string("name")
     duration = root.number("duration_s", lo=0.0, lo_open=True, hi=1e5)
     ini = root.table("initial")
@@ -234,17 +261,20 @@ def load_scenario(path=None) -> Scenario:
     return Scenario(name, duration, p0, e0, q0, traj)
 
 
-def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> RunConfig:
-    """The run file, with CLI overrides (keys of the run file) applied before checking."""
-    source = path or BUILTIN["run"]
-    data = dict(load_toml(source))
-    for key, value in (overrides or {}).items():
-        if isinstance(value, dict) and isinstance(data.get(key), dict):
-            data[key] = merge_tables(data[key], value)
-        elif value is not None:
-            data[key] = value
-    base = None if path is None else Path(path).parent
-    root = Table(data, "run")
+@dataclass(frozen=True)
+class _RunFields:
+    """What the run file's own table holds (the files it names are read later)."""
+    refs: dict[str, str]
+    gains_name: str
+    conditions_name: str
+    seed: int
+    plant_rate_hz: float
+    divergence: Divergence
+    wire: WireConfig
+    faults: Faults
+
+
+def _run_fields(root: Table) -> _RunFields:
     refs = {
         "vehicle": root.string("vehicle", "builtin:vehicle"),
         "scenario": root.string("scenario", "builtin:paper_helix"),
@@ -266,22 +296,84 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
     wire = wire_from_table(root.table("wire"))
     faults = faults_from_table(root.table("faults"))
     root.done()
-    conditions = load_conditions(conditions_name, _resolve(refs["conditions_file"], base))
-    ratio = plant_rate / conditions.control_rate_hz
-    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise ConfigError(f"run.plant_rate_hz: {plant_rate} must be a whole multiple of the "
-                          f"control rate ({conditions.control_rate_hz} Hz)")
+    return _RunFields(refs, gains_name, conditions_name, seed, plant_rate, divergence, wire,
+                      faults)
+
+
+def _given(overrides: dict[str, Any]) -> dict[str, Any]:
+    """The overrides that carry a value (None and {} mean: not given)."""
+    return {k: v for k, v in overrides.items() if v is not None and v != {}}
+
+
+def _check_command_line(overrides: dict[str, Any]) -> None:
+    given = _given(overrides)
+    if not given:
+        return
+    with errors_name_source("command line"):
+        fields = _run_fields(Table(given, "run"))
+        if "scenario" in given:
+            _resolve(fields.refs["scenario"], None)
+
+
+def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> RunConfig:
+    """The run file, with CLI overrides (keys of the run file) applied before checking."""
+    source = path or BUILTIN["run"]
+    overrides = overrides or {}
+    _check_command_line(overrides)
+    base = None if path is None else Path(path).parent
+    with errors_name_source(source_name(source)):
+        data = dict(load_toml(source))
+        for key, value in _given(overrides).items():
+            if isinstance(value, dict) and isinstance(data.get(key), dict):
+                data[key] = merge_tables(data[key], value)
+            else:
+                data[key] = value
+        run = _run_fields(Table(data, "run"))
+        files = {key: _resolve(ref, base) for key, ref in run.refs.items()}
+    conditions = load_conditions(run.conditions_name, files["conditions_file"])
+    with errors_name_source(source_name(source)):
+        _check_plant_rate(run.plant_rate_hz, conditions)
+    with errors_name_source(source_name(files["vehicle"])):
+        vehicle = load_vehicle(files["vehicle"])
     return RunConfig(
-        vehicle=load_vehicle(_resolve(refs["vehicle"], base)),
-        scenario=load_scenario(_resolve(refs["scenario"], base)),
-        gains_name=gains_name,
-        gains=load_gains(gains_name, _resolve(refs["gains_file"], base)),
-        conditions_name=conditions_name,
+        vehicle=vehicle,
+        scenario=load_scenario(files["scenario"]),
+        gains_name=run.gains_name,
+        gains=load_gains(run.gains_name, files["gains_file"]),
+        conditions_name=run.conditions_name,
         conditions=conditions,
-        seed=seed,
-        plant_rate_hz=plant_rate,
-        divergence=divergence,
-        wire=wire,
-        faults=faults,
-        sources={k: str(v) for k, v in refs.items()},
+        seed=run.seed,
+        plant_rate_hz=run.plant_rate_hz,
+        divergence=run.divergence,
+        wire=run.wire,
+        faults=run.faults,
+        sources={k: str(v) for k, v in run.refs.items()},
     )
+
+
+def _check_plant_rate(plant_rate_hz: float, conditions: Conditions) -> None:
+    ratio = plant_rate_hz / conditions.control_rate_hz
+    if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+        raise ConfigError(f"run.plant_rate_hz: {plant_rate_hz} must be a whole multiple of the "
+                          f"control rate ({conditions.control_rate_hz} Hz)")
+
+
+def check_instance(wire: WireConfig, n: int) -> None:
+    """`--instance N` moves the UDP ports by 10 N, the CAN port and the last byte of the
+    CAN group by N: each must stay valid."""
+    if n < 0:
+        raise ConfigError(f"--instance {n}: must be 0 or more")
+    ports = {"wire.sim_port": (wire.sim_port, 10 * n),
+             "wire.controller_port": (wire.controller_port, 10 * n),
+             "wire.can_port": (wire.can_port, n)}
+    if wire.gcs_port:
+        ports["wire.gcs_port"] = (wire.gcs_port, 10 * n)
+    for field, (port, shift) in ports.items():
+        if port + shift > 65535:
+            raise ConfigError(f"--instance {n}: moves {field} from {port} to {port + shift}, "
+                              "past 65535")
+    group = wire.can_group.split(".")
+    if int(group[-1]) + n > 255:
+        moved = ".".join(group[:-1] + [str(int(group[-1]) + n)])
+        raise ConfigError(f"--instance {n}: moves wire.can_group from {wire.can_group} to "
+                          f"{moved}, not an IPv4 address")

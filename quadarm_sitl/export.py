@@ -6,7 +6,8 @@
 - joint-bus frames through python-can's own writers: candump `.log`, `.blf`, `.asc`
   (chosen by the extension, as `can.Logger` does).
 Timestamps are the run's start (wall clock, from the log's metadata) plus the sim time, so
-relative times are the sim's exactly.
+relative times are the sim's exactly. Missing folders of an output path are created (as
+`run --log` does); an output that still cannot be written raises `ExportError`.
 """
 
 from __future__ import annotations
@@ -19,6 +20,25 @@ import can
 from .logread import FlightLog
 
 MAVLINK_TOPICS = ("/mavlink/sim_to_controller", "/mavlink/controller_to_sim")
+CAN_FORMATS = (".log", ".blf", ".asc")        # candump, Vector BLF, Vector ASC
+
+
+class ExportError(ValueError):
+    """The log cannot be exported, or an output cannot be written (the message says which)."""
+
+
+def check_exportable(log: FlightLog) -> None:
+    if "run" not in log.metadata:
+        raise ExportError(f"{log.path}: no run metadata (not a quadarm-sitl log, or cut "
+                          "before its first records)")
+
+
+def _make_folders(path: Path) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExportError(f"{path}: cannot create its folder {path.parent} "
+                          f"({exc.strerror})") from None
 
 
 def _epoch_ns(log: FlightLog) -> int:
@@ -34,11 +54,16 @@ def mavlink_records(log: FlightLog) -> list[tuple[int, bytes]]:
 
 
 def export_tlog(log: FlightLog, path: str | Path) -> int:
+    path = Path(path)
     base = _epoch_ns(log)
     rows = mavlink_records(log)
-    with open(path, "wb") as f:
-        for t_ns, raw in rows:
-            f.write(struct.pack(">Q", (base + t_ns) // 1000) + raw)
+    _make_folders(path)
+    try:
+        with open(path, "wb") as f:
+            for t_ns, raw in rows:
+                f.write(struct.pack(">Q", (base + t_ns) // 1000) + raw)
+    except OSError as exc:
+        raise ExportError(f"{path}: cannot be written ({exc.strerror})") from None
     return len(rows)
 
 
@@ -55,8 +80,15 @@ def can_messages(log: FlightLog) -> list[can.Message]:
 
 def export_can(log: FlightLog, path: str | Path) -> int:
     """Write the joint-bus frames with python-can's writer for the file's extension."""
+    path = Path(path)
+    if path.suffix not in CAN_FORMATS:
+        raise ExportError(f"{path}: the extension must be one of {', '.join(CAN_FORMATS)}")
     messages = can_messages(log)
-    with can.Logger(str(path)) as writer:
-        for m in messages:
-            writer.on_message_received(m)
+    _make_folders(path)
+    try:
+        with can.Logger(str(path)) as writer:
+            for m in messages:
+                writer.on_message_received(m)
+    except OSError as exc:
+        raise ExportError(f"{path}: cannot be written ({exc.strerror})") from None
     return len(messages)

@@ -9,13 +9,31 @@ from __future__ import annotations
 
 import math
 import tomllib
+from contextlib import contextmanager
 from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
 
 class ConfigError(ValueError):
-    """Bad configuration: the message names the field and what is allowed."""
+    """Bad configuration: the message names the field and what is allowed, and the source
+    it comes from (a file, or the command line) once that is known (`source`)."""
+
+    def __init__(self, message: str, source: str | None = None):
+        super().__init__(message)
+        self.source = source
+
+
+@contextmanager
+def errors_name_source(source: str):
+    """A ConfigError raised inside gets `source` (a file name) in front of its message,
+    unless it already names one (an error from a file read inside, for instance)."""
+    try:
+        yield
+    except ConfigError as exc:
+        if exc.source is not None:
+            raise
+        raise ConfigError(f"{source}: {exc}", source) from None
 
 
 def load_toml(path: str | Path | Traversable) -> dict[str, Any]:
@@ -25,9 +43,17 @@ def load_toml(path: str | Path | Traversable) -> dict[str, Any]:
         with path.open("rb") as f:
             return tomllib.load(f)
     except FileNotFoundError:
-        raise ConfigError(f"{path}: file not found") from None
+        raise ConfigError(f"{path}: file not found", str(path)) from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a TOML file", str(path)) from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot be read ({exc.strerror})", str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: not UTF-8 text (byte "
+                          f"0x{exc.object[exc.start]:02x} at offset {exc.start})",
+                          str(path)) from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+        raise ConfigError(f"{path}: not valid TOML: {exc}", str(path)) from None
 
 
 class Table:
