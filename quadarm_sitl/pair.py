@@ -46,6 +46,11 @@ def reexec_in_netns(argv: list[str]) -> int:
     cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, sys.executable, "-m",
            "quadarm_sitl.cli", *argv]
     proc = subprocess.Popen(cmd, env=env, preexec_fn=_die_with_parent)
+
+    def pass_on_sigterm(_signum, _frame):    # `kill` of this run: the pair ends at once
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, pass_on_sigterm)
     while True:
         try:
             return proc.wait()
@@ -57,6 +62,24 @@ def reexec_in_netns(argv: list[str]) -> int:
                 return proc.wait(10.0)
             except subprocess.TimeoutExpired:
                 proc.send_signal(signal.SIGINT)
+
+
+def _stop_at_next_tick(sim: subprocess.Popen, controller: subprocess.Popen,
+                      sig: signal.Signals, timeout_s: float = 5.0) -> None:
+    """`sig` (SIGINT or SIGTERM) to both at once, then wait (bounded) for their reports
+    and the log; `_end` then stops what is still running."""
+    for proc in (sim, controller):
+        if proc.poll() is None:
+            try:
+                proc.send_signal(sig)
+            except ProcessLookupError:
+                pass
+    end = time.monotonic() + timeout_s
+    for proc in (sim, controller):
+        try:
+            proc.wait(max(0.1, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
 
 
 def _end(proc: subprocess.Popen, timeout_s: float = 3.0) -> None:
@@ -86,6 +109,14 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
     sim = subprocess.Popen([*_python("sim"), "sim", *common, *sim_extra, "--summary", str(sim_json),
                             *(["--progress"] if progress else [])], preexec_fn=_die_with_parent)
     rc = 0
+    stopped_by = []                 # the signal that interrupted this run: passed on as is
+
+    def interrupt(signum, _frame):
+        if not stopped_by:                                  # one interrupt is enough
+            stopped_by.append(signal.Signals(signum))
+            raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, interrupt)
+    signal.signal(signal.SIGTERM, interrupt)
     try:
         while True:
             if sim.poll() is not None:
@@ -103,14 +134,14 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
             print("quadarm-sitl: the controller did not end after the run; stopping it",
                   file=sys.stderr)
     except KeyboardInterrupt:
+        # Ctrl-C, or SIGTERM (also the parent death signal when the `run` above this one
+        # was SIGKILLed): the same signal to both at once; they end the run at the next
+        # tick and write their summary and log. A terminal's SIGINT has reached them
+        # already; a second one is harmless.
         rc = 130
         signal.signal(signal.SIGINT, signal.SIG_IGN)        # one interrupt is enough
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        for proc in (sim, controller):      # let them end the run and write their reports
-            try:
-                proc.wait(5)
-            except (subprocess.TimeoutExpired, KeyboardInterrupt):
-                pass
+        _stop_at_next_tick(sim, controller, stopped_by[0] if stopped_by else signal.SIGINT)
     finally:
         _end(sim)
         _end(controller)
@@ -138,8 +169,9 @@ def wire_streams(sim: dict, controller: dict | None) -> dict:
                 out.update(received=m["received"] + m["heartbeat"], malformed=m["malformed"],
                            heartbeats_received=m["heartbeat"],
                            unexpected_sender=m["unexpected_sender"], unknown=m["unknown"])
-            else:
-                out.update(received=rx["can"]["received"], malformed=rx["can"]["malformed"])
+            else:       # the receiver's joint-bus accounts (SPEC.md, what a receiver accepts)
+                out.update({k: rx["can"].get(k, 0) for k in (
+                    "received", "malformed", "foreign", "unreadable", "out_of_window")})
             out["dropped"] = max(0, out["sent"] - out["received"] - out["malformed"])
         return out
 
@@ -161,7 +193,8 @@ def merge(sim: dict, controller: dict | None) -> dict:
     sides = wire.pop("simulator")
     wire.update(wire_streams(sides, controller))
     if controller:
-        wire["controller"] = {k: controller[k] for k in ("steps", "skipped_ticks", "rates_hz")}
+        wire["controller"] = {k: controller.get(k) for k in (
+            "steps", "skipped_ticks", "rates_hz", "forged_end_of_run")}
     wire["cpus"] = {"simulator": sides.get("cpu"),                 # null: not pinned
                     "controller": (controller or {}).get("cpu")}
     out["wire"] = wire
@@ -180,7 +213,8 @@ def faults_section(config: dict, sim: dict, controller: dict | None, wire: dict)
         "can.sim_to_controller": wire["can_joint_state"],
         "can.controller_to_sim": wire["can_joint_torque"],
     }
-    observed = {k: {f: v.get(f) for f in ("sent", "received", "dropped", "malformed")}
+    observed = {k: {f: v.get(f) for f in ("sent", "received", "dropped", "malformed",
+                                          "foreign", "unreadable", "out_of_window") if f in v}
                 for k, v in observed.items()}
     observed["lockstep"] = {k: wire["lockstep"][k] for k in ("stalls", "resends", "missed",
                                                              "failsafe_ticks")}

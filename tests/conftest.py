@@ -1,5 +1,19 @@
-"""Suite-wide guard: no test may leave a quadarm-sitl process behind."""
+"""Suite-wide guard: no test may leave a process of its own behind.
 
+A test checks, and ends, only what it started itself: the descendants of this pytest
+process. Nothing else on the machine is ever signalled (another checkout's suite, a user's
+flight beside the tests), whatever its command line says.
+
+So that descendants stay findable when their parent dies (the run inside an `unshare -rn`
+namespace whose `run` was SIGKILLed, a daemon a test forgot), pytest makes itself a child
+subreaper (Linux prctl PR_SET_CHILD_SUBREAPER): orphans of its tree are re-parented to
+pytest, not to init. An orphan seen here under its first parent and exited since is
+reaped by the guard (no Popen waits for it); others stay zombies until pytest exits.
+"""
+
+from __future__ import annotations
+
+import ctypes
 import os
 import signal
 import time
@@ -7,22 +21,110 @@ from pathlib import Path
 
 import pytest
 
+PR_SET_CHILD_SUBREAPER = 36
+LEFT_BEHIND_GRACE_S = 5.0
 
-def _quadarm_processes() -> list[tuple[int, str]]:
-    found = []
-    me = os.getpid()
+# (pid, start time) -> the parent pid last seen: an exited child of pytest that was last
+# seen with another parent is an orphan re-parented here, which only this guard can reap
+_last_parent: dict[tuple[int, int], int] = {}
+
+
+def _become_subreaper() -> bool:
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_CHILD_SUBREAPER, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _stat(pid: int) -> tuple[int, str, int] | None:
+    """(ppid, state, start time in clock ticks) of a process, None if it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2:].split()   # after "pid (comm) "
+    return int(fields[1]), fields[0], int(fields[19])
+
+
+def cmdline(pid: int) -> str:
+    try:
+        raw = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return "?"
+    return raw.replace(b"\0", b" ").decode(errors="replace").strip() or "?"
+
+
+def descendants(root: int | None = None) -> dict[tuple[int, int], tuple[int, str]]:
+    """Every process below `root` (default: this pytest): (pid, start time) -> (ppid,
+    state). Zombies are included (state "Z"); the callers decide."""
+    root = os.getpid() if root is None else root
+    table = {}
     for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == me:
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            state = (entry / "stat").read_text().split()[2]
-        except OSError:
-            continue
-        if ("quadarm_sitl.cli" in cmd or "quadarm-sitl " in cmd or "netns_jobs.py" in cmd) \
-                and state != "Z":
-            found.append((int(entry.name), cmd.strip()))
+        if entry.name.isdigit():
+            st = _stat(int(entry.name))
+            if st is not None:
+                table[int(entry.name)] = st
+    children: dict[int, list[int]] = {}
+    for pid, (ppid, _state, _start) in table.items():
+        children.setdefault(ppid, []).append(pid)
+    found, todo = {}, list(children.get(root, []))
+    while todo:
+        pid = todo.pop()
+        ppid, state, start = table[pid]
+        found[(pid, start)] = (ppid, state)
+        todo.extend(children.get(pid, []))
     return found
+
+
+def _reap_orphans(tree: dict) -> None:
+    """Reap exited orphans re-parented to pytest (never a child a Popen waits for: those
+    were pytest's children from the start)."""
+    me = os.getpid()
+    for key, (ppid, state) in tree.items():
+        before = _last_parent.get(key)
+        if state == "Z" and ppid == me and before is not None and before != me:
+            try:
+                os.waitpid(key[0], os.WNOHANG)
+            except ChildProcessError:
+                pass
+    _last_parent.clear()
+    _last_parent.update((key, ppid) for key, (ppid, _state) in tree.items())
+
+
+def live_descendants() -> dict[tuple[int, int], tuple[int, str]]:
+    tree = descendants()
+    _reap_orphans(tree)
+    return {key: v for key, v in tree.items() if v[1] != "Z"}
+
+
+def _kill(pid: int, start: int) -> None:
+    """SIGKILL the process `pid` started at `start`, never another that took its pid:
+    through a pidfd (which pins the process) once its start time is checked."""
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return
+    except (OSError, AttributeError):      # no pidfd here: check, then signal by pid
+        st = _stat(pid)
+        if st is not None and st[2] == start:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        return
+    try:
+        st = _stat(pid)
+        if st is not None and st[2] == start:
+            signal.pidfd_send_signal(fd, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def pytest_configure(config):
+    _become_subreaper()
 
 
 @pytest.fixture(autouse=True)
@@ -33,17 +135,25 @@ def in_a_scratch_folder(tmp_path, monkeypatch):
 
 @pytest.fixture(autouse=True)
 def no_process_left_behind():
-    before = {pid for pid, _ in _quadarm_processes()}
+    """A test's own processes (descendants of pytest started during the test) must have
+    ended when it ends: they get 5 s, then SIGKILL, and the test fails naming them.
+    Processes that were there before (module-scoped fixtures) are not the test's."""
+    before = set(live_descendants())
     yield
-    deadline = time.monotonic() + 5.0
+    deadline = time.monotonic() + LEFT_BEHIND_GRACE_S
     while True:
-        left = [(pid, cmd) for pid, cmd in _quadarm_processes() if pid not in before]
+        left = {key: v for key, v in live_descendants().items() if key not in before}
         if not left or time.monotonic() > deadline:
             break
         time.sleep(0.1)
-    for pid, _ in left:
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-    assert not left, f"processes left behind: {left}"
+    if not left:
+        return
+    named = [(pid, cmdline(pid)) for pid, _start in sorted(left)]
+    for _round in range(5):             # a dying parent may still fork: a few rounds
+        for pid, start in left:
+            _kill(pid, start)
+        time.sleep(0.05)
+        left = {key: v for key, v in live_descendants().items() if key not in before}
+        if not left:
+            break
+    pytest.fail(f"processes left behind (SIGKILLed): {named}", pytrace=False)

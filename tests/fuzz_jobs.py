@@ -34,6 +34,8 @@ from quadarm_iface.joint_bus import (JointBusCodec, JointState, JointTorque, STA
                                      TICK_MODULO, TORQUE_IDS, new_bus_counts, read_frames)
 from quadarm_iface.mavlink_wire import MavlinkCodec
 
+from netns_jobs import finish          # noqa: E402 - the jobs' own end of a process
+
 PY = [sys.executable, "-m", "quadarm_sitl.cli"]
 SIM_PORT, CTL_PORT = 14600, 14601              # the defaults of [wire], instance 0
 CAN_GROUP, CAN_PORT = "239.74.163.2", 43113
@@ -58,18 +60,6 @@ def start_pair(tmp: Path, name: str, cfg: Path, mode: str, log: bool = True):
     sim = start("sim", cfg, mode, "--summary", str(tmp / f"{name}-sim.json"),
                 *(["--log", str(tmp / f"{name}.mcap")] if log else []))
     return sim, ctl
-
-
-def finish(proc: subprocess.Popen, timeout_s: float) -> dict:
-    t0 = time.monotonic()
-    try:
-        out, err = proc.communicate(timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, err = proc.communicate()
-        return {"rc": None, "hung": True, "stdout": out[-3000:], "stderr": err[-3000:]}
-    return {"rc": proc.returncode, "hung": False, "seconds": time.monotonic() - t0,
-            "stdout": out[-3000:], "stderr": err[-3000:]}
 
 
 def results(tmp: Path, name: str, sim: dict, ctl: dict) -> dict:

@@ -111,8 +111,10 @@ def job_gcs(mode: str) -> dict:
                          **{k: fields[k] for k in fields if k in (
                              "time_boot_ms", "roll", "pitch", "yaw", "x", "y", "z")}})
     sim_end, ctl_end = finish(sim, 60), finish(ctl, 15)
+    summary = json.loads((tmp / "sim.json").read_text()) if (tmp / "sim.json").exists() else None
     return {"messages": seen, "trace": str(tmp / "trace.npz"), "sim": sim_end,
-            "controller": ctl_end, "mavlink_version": link.WIRE_PROTOCOL_VERSION}
+            "controller": ctl_end, "mavlink_version": link.WIRE_PROTOCOL_VERSION,
+            "summary": summary}
 
 
 def job_instances(mode: str) -> dict:

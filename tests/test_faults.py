@@ -8,6 +8,7 @@ import sys
 import pytest
 
 from netns import have_netns
+from realtime_pace import PaceProbe, skip_if_the_machine_lags
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
 
@@ -63,29 +64,34 @@ def test_duplicated_and_reordered_datagrams_change_nothing_in_lockstep(tmp_path)
 def test_realtime_with_20ms_delay_and_2pct_loss_completes_without_failsafe(tmp_path):
     # 20 ms on all four streams (a 40 ms round trip): the delay-tolerant profile flies it;
     # the default one loses its attitude damping at about 40 ms (docs/gains.md)
-    s, _ = fly(tmp_path, "rt", "--mode", "realtime", "--gains", "delay_tolerant",
-               "--fault", "udp.delay_s=0.02", "--fault", "can.delay_s=0.02",
-               "--fault", "udp.loss=0.02", config="")
-    assert s["stable"] and s["sim_time_s"] == pytest.approx(36.0)
-    assert s["failsafe"] is None                       # the staleness rule never met
-    assert s["faults"]["observed"]["max_command_age_s"] < 0.09
-    injected = s["faults"]["injected"]
-    for stream in ("udp.sim_to_controller", "udp.controller_to_sim",
-                   "can.sim_to_controller", "can.controller_to_sim"):
-        assert injected[stream]["delayed"] > 0, stream
-    for stream in ("udp.sim_to_controller", "udp.controller_to_sim"):
-        assert injected[stream]["dropped"] / injected[stream]["offered"] == pytest.approx(
-            0.02, abs=0.01), stream
-    assert s["wire"]["lockstep"]["reply_latency_ms"]["p50"] > 40.0   # the round trip
+    with PaceProbe() as probe:              # did the machine keep the pace meanwhile?
+        s, proc = fly(tmp_path, "rt", "--mode", "realtime", "--gains", "delay_tolerant",
+                      "--fault", "udp.delay_s=0.02", "--fault", "can.delay_s=0.02",
+                      "--fault", "udp.loss=0.02", config="", expect=(0, 1))
+    with skip_if_the_machine_lags(s, probe):
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert s["stable"] and s["sim_time_s"] == pytest.approx(36.0)
+        assert s["failsafe"] is None                       # the staleness rule never met
+        assert s["faults"]["observed"]["max_command_age_s"] < 0.09
+        injected = s["faults"]["injected"]
+        for stream in ("udp.sim_to_controller", "udp.controller_to_sim",
+                       "can.sim_to_controller", "can.controller_to_sim"):
+            assert injected[stream]["delayed"] > 0, stream
+        for stream in ("udp.sim_to_controller", "udp.controller_to_sim"):
+            assert injected[stream]["dropped"] / injected[stream]["offered"] == pytest.approx(
+                0.02, abs=0.01), stream
+        assert s["wire"]["lockstep"]["reply_latency_ms"]["p50"] > 40.0   # the round trip
 
 
 def test_realtime_commands_older_than_90ms_engage_the_failsafe(tmp_path):
-    s, _ = fly(tmp_path, "late", "--mode", "realtime", "--scenario", "builtin:short_hop",
-               "--fault", "udp.controller_to_sim.delay_s=0.12", config="", expect=(1,))
-    fs = s["failsafe"]
-    assert fs["reason"] == "controller commands stale"
-    assert 0.09 <= fs["commands_age_s"] < 0.1
-    assert s["stable"] is False
+    with PaceProbe() as probe:
+        s, _ = fly(tmp_path, "late", "--mode", "realtime", "--scenario", "builtin:short_hop",
+                   "--fault", "udp.controller_to_sim.delay_s=0.12", config="", expect=(1,))
+    with skip_if_the_machine_lags(s, probe):
+        fs = s["failsafe"]
+        assert fs["reason"] == "controller commands stale"
+        assert 0.09 <= fs["commands_age_s"] < 0.1
+        assert s["stable"] is False
 
 
 def test_pose_dropout_holds_the_pose_and_is_counted(tmp_path):

@@ -15,6 +15,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from conftest import cmdline, descendants
 from quadarm_sitl.analysis.recompute import METRIC_KEYS
 from quadarm_sitl.logread import read_log
 from quadarm_sitl.recorder import JSON_CHANNELS
@@ -145,11 +146,12 @@ def test_a_sigkilled_run_leaves_a_log_analyze_reads_up_to_the_kill(tmp_path, tra
     if transport == "inproc":
         proc.send_signal(signal.SIGKILL)           # the process that writes the log
     else:
-        victims = subprocess.run(["pgrep", "-f", f"quadarm_sitl.cli sim .*--log {log}"],
-                                 capture_output=True, text=True).stdout.split()
+        # the simulator among the run's own descendants (never a process found by name)
+        victims = [pid for pid, _start in descendants(proc.pid)
+                   if " -m quadarm_sitl.cli sim " in cmdline(pid)]
         assert victims, "simulator not found"
         for pid in victims:
-            os.kill(int(pid), signal.SIGKILL)
+            os.kill(pid, signal.SIGKILL)
     proc.wait(60)
     partial = read_log(log)
     assert not partial.complete

@@ -1,0 +1,181 @@
+"""Did this machine keep a 250 Hz pace for a real-time flight? The gate of those tests.
+
+A real-time flight on a loaded machine falls behind, and the failsafe engages or the
+answers come at 125-200 Hz instead of 250 Hz: the flight is then right, and the test has
+nothing to say about the code. So each real-time test measures the machine itself, in the
+same test, with bare pacing loops (250 Hz, sleeping to absolute deadlines; a tick is missed
+when it starts more than one period after its deadline, as the simulator counts its own
+`wire.realtime.deadline_misses`: a late tick starts at once, the schedule is not moved):
+
+- beside the flight (`PaceProbe`, from before it starts until it has ended): one loop
+  that only sleeps. It costs the flight ~1 % of a CPU and sees the machine stall.
+- right after the flight, only when an assertion failed and the flight fell behind
+  (`after_flight_probe`): a loop on each of the flight's CPUs at once, for 2 s, spending
+  1 ms of CPU a tick (about what each process of the pair spends). A loop that only
+  sleeps is woken nearly on time even on a CPU it shares with busy processes, which
+  starve the flight (measured with three busy loops a core: the flight missed 54-56 % of
+  its deadlines, the sleeping loop beside it 0-2.3 % of its ticks, the loop with work
+  after it 94 %).
+
+The flight fell behind when more than FLIGHT_LAG_PCT of the simulator's ticks started a
+period late, or the controller skipped more than that share of its ticks (it steps
+through them and answers the newest; a busy CPU under the controller alone leaves the
+simulator on time).
+
+The rule (`skip_if_the_machine_lags`, around the test's assertions, which are those of
+before): a failed assertion becomes a skip, with the measurements in the reason, only
+when the flight fell behind AND a bare loop missed too (beside it: more than
+BESIDE_MISS_PCT of its ticks; after it: more than AFTER_MISS_PCT). A test that passes
+passes; a flight that falls behind, or fails otherwise, on a machine whose bare loops
+keep the pace still fails.
+
+`python tests/realtime_pace.py SECONDS [WORK_S [CPU]]` runs one loop (until SIGTERM, at
+most SECONDS) and prints its counts as JSON.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+PERIOD_S = 0.004             # the simulator's tick
+FLIGHT_LAG_PCT = 0.1         # the flight: more than this % of its ticks late or skipped
+BESIDE_MISS_PCT = 0.1        # the sleeping loop beside the flight
+AFTER_S, AFTER_WORK_S = 2.0, 0.001
+AFTER_MISS_PCT = 1.0         # the loops with work after it
+MAX_PROBE_S = 1200.0
+
+
+def pacing_loop(max_s: float, work_s: float = 0.0, cpu: int | None = None,
+                period_s: float = PERIOD_S) -> dict:
+    """A loop paced to absolute deadlines until SIGTERM (or max_s), spending `work_s` of
+    CPU time (time.thread_time: preemption does not count as work) each tick."""
+    stop = []
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+    n = misses = 0
+    worst = 0.0
+    t0 = time.perf_counter()
+    while not stop and n * period_s < max_s:
+        deadline = t0 + n * period_s
+        while (left := deadline - time.perf_counter()) > 0 and not stop:
+            time.sleep(left)
+        late = time.perf_counter() - deadline
+        n += 1
+        misses += late > period_s
+        worst = max(worst, late)
+        busy_until = time.thread_time() + work_s
+        while time.thread_time() < busy_until:
+            pass
+    return {"cpu": cpu, "ticks": n, "misses": misses, "miss_pct": 100.0 * misses / max(n, 1),
+            "max_late_ms": 1e3 * worst}
+
+
+def _loop(max_s: float, work_s: float = 0.0, cpu: int | None = None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, __file__, str(max_s), str(work_s),
+                             "" if cpu is None else str(cpu)], stdout=subprocess.PIPE, text=True)
+
+
+def _result(proc: subprocess.Popen, timeout_s: float) -> dict | None:
+    out, _ = proc.communicate(timeout=timeout_s)
+    return json.loads(out) if out.strip() else None
+
+
+class PaceProbe:
+    """`with PaceProbe() as probe:` around a flight: the sleeping loop beside it."""
+
+    def __init__(self) -> None:
+        self.result: dict | None = None
+        self._proc: subprocess.Popen | None = None
+
+    def __enter__(self) -> "PaceProbe":
+        self._proc = _loop(MAX_PROBE_S)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._proc.send_signal(signal.SIGTERM)
+        self.result = _result(self._proc, 30)
+
+
+def flight_cpus(summary: dict) -> list[int | None]:
+    """The CPUs the simulator and the controller ran on (merged `run` summary, or a
+    simulator's own), None where not pinned."""
+    wire = summary.get("wire", {})
+    cpus = wire.get("cpus") or {"simulator": wire.get("simulator", {}).get("cpu"),
+                                "controller": None}
+    pinned = sorted({c for c in cpus.values() if c is not None})
+    usable = sorted(os.sched_getaffinity(0))
+    if len(pinned) == 1 and len(usable) >= 2 and pinned[0] in usable:
+        pinned.append(usable[(usable.index(pinned[0]) + 1) % len(usable)])  # pin_to_cpu
+    return pinned if len(pinned) >= 2 else [*pinned, *[None] * (2 - len(pinned))]
+
+
+def after_flight_probe(cpus: list[int | None]) -> dict:
+    """A loop with work on each CPU in `cpus` (None: not pinned), at once; the worst one."""
+    loops = [_result(p, 60 + 10 * AFTER_S) for p in
+             [_loop(AFTER_S, AFTER_WORK_S, c) for c in cpus]]
+    return max((r for r in loops if r), key=lambda r: r["miss_pct"],
+               default={"cpu": None, "ticks": 0, "misses": 0, "miss_pct": 0.0,
+                        "max_late_ms": 0.0})
+
+
+def flight_lag(summary: dict | None) -> str | None:
+    """How the real-time flight fell behind its 250 Hz schedule, or None."""
+    wire = (summary or {}).get("wire") or {}
+    rt, ctl = wire.get("realtime"), wire.get("controller") or {}
+    if not rt:
+        return None                                    # not a real-time flight
+    lag = []
+    if rt.get("deadline_miss_pct", 0.0) > FLIGHT_LAG_PCT:
+        lag.append(f"the simulator missed {rt['deadline_misses']} deadlines "
+                   f"({rt['deadline_miss_pct']:.1f} % of its ticks)")
+    steps, skipped = ctl.get("steps") or 0, ctl.get("skipped_ticks") or 0
+    if steps and 100.0 * skipped / steps > FLIGHT_LAG_PCT:
+        lag.append(f"the controller fell behind and skipped {skipped} of {steps} ticks "
+                   f"({100.0 * skipped / steps:.1f} %)")
+    return " and ".join(lag) or None
+
+
+def machine_lagged(summary: dict | None, probe: PaceProbe) -> str | None:
+    """Why this machine could not fly the flight (the measurements), or None when the
+    flight kept its schedule or the bare loops kept the pace."""
+    lag = flight_lag(summary)
+    if lag is None:
+        return None
+    beside = probe.result or {"ticks": 0, "misses": 0, "miss_pct": 0.0, "max_late_ms": 0.0}
+    after = after_flight_probe(flight_cpus(summary))
+    if beside["miss_pct"] <= BESIDE_MISS_PCT and after["miss_pct"] <= AFTER_MISS_PCT:
+        return None
+    return (f"this machine did not keep a 250 Hz pace: in the flight {lag}; a bare pacing "
+            f"loop beside it missed {beside['misses']} of {beside['ticks']} ticks "
+            f"({beside['miss_pct']:.2f} %), one with {1e3 * AFTER_WORK_S:.0f} ms of CPU a "
+            f"tick right after it {after['misses']} of {after['ticks']} "
+            f"({after['miss_pct']:.1f} %, on CPU {after['cpu']})")
+
+
+@contextlib.contextmanager
+def skip_if_the_machine_lags(summary: dict | None, probe: PaceProbe):
+    """Around a real-time test's assertions, unchanged (see the module's doc)."""
+    try:
+        yield
+    except AssertionError as exc:
+        reason = machine_lagged(summary, probe)
+        if reason is None:
+            raise
+        import pytest
+        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+        key = [ln for ln in lines if ln.startswith("assert ")][:1] + \
+            [ln for ln in lines if ln.startswith(("DIVERGED", "FAILSAFE"))][:1]
+        pytest.skip(f"{reason} (failed: {'; '.join(key or lines[:1])[:300]})")
+
+
+if __name__ == "__main__":
+    print(json.dumps(pacing_loop(float(sys.argv[1]),
+                                 float(sys.argv[2]) if len(sys.argv) > 2 else 0.0,
+                                 int(sys.argv[3]) if len(sys.argv) > 3 and sys.argv[3] else None)))
