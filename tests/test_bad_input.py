@@ -73,7 +73,8 @@ def test_every_kind_of_bad_mavlink_is_counted_and_dropped():
     for data in cases:
         assert rx.parse(data) == []
     c = rx.counters
-    assert (c.malformed, c.mavlink1, c.unexpected_sender, c.unknown) == (3, 1, 1, 1)
+    # bad CRC, truncated, 300 zeros, and the empty datagram: malformed
+    assert (c.malformed, c.mavlink1, c.unexpected_sender, c.unknown) == (4, 1, 1, 1)
     assert c.received == 0
     assert len(rx.parse(good)) == 1                 # the receiver goes on
 
