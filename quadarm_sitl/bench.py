@@ -95,8 +95,8 @@ def tick_breakdown_us(n: int = 300) -> dict:
     from quadarm_iface.mavlink_wire import MavlinkCodec
     from quadarm_sitl.config import load_run_config
     from quadarm_sitl.controller import PaperController
-    from quadarm_sitl.inproc import build_plant_and_sensors
-    from quadarm_sitl.recorder import FlightRecorder
+    from quadarm_sitl.flight.inproc import build_plant_and_sensors
+    from quadarm_sitl.flightlog.recorder import FlightRecorder
 
     cfg = load_run_config()
     plant, sensors = build_plant_and_sensors(cfg)

@@ -9,9 +9,9 @@ from dataclasses import asdict
 
 from quadarm_sim.tomlcheck import ConfigError
 
-from .config import check_instance, load_run_config
-from .faults import Faults, parse_fault_options
-from .summary_io import format_summary, write_summary
+from quadarm_sitl.config import check_instance, load_run_config
+from quadarm_sitl.config.faults import Faults, parse_fault_options
+from quadarm_sitl.flight.summary import format_summary, write_summary
 
 EXIT_DIVERGED = 1
 EXIT_CONFIG = 2
@@ -79,7 +79,7 @@ def _common_argv(args) -> list[str]:
 
 
 def _wire(cfg, args):
-    from .links import resolve_can_interface
+    from quadarm_sitl.wire.links import resolve_can_interface
     wire = cfg.wire.for_instance(args.instance or 0)
     if args.can_interface:
         from dataclasses import replace
@@ -91,7 +91,7 @@ def cmd_sim(args) -> int:
     cfg = _load(args)
     if cfg is None:
         return EXIT_CONFIG
-    from .sim_process import Simulator
+    from quadarm_sitl.wire.simulator import Simulator
     wire, interface = _wire(cfg, args)
     recorder = _recorder(args, cfg, "wire")
     sim = Simulator(cfg, wire, interface, recorder)
@@ -124,7 +124,7 @@ def _recorder(args, cfg, transport: str):
     """The flight recorder for --log PATH (default runs/<time>.mcap), None with --no-log."""
     if getattr(args, "no_log", False) or not getattr(args, "log", None):
         return None
-    from .recorder import FlightRecorder
+    from quadarm_sitl.flightlog.recorder import FlightRecorder
     return FlightRecorder(args.log, cfg.to_dict(), cfg.seed, transport)
 
 
@@ -156,7 +156,7 @@ def cmd_controller(args) -> int:
     cfg = _load(args)
     if cfg is None:
         return EXIT_CONFIG
-    from .controller_process import ControllerNode, SimulatorSilent
+    from quadarm_sitl.wire.controller_node import ControllerNode, SimulatorSilent
     wire, interface = _wire(cfg, args)
     node = ControllerNode(cfg, wire, interface, mode=args.mode)
     stopped = []
@@ -188,7 +188,7 @@ def cmd_run(args) -> int:
                       "(the simulator and controller processes inject them); the in-process "
                       "run applies none: drop them or fly with --transport wire")
         return EXIT_CONFIG
-    from .inproc import run_inproc
+    from quadarm_sitl.flight.inproc import run_inproc
     dt = 1.0 / cfg.conditions.control_rate_hz
     every = max(1, round(0.5 / dt))
     with _progress(cfg.scenario.duration_s, not args.quiet and sys.stderr.isatty()) as bar:
@@ -224,7 +224,7 @@ def _end_of_run(summary: dict, args, logged: bool) -> int:
 
 
 def _run_wire(cfg, args) -> int:
-    from .pair import in_private_netns, merge, reexec_in_netns, run_pair
+    from quadarm_sitl.wire.pair import in_private_netns, merge, reexec_in_netns, run_pair
     _sigterm_interrupts()
     _wire_cfg, interface = _wire(cfg, args)
     if interface == "udp_multicast" and not in_private_netns():
@@ -274,7 +274,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 def cmd_analyze(args) -> int:
     from pathlib import Path
 
-    from .analysis.recompute import LogUnreadable, recompute_summary
+    from quadarm_sitl.analysis.recompute import LogUnreadable, recompute_summary
     log = _read(args.log)
     if log is None:
         return EXIT_CONFIG
@@ -298,8 +298,8 @@ def cmd_analyze(args) -> int:
               f"it holds; `quadarm-sitl recover {args.log}` writes an indexed copy",
               file=sys.stderr)
     write_summary(summary, out / "summary.json")
-    from .analysis.plots import write_plots
-    from .analysis.report import write_report
+    from quadarm_sitl.analysis.plots import write_plots
+    from quadarm_sitl.analysis.report import write_report
     with _bar(args, "plots") as bar:
         plots = write_plots(log, out)
         bar.update(1)
@@ -315,7 +315,7 @@ def _bar(args, what: str):
 
 
 def _read(path):
-    from .logread import NotAFlightLog, read_log
+    from quadarm_sitl.flightlog.reader import NotAFlightLog, read_log
     try:
         return read_log(path)
     except NotAFlightLog as exc:
@@ -324,7 +324,7 @@ def _read(path):
 
 
 def cmd_export(args) -> int:
-    from .export import ExportError, check_exportable, export_can, export_tlog
+    from quadarm_sitl.flightlog.export import ExportError, check_exportable, export_can, export_tlog
     if not (args.tlog or args.candump or args.blf or args.asc):
         print("quadarm-sitl export: nothing to do (give --tlog, --candump, --blf or --asc)",
               file=sys.stderr)
@@ -351,8 +351,8 @@ def cmd_export(args) -> int:
 
 
 def cmd_recover(args) -> int:
-    from .logread import NotAFlightLog
-    from .recover import RecoverError, default_output, recover_log
+    from quadarm_sitl.flightlog.reader import NotAFlightLog
+    from quadarm_sitl.flightlog.recover import RecoverError, default_output, recover_log
     out = args.out or default_output(args.log)
     try:
         result = recover_log(args.log, out)
@@ -384,7 +384,7 @@ def _recovered_text(log, result) -> str:
 def cmd_bench(args) -> int:
     from pathlib import Path
 
-    from .bench import markdown, run_bench
+    from quadarm_sitl.bench import markdown, run_bench
     result = run_bench(Path(args.out), args.quick, args.repeats)
     print(markdown(result))
     print(f"bench written to {args.out}/bench.json and bench.md")

@@ -1,6 +1,6 @@
 """Jobs that attack a running pair from inside its private network namespace.
 
-Run by tests/test_wire_edges.py and tests/test_fuzz_pair.py through `run_in_netns` (the
+Run by tests/test_wire_edges.py and tests/test_fuzz_pair.py through `netns.run_job(..., jobs="fuzz_jobs.py")` (the
 namespace keeps every datagram and the multicast joint bus on this machine). Each job
 starts real `quadarm-sitl sim` and `controller` processes, sends what an outside tester
 would at their ports and on their bus, and prints one JSON line: what was sent, per

@@ -11,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from quadarm_sitl.pair import NETNS_ENV, NETNS_SETUP
+from quadarm_sitl.wire.pair import NETNS_ENV, NETNS_SETUP
 
 JOBS = Path(__file__).with_name("netns_jobs.py")
 

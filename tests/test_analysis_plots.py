@@ -14,7 +14,7 @@ from netns import have_netns
 from quadarm_sitl.analysis.plots import write_plots
 from quadarm_sitl.analysis.recompute import recompute_summary
 from quadarm_sitl.analysis.report import write_report
-from quadarm_sitl.logread import FlightLog, read_log
+from quadarm_sitl.flightlog.reader import FlightLog, read_log
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = {"fig4_path3d.png", "fig5_clik_errors.png", "fig6_ee_position.png",

@@ -17,8 +17,8 @@ from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, 
                                      new_bus_counts)
 from quadarm_iface.mavlink_wire import MavlinkCodec
 from quadarm_sitl.config import load_run_config
-from quadarm_sitl.controller_process import ControllerNode
-from quadarm_sitl.sim_process import Simulator
+from quadarm_sitl.wire.controller_node import ControllerNode
+from quadarm_sitl.wire.simulator import Simulator
 
 KEY = bytes(range(32))
 

@@ -14,7 +14,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
-from quadarm_sitl.logread import read_log
+from quadarm_sitl.flightlog.reader import read_log
 
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
 INPROC = ["--transport", "inproc", "--quiet"]

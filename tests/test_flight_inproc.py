@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from quadarm_sitl.config import load_run_config
-from quadarm_sitl.inproc import run_inproc
+from quadarm_sitl.flight.inproc import run_inproc
 
 SUMMARY_KEYS = {
     "stable", "sim_time_s", "wall_time_s", "rtf", "ee_pos_err_max_m", "ee_rot_err_max_rad",

@@ -17,8 +17,8 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from conftest import cmdline, descendants
 from quadarm_sitl.analysis.recompute import METRIC_KEYS
-from quadarm_sitl.logread import read_log
-from quadarm_sitl.recorder import JSON_CHANNELS
+from quadarm_sitl.flightlog.reader import read_log
+from quadarm_sitl.flightlog.recorder import JSON_CHANNELS
 
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
 

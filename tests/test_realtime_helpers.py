@@ -9,7 +9,7 @@ import pytest
 
 from quadarm_sim.tomlcheck import ConfigError
 from quadarm_sitl.config import load_run_config
-from quadarm_sitl.realtime import pin_to_cpu, wait_readable
+from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable
 
 
 @pytest.fixture

@@ -14,11 +14,12 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-import quadarm_sitl.faults as faults_module
+import quadarm_sitl.wire.faults as faults_module
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, drain_bus,
                                      new_bus_counts)
-from quadarm_sitl.faults import FaultyOutput, StreamFaults
-from quadarm_sitl.logread import read_log
+from quadarm_sitl.config.faults import StreamFaults
+from quadarm_sitl.wire.faults import FaultyOutput
+from quadarm_sitl.flightlog.reader import read_log
 
 from netns import have_netns, run_job
 

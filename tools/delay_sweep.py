@@ -19,7 +19,7 @@ import numpy as np
 from quadarm_iface.types import Commands
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.controller import PaperController
-from quadarm_sitl.inproc import run_inproc
+from quadarm_sitl.flight.inproc import run_inproc
 
 
 class DelayedCommands:

@@ -6,7 +6,7 @@ give shorter curves, not errors; a missing topic skips the figures that need it;
 figure that fails for any other reason is skipped with a warning, so one bad figure does
 not cost the others. The wire figure is drawn only for logs with MAVLink or CAN traffic.
 
-Conventions (those of the metrics, `quadarm_sitl.metrics`): time is the sim time `t_s`
+Conventions (those of the metrics, `quadarm_sitl.flight.metrics`): time is the sim time `t_s`
 carried by each message; the EE orientation is the ZYX angles [psi, theta, phi]
 (yaw, pitch, roll); the orientation error is the norm of the wrapped difference of the
 ZYX angles (paper Fig. 7b).
@@ -27,7 +27,7 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from quadarm_iface.frames import wrap_angle, zyx_from_rotation  # noqa: E402
 
-from ..logread import FlightLog  # noqa: E402
+from quadarm_sitl.flightlog.reader import FlightLog  # noqa: E402
 
 DPI = 110
 WIRE_TOPICS = ("/mavlink/sim_to_controller", "/mavlink/controller_to_sim", "/can/joint_bus")

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import Divergence
-from ..logread import FlightLog
-from ..metrics import FlightMetrics
+from quadarm_sitl.config import Divergence
+from quadarm_sitl.flightlog.reader import FlightLog
+from quadarm_sitl.flight.metrics import FlightMetrics
 
 METRIC_KEYS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
                "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",

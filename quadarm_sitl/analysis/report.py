@@ -15,8 +15,8 @@ from urllib.parse import quote
 
 import numpy as np
 
-from ..logread import FlightLog
-from ..metrics import FINAL_WINDOW_S
+from quadarm_sitl.flightlog.reader import FlightLog
+from quadarm_sitl.flight.metrics import FINAL_WINDOW_S
 from .recompute import METRIC_KEYS
 
 WIRE_TOPICS = ("/mavlink/sim_to_controller", "/mavlink/controller_to_sim", "/can/joint_bus",

@@ -19,8 +19,8 @@ from quadarm_iface.frames import zyx_from_rotation
 from quadarm_iface.types import Commands, Measurements
 from quadarm_sim.vehicle import VehicleParams
 
-from ..config import Conditions, Gains, Scenario
-from ..trajectory import DesiredTrajectory
+from quadarm_sitl.config import Conditions, Gains, Scenario
+from quadarm_sitl.flight.trajectory import DesiredTrajectory
 from .allocation import RotorAllocation
 from .arm import joint_accel, joint_torque
 from .attitude import body_torque, tilt_accel, torque_demand

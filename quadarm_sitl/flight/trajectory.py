@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .config import Trajectory
+from quadarm_sitl.config import Trajectory
 
 
 def time_law(kind: str, tau: float) -> tuple[float, float]:

@@ -24,13 +24,14 @@ from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, 
 from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion, internals_from
 from quadarm_iface.types import Commands, Measurements
 
-from .config import RunConfig
-from .faults import FaultyOutput
-from .inproc import build_plant_and_sensors, desired_for_truth
-from .links import UdpLink, WireConfig, open_joint_bus
-from .metrics import FlightMetrics
-from .realtime import pin_to_cpu, wait_readable
-from .recorder import FlightRecorder
+from quadarm_sitl.config import RunConfig
+from quadarm_sitl.wire.faults import FaultyOutput
+from quadarm_sitl.flight.inproc import build_plant_and_sensors, desired_for_truth
+from quadarm_sitl.config.wire import WireConfig
+from quadarm_sitl.wire.links import UdpLink, open_joint_bus
+from quadarm_sitl.flight.metrics import FlightMetrics
+from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable
+from quadarm_sitl.flightlog.recorder import FlightRecorder
 
 
 TELEMETRY_GRACE_S = 0.001     # real time: how long the telemetry may trail the commands

@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
-from .faults import Faults, faults_from_table, merge_tables
-from .links import WireConfig, wire_from_table
+from quadarm_sitl.config.faults import Faults, faults_from_table, merge_tables
+from quadarm_sitl.config.wire import WireConfig, wire_from_table
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, N_JOINTS, VehicleParams, load_vehicle
 
 DATA = resources.files("quadarm_sitl") / "data"

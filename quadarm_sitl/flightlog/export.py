@@ -17,7 +17,7 @@ from pathlib import Path
 
 import can
 
-from .logread import FlightLog
+from quadarm_sitl.flightlog.reader import FlightLog
 
 MAVLINK_TOPICS = ("/mavlink/sim_to_controller", "/mavlink/controller_to_sim")
 CAN_FORMATS = (".log", ".blf", ".asc")        # candump, Vector BLF, Vector ASC

@@ -13,10 +13,10 @@ from quadarm_iface.frames import zyx_from_rotation
 from quadarm_sim.plant import Plant
 from quadarm_sim.sensors import SensorConfig, SensorSuite
 
-from .config import RunConfig
-from .controller import PaperController
-from .metrics import FlightMetrics
-from .trajectory import DesiredTrajectory
+from quadarm_sitl.config import RunConfig
+from quadarm_sitl.controller import PaperController
+from quadarm_sitl.flight.metrics import FlightMetrics
+from quadarm_sitl.flight.trajectory import DesiredTrajectory
 
 
 def build_plant_and_sensors(cfg: RunConfig) -> tuple[Plant, SensorSuite]:

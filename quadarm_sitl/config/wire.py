@@ -1,18 +1,9 @@
-"""The two links of the wire, each behind a small interface chosen by configuration.
-
-- `UdpLink`: MAVLink 2 datagrams on a UDP socket bound to 127.0.0.1 (by default), with a
-  fixed peer and optional extra outputs (a ground station);
-- `open_joint_bus`: the CAN joint bus through python-can (`socketcan` on vcanN,
-  `udp_multicast` on a group, or `virtual` in one process).
-"""
+"""The `[wire]` table of a run file: ports, ids, the joint bus, lockstep and real-time
+limits, signing; checked on load (every error names the field)."""
 
 from __future__ import annotations
 
-import os
-import socket
 from dataclasses import dataclass
-
-import can
 
 from quadarm_iface.mavlink_wire import MavlinkIds
 from quadarm_sim.tomlcheck import ConfigError, Table
@@ -112,77 +103,3 @@ def _signing_key(t: Table, path: str) -> bytes | None:
     if len(key) != 32:
         raise ConfigError(f"{field}: {path!r} must hold a 32-byte key (64 hex digits)")
     return key
-
-
-def vcan_available(channel: str) -> bool:
-    return os.path.exists(f"/sys/class/net/{channel}")
-
-
-def resolve_can_interface(wire: WireConfig) -> str:
-    if wire.can_interface != "auto":
-        return wire.can_interface
-    return "socketcan" if vcan_available(wire.can_channel) else "udp_multicast"
-
-
-def open_joint_bus(wire: WireConfig, interface: str) -> can.BusABC:
-    if interface == "socketcan":
-        return can.Bus(interface="socketcan", channel=wire.can_channel)
-    if interface == "udp_multicast":
-        return can.Bus(interface="udp_multicast", channel=wire.can_group, port=wire.can_port,
-                       receive_own_messages=False)
-    if interface == "virtual":
-        return can.Bus(interface="virtual", channel=wire.can_channel, receive_own_messages=False)
-    raise ConfigError(f"wire.can_interface: {interface!r} is not one of socketcan, "
-                      "udp_multicast, virtual")
-
-
-class UdpLink:
-    """A bound UDP socket with one peer (and optional copies of the output elsewhere)."""
-
-    def __init__(self, host: str, port: int, peer_port: int, extra_ports: tuple[int, ...] = (),
-                 faults=None):
-        """`faults(send)`, when given, wraps the sends to the peer (a FaultyOutput)."""
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind((host, port))
-        self.sock.setblocking(False)
-        self.peer = (host, peer_port)
-        self.extra = [(host, p) for p in extra_ports if p]
-        self.to_peer = faults(self._send_peer) if faults else self._send_peer
-        self.foreign = 0          # datagrams from any address but the peer's: dropped
-        self.sent = 0             # datagrams handed to the peer (re-sends included)
-
-    def fileno(self) -> int:
-        return self.sock.fileno()
-
-    def _sendto(self, data: bytes, addr) -> None:
-        try:
-            self.sock.sendto(data, addr)
-        except OSError:          # nobody listening (ECONNREFUSED on loopback): a lost datagram
-            pass
-
-    def _send_peer(self, data: bytes) -> None:
-        self._sendto(data, self.peer)
-
-    def send(self, data: bytes) -> None:
-        self.sent += 1
-        self.to_peer(data)
-        for addr in self.extra:
-            self._sendto(data, addr)
-
-    def recv_all(self) -> list[tuple[bytes, tuple]]:
-        """Datagrams from the peer's address; others are counted (`foreign`) and dropped."""
-        out = []
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return out
-            except ConnectionRefusedError:
-                continue
-            if addr == self.peer:
-                out.append((data, addr))
-            else:
-                self.foreign += 1
-
-    def close(self) -> None:
-        self.sock.close()

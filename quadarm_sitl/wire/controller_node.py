@@ -22,12 +22,13 @@ from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointTorque,
 from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion, internals_message
 from quadarm_iface.types import Measurements
 
-from .config import RunConfig
-from .controller import PaperController
-from .faults import FaultyOutput
-from .links import UdpLink, WireConfig, open_joint_bus
-from .realtime import pin_to_cpu, wait_readable
-from .sim_process import rate_hz
+from quadarm_sitl.config import RunConfig
+from quadarm_sitl.controller import PaperController
+from quadarm_sitl.wire.faults import FaultyOutput
+from quadarm_sitl.config.wire import WireConfig
+from quadarm_sitl.wire.links import UdpLink, open_joint_bus
+from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable
+from quadarm_sitl.wire.simulator import rate_hz
 
 
 class SimulatorSilent(RuntimeError):

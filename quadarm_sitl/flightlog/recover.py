@@ -18,7 +18,7 @@ from pathlib import Path
 from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from .logread import RECOVERED, check_is_mcap, records_before_the_cut
+from quadarm_sitl.flightlog.reader import RECOVERED, check_is_mcap, records_before_the_cut
 
 CHUNK_SIZE = 64 * 1024             # as the recorder writes (docs/log-format.md)
 LIBRARY = "quadarm-sitl recover"   # the copy's header, when the cut file has none
@@ -126,7 +126,7 @@ class _Copier:
 
 def recover_log(log: str | Path, out: str | Path) -> Recovered:
     """Copy the records of `log` before its cut into `out`, a complete, indexed MCAP.
-    Raises logread.NotAFlightLog for an input that is not MCAP, RecoverError when the
+    Raises reader.NotAFlightLog for an input that is not MCAP, RecoverError when the
     copy cannot be written. The copy is written beside `out` and renamed when whole."""
     log, out = Path(log), Path(out)
     check_is_mcap(log)

@@ -5,7 +5,7 @@ channels are JSON with a JSON Schema; the vehicle and the EE poses also go out i
 Foxglove's well-known schemas (Protobuf), so Foxglove shows the vehicle and the arm moving.
 The file is written in small chunks straight to disk: after a SIGKILL it is readable up to
 its last complete chunk; `finish()` (also on SIGINT / SIGTERM) writes the summary section.
-The recorder only writes; `quadarm_sitl.logread` only reads.
+The recorder only writes; `quadarm_sitl.flightlog.reader` only reads.
 """
 
 from __future__ import annotations
@@ -239,7 +239,7 @@ class FlightRecorder:
         if self.finished:
             return
         if summary is not None:
-            from .summary_io import clean
+            from quadarm_sitl.flight.summary import clean
             self.writer.add_metadata("summary", {"json": json.dumps(clean(summary))})
         self.writer.finish()
         self._file.close()

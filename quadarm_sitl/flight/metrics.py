@@ -16,7 +16,7 @@ from quadarm_iface.frames import wrap_angle, zyx_from_rotation
 from quadarm_iface.types import Commands
 from quadarm_sim.plant import PlantTruth
 
-from .config import Divergence
+from quadarm_sitl.config import Divergence
 
 FINAL_WINDOW_S = 5.0
 
