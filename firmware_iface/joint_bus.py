@@ -8,6 +8,7 @@ answering a tick: tau1..tau5 (2e-8 N m/bit). Encoders and decoders live side by 
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from importlib import resources
@@ -29,6 +30,19 @@ _TAU_NAMES = (("Tau1", "Tau2"), ("Tau3", "Tau4"), ("Tau5",))
 def load_dbc() -> cantools.database.can.Database:
     with resources.as_file(DBC_PATH) as path:
         return cantools.database.load_file(str(path))
+
+
+@functools.cache
+def torque_range_nm() -> tuple[float, float]:
+    """(min, max) of the torque signals Tau1..Tau5, as the DBC states them: what the joint
+    bus can carry. The vehicle's joint torque limit is checked against it on load."""
+    db = load_dbc()
+    ranges = {(float(sig.minimum), float(sig.maximum))
+              for frame_id in TORQUE_IDS for sig in db.get_message_by_frame_id(frame_id).signals
+              if sig.name.startswith("Tau")}
+    if len(ranges) != 1:
+        raise ValueError(f"joint_bus.dbc: the Tau signals have different ranges {sorted(ranges)}")
+    return ranges.pop()
 
 
 @dataclass(frozen=True)
@@ -76,25 +90,22 @@ class JointBusCodec:
                                       is_extended_id=False))
         return frames
 
-    # Five values a frame set: plain floats are faster here than numpy's small-array calls.
     def encode_state(self, s: JointState) -> list[can.Message]:
-        lo, hi = self._q_lim
-        q = [min(max(v, lo), hi) for v in np.asarray(s.q_joint_rad, float).tolist()]
+        q = np.clip(np.asarray(s.q_joint_rad, float), *self._q_lim)
         tail = {"PoseCount": s.pose_count % 256, "JointFresh": int(s.fresh),
                 "EndOfRun": int(s.end_of_run)}
-        return self._frames(self._state, _Q_NAMES, q, {"Tick": s.tick % TICK_MODULO}, tail)
+        return self._frames(self._state, _Q_NAMES, q.tolist(), {"Tick": s.tick % TICK_MODULO},
+                            tail)
 
     def encode_torque(self, t: JointTorque) -> list[can.Message]:
-        tau = np.asarray(t.joint_torque_nm, float).tolist()
+        tau = np.asarray(t.joint_torque_nm, float)
         lo, hi = self._tau_lim
-        mask = 0
-        for i, v in enumerate(tau):
-            if not lo <= v <= hi:             # out of range, inf or NaN
-                mask |= 1 << i
-        clipped = [0.0 if v != v else min(max(v, lo), hi) for v in tau]     # NaN -> 0
+        outside = ~((tau >= lo) & (tau <= hi))                 # out of range, inf or NaN
+        mask = sum(1 << i for i in np.flatnonzero(outside).tolist())   # bit i: tau(i+1)
+        clipped = np.clip(np.nan_to_num(tau, nan=0.0), lo, hi)   # NaN -> 0
         tail = {"Saturated": mask | t.saturated_mask}
-        return self._frames(self._torque, _TAU_NAMES, clipped, {"Tick": t.tick % TICK_MODULO},
-                            tail)
+        return self._frames(self._torque, _TAU_NAMES, clipped.tolist(),
+                            {"Tick": t.tick % TICK_MODULO}, tail)
 
     @staticmethod
     def is_state(frame: can.Message) -> bool:

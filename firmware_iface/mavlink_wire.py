@@ -104,6 +104,12 @@ class MavlinkCodec:
         """Pack without counting it as sent (a message that may never go out)."""
         return msg.pack(self.mav)
 
+    def restart_sequence(self) -> None:
+        """Start the link's sequence numbers and the count of HEARTBEATs sent afresh (the
+        accounts of a run start at tick 0, not with the discovery before it)."""
+        self.mav.seq = 0
+        self.counters.heartbeat_sent = 0
+
     def pack(self, msg) -> bytes:
         if msg.get_type() == "HEARTBEAT":
             self.counters.heartbeat_sent += 1
@@ -203,16 +209,32 @@ INTERNALS_LAYOUT = (("x_e_d", 6), ("zeta_r", 9), ("zeta_r_dot", 9), ("clik_error
                     ("M_norm", 1), ("M0_norm", 1))
 
 
-def internals_message(time_usec: int, values: dict):
+def in_layout(values: dict | None) -> dict | None:
+    """`values` when it holds every name of INTERNALS_LAYOUT (the telemetry and the log
+    carry that layout), else None."""
+    if values is None or any(name not in values for name, _n in INTERNALS_LAYOUT):
+        return None
+    return values
+
+
+def internals_message(time_usec: int, values: dict | None):
+    """The telemetry of one answer: array_id 1 with the internals in INTERNALS_LAYOUT, or
+    array_id 0 (all zeros) when the controller has none in that layout."""
+    values = in_layout(values)
     data = []
-    for name, n in INTERNALS_LAYOUT:
-        v = values[name]
-        data += [float(v)] if n == 1 else [float(x) for x in v]
+    if values is not None:
+        for name, n in INTERNALS_LAYOUT:
+            v = values[name]
+            data += [float(v)] if n == 1 else [float(x) for x in v]
     data += [0.0] * (58 - len(data))
-    return mavlink2.MAVLink_debug_float_array_message(time_usec, INTERNALS_NAME, 1, data)
+    return mavlink2.MAVLink_debug_float_array_message(time_usec, INTERNALS_NAME,
+                                                      0 if values is None else 1, data)
 
 
-def internals_from(msg) -> dict:
+def internals_from(msg) -> dict | None:
+    """The internals a telemetry message carries (None for array_id 0: none)."""
+    if msg.array_id != 1:
+        return None
     out, i = {}, 0
     for name, n in INTERNALS_LAYOUT:
         chunk = [float(x) for x in msg.data[i:i + n]]

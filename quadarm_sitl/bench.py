@@ -94,13 +94,13 @@ def tick_breakdown_us(n: int = 300) -> dict:
     from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointState, JointTorque
     from quadarm_iface.mavlink_wire import MavlinkCodec
     from quadarm_sitl.config import load_run_config
-    from quadarm_sitl.controller import PaperController
-    from quadarm_sitl.flight.inproc import build_plant_and_sensors
+    from quadarm_sitl.flight.controllers import build_controller
+    from quadarm_sitl.flight.inputs import build_plant_and_sensors
     from quadarm_sitl.flightlog.recorder import FlightRecorder
 
     cfg = load_run_config()
     plant, sensors = build_plant_and_sensors(cfg)
-    ctl = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
+    ctl = build_controller(cfg)
     out = {}
 
     def timed(name, fn):
@@ -119,7 +119,7 @@ def tick_breakdown_us(n: int = 300) -> dict:
     def controller_step():
         truth = plant.truth()
         meas, _, _ = sensors.sample(state["k"], truth)
-        ctl.step(meas, state["k"] * TICK_S)
+        ctl.step(state["k"] * TICK_S, meas)
         state["k"] += 1
 
     timed("plant_step", plant_step)
@@ -164,7 +164,7 @@ def tick_breakdown_us(n: int = 300) -> dict:
             k = state["k"]
             rec.truth(k, k * TICK_S, truth, tree, x, x)
             rec.commands(k * TICK_S, cmd, "controller")
-            rec.internals(k * TICK_S, ctl.internals.as_dict())
+            rec.internals(k * TICK_S, ctl.internals())
             state["k"] += 1
         timed("logging_per_tick", log_tick)
         rec.finish()

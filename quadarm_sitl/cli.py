@@ -69,7 +69,7 @@ def fault_keys(faults: Faults) -> list[str]:
 def _common_argv(args) -> list[str]:
     out = []
     for flag in ("config", "scenario", "conditions", "gains", "seed", "instance",
-                 "can_interface", "mode"):
+                 "can_interface", "mode", "controller"):
         value = getattr(args, flag, None)
         if value is not None:
             out += [f"--{flag.replace('_', '-')}", str(value)]
@@ -91,7 +91,9 @@ def cmd_sim(args) -> int:
     cfg = _load(args)
     if cfg is None:
         return EXIT_CONFIG
+    from quadarm_sitl.wire.pair import ControllerWatch
     from quadarm_sitl.wire.simulator import Simulator
+    controller = ControllerWatch(args.controller_pid) if args.controller_report else None
     wire, interface = _wire(cfg, args)
     recorder = _recorder(args, cfg, "wire")
     sim = Simulator(cfg, wire, interface, recorder)
@@ -111,6 +113,7 @@ def cmd_sim(args) -> int:
         raise
     finally:
         sim.close()
+    summary = _final_summary(summary, interface, args.controller_report, controller)
     if recorder:
         recorder.finish(summary)
     if args.summary:
@@ -120,12 +123,28 @@ def cmd_sim(args) -> int:
     return 0 if summary["stable"] else EXIT_DIVERGED
 
 
+def _final_summary(summary: dict, interface: str, controller_report, controller) -> dict:
+    """The simulator's summary as the log and --summary get it: with the joint bus's
+    interface, and, given --controller-report, merged with the controller's report (waited
+    for a few seconds at most, not at all once the controller has ended), as `run` would
+    merge it: the run's final summary."""
+    summary["wire"]["can_interface"] = interface
+    if not controller_report:
+        return summary
+    from quadarm_sitl.wire.pair import await_controller_report, merge
+    try:
+        return merge(summary, await_controller_report(controller_report, controller))
+    finally:
+        controller.close()
+
+
 def _recorder(args, cfg, transport: str):
     """The flight recorder for --log PATH (default runs/<time>.mcap), None with --no-log."""
     if getattr(args, "no_log", False) or not getattr(args, "log", None):
         return None
     from quadarm_sitl.flightlog.recorder import FlightRecorder
-    return FlightRecorder(args.log, cfg.to_dict(), cfg.seed, transport)
+    return FlightRecorder(args.log, cfg.to_dict(), cfg.seed, transport,
+                          mode=args.mode if transport == "wire" else None)
 
 
 def default_log_path() -> str:
@@ -157,8 +176,11 @@ def cmd_controller(args) -> int:
     if cfg is None:
         return EXIT_CONFIG
     from quadarm_sitl.wire.controller_node import ControllerNode, SimulatorSilent
+    controller = _controller(cfg, args)
+    if controller is None:
+        return EXIT_CONFIG
     wire, interface = _wire(cfg, args)
-    node = ControllerNode(cfg, wire, interface, mode=args.mode)
+    node = ControllerNode(cfg, wire, interface, mode=args.mode, controller=controller)
     stopped = []
     _on_stop_signals(lambda name: (stopped.append(name), setattr(node, "finished", True)))
     try:
@@ -175,6 +197,17 @@ def cmd_controller(args) -> int:
     return EXIT_INTERRUPTED if stopped else rc
 
 
+def _controller(cfg, args):
+    """The controller --controller names (default: the paper's), or None after a
+    one-line error."""
+    from quadarm_sitl.flight.controllers import build_controller
+    try:
+        return build_controller(cfg, getattr(args, "controller", None))
+    except ConfigError as exc:
+        _config_error(exc)
+        return None
+
+
 def cmd_run(args) -> int:
     if args.log is None and not args.no_log:
         args.log = default_log_path()
@@ -189,6 +222,9 @@ def cmd_run(args) -> int:
                       "run applies none: drop them or fly with --transport wire")
         return EXIT_CONFIG
     from quadarm_sitl.flight.inproc import run_inproc
+    controller = _controller(cfg, args)
+    if controller is None:
+        return EXIT_CONFIG
     dt = 1.0 / cfg.conditions.control_rate_hz
     every = max(1, round(0.5 / dt))
     with _progress(cfg.scenario.duration_s, not args.quiet and sys.stderr.isatty()) as bar:
@@ -202,7 +238,8 @@ def cmd_run(args) -> int:
         summary = None
         try:
             summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder,
-                                 stop_requested=lambda: stop[0] if stop else None)
+                                 stop_requested=lambda: stop[0] if stop else None,
+                                 controller=controller)
         finally:
             if recorder:
                 recorder.finish(summary)
@@ -226,6 +263,8 @@ def _end_of_run(summary: dict, args, logged: bool) -> int:
 def _run_wire(cfg, args) -> int:
     from quadarm_sitl.wire.pair import in_private_netns, merge, reexec_in_netns, run_pair
     _sigterm_interrupts()
+    if args.controller and _controller(cfg, args) is None:     # fail before anything starts
+        return EXIT_CONFIG
     _wire_cfg, interface = _wire(cfg, args)
     if interface == "udp_multicast" and not in_private_netns():
         return reexec_in_netns(sys.argv[1:] if args.argv is None else args.argv)
@@ -266,6 +305,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault", action="append", metavar="KEY=VALUE",
                    help="inject a fault, e.g. udp.loss=0.05, can.loss=0.05, udp.delay_s=0.02, "
                         "sensor.pose_dropout_s=[2,3], kill.controller_at_s=5 (repeatable)")
+    p.add_argument("--controller", metavar="MODULE:CLASS",
+                   help="the controller to fly: MODULE:CLASS or path/to/file.py:CLASS, a class "
+                        "of the controller contract (docs/controllers.md); default: the paper's")
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
                    help="lockstep: sim time advances when the controller has answered "
                         "(deterministic); realtime: paced by the wall clock")
@@ -412,6 +454,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
     sim.add_argument("--trace", help="write the true EE trajectory here (.npz)")
     sim.add_argument("--log", help="record the flight to this MCAP file")
+    sim.add_argument("--controller-report", metavar="PATH",
+                     help="the controller's --report: waited for after the flight (a few "
+                          "seconds at most) and merged into the summary and the log")
+    sim.add_argument("--controller-pid", type=int, metavar="PID",
+                     help="the controller's process: once it has ended, its report is "
+                          "not waited for")
     sim.set_defaults(func=cmd_sim)
     ctl = sub.add_parser("controller", help="the controller process (the paper's controller)")
     _add_run_options(ctl)

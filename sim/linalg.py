@@ -1,25 +1,25 @@
-"""Small dense solves at the cost of the LAPACK call alone.
+"""Small dense solves that fail loudly on a singular matrix.
 
-`np.linalg.solve` spends about 3 of its 4 us on a 6x6 system in Python: the errstate
-context it opens to turn a singular matrix into LinAlgError. The gufunc under it is the
-same LAPACK gesv, so `solve` here returns the same bits; a singular matrix gives inf or
-nan (which the divergence checks catch) instead of raising.
+`solve(a, b, what)` is `np.linalg.solve` (LAPACK gesv): the same bits for a regular
+matrix; for a singular one (gesv meets an exactly zero pivot) it raises
+`SingularMatrixError` naming the matrix (`what`) instead of returning inf or NaN. The
+callers add where it happened (the CLIK its configuration, the attitude controller its
+Euler angles).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-try:
-    from numpy.linalg import _umath_linalg
 
-    _solve1 = _umath_linalg.solve1
-except (ImportError, AttributeError):        # another numpy: the public, slower path
-    _solve1 = None
+class SingularMatrixError(np.linalg.LinAlgError):
+    """A linear system whose matrix is singular; the message names the matrix."""
 
 
-def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """x with a @ x = b, for a square `a` and a vector `b`."""
-    if _solve1 is None:
+def solve(a: np.ndarray, b: np.ndarray, what: str = "the matrix") -> np.ndarray:
+    """x with a @ x = b, for a square `a` and a vector `b`; `what` names `a` in the error."""
+    try:
         return np.linalg.solve(a, b)
-    return _solve1(a, b)
+    except np.linalg.LinAlgError:
+        raise SingularMatrixError(f"{what} is singular (LAPACK gesv found a zero pivot); "
+                                  f"matrix:\n{np.array2string(np.asarray(a), precision=6)}") from None

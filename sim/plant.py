@@ -67,10 +67,10 @@ class Plant:
         """The velocity v_at, given at integrate(q, w), as a rate of w: dexp_w^-1 v_at.
 
         For the free-flyer, integrate is q * exp6(w) and its Jacobian in w is Jexp6(w)
-        (pinocchio's dIntegrate, ARG1); the joints' block is the identity. In place:
-        v_at is the stage's own vector, not needed after."""
-        v_at[:6] = solve(pin.Jexp6(w[:6]), v_at[:6])
-        return v_at
+        (pinocchio's dIntegrate, ARG1); the joints' block is the identity."""
+        k = v_at.copy()
+        k[:6] = solve(pin.Jexp6(w[:6]), v_at[:6], "the plant's Jexp6(w) (dexp of the free-flyer)")
+        return k
 
     def step(self, rotor_cmd_n: np.ndarray, joint_torque_nm: np.ndarray, duration_s: float) -> None:
         """Hold the commands for `duration_s` (a whole number of plant steps)."""
@@ -79,7 +79,7 @@ class Plant:
         tau[6:] = np.clip(joint_torque_nm, -self.torque_limit_nm, self.torque_limit_nm)
         command_n = np.asarray(rotor_cmd_n, float)
         lag = self.rotors.params.motor_time_constant_s > 0.0
-        h, hh, h6 = self.dt_s, self.dt_s / 2, self.dt_s / 6
+        h = self.dt_s
         model = self.model
         for i in range(n):
             if i == 0 or lag:       # ideal rotors: the same thrust over the whole hold
@@ -87,22 +87,25 @@ class Plant:
                 # in the body frame, eq. (15).
                 tau[2:6] = self.rotors.wrench(self.rotors.advance(command_n, h))
             q, v = self.q, self.v
-            # RK4 on the Lie group (Munthe-Kaas form): each stage's velocity, taken at
-            # q_i = integrate(q, w_i), is mapped back to the tangent space at q through
-            # dexp^-1 before the stages are combined; without it the free-flyer pose
-            # is only second-order accurate.
+            # RK4 on the Lie group (Munthe-Kaas form): stage i is taken at
+            # q_i = integrate(q, w_i); its velocity v_i, given at q_i, is mapped back to the
+            # tangent space at q through dexp^-1 (k_i) before the stages are combined;
+            # without it the free-flyer pose is only second-order accurate.
             a1 = self._accel(q, v)
-            w2 = v * hh
-            a2 = self._accel(pin.integrate(model, q, w2), v2 := v + a1 * hh)
+            w2 = h / 2 * v
+            v2 = v + h / 2 * a1
+            a2 = self._accel(pin.integrate(model, q, w2), v2)
             k2 = self._to_tangent_at_q(w2, v2)
-            w3 = k2 * hh
-            a3 = self._accel(pin.integrate(model, q, w3), v3 := v + a2 * hh)
+            w3 = h / 2 * k2
+            v3 = v + h / 2 * a2
+            a3 = self._accel(pin.integrate(model, q, w3), v3)
             k3 = self._to_tangent_at_q(w3, v3)
-            w4 = k3 * h
-            a4 = self._accel(pin.integrate(model, q, w4), v4 := v + a3 * h)
+            w4 = h * k3
+            v4 = v + h * a3
+            a4 = self._accel(pin.integrate(model, q, w4), v4)
             k4 = self._to_tangent_at_q(w4, v4)
-            self.q = pin.integrate(model, q, (v + 2 * (k2 + k3) + k4) * h6)
-            self.v = v + (a1 + 2 * (a2 + a3) + a4) * h6
+            self.q = pin.integrate(model, q, h / 6 * (v + 2 * k2 + 2 * k3 + k4))
+            self.v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
             self.t_s += h
 
     def frame_tree(self) -> list[tuple[str, str, np.ndarray, np.ndarray]]:

@@ -1,7 +1,11 @@
-"""Vehicle parameters: the Pelican body, its rotors, the 5-DOF arm and its sensors.
+"""Vehicle parameters: the Pelican body, its rotors, the 5-DOF arm and its sensors' noise.
 
 Loaded from `description/vehicle.toml` (the paper's values) or a user file, checked on
-load. Immutable after loading.
+load. Immutable after loading. Two rules tie the file to the rest of the configuration:
+- the joint torque limit is the vehicle's (the simulator saturates to it) and must fit in
+  the joint bus's torque signals (`firmware_iface/joint_bus.dbc`), checked here;
+- the sensor rates are not the vehicle's: they are set per conditions (`pose_rate_hz`,
+  `joint_rate_hz` in conditions.toml); a vehicle file that still sets them is refused.
 """
 
 from __future__ import annotations
@@ -51,8 +55,8 @@ class ArmParams:
 
 @dataclass(frozen=True)
 class SensorParams:
-    pose_rate_hz: float
-    joint_rate_hz: float
+    """The noise of each sample (value + mean + std N(0, 1)); the rates are the run's
+    conditions (quadarm_sitl/data/conditions.toml)."""
     position_noise_mean_m: float
     position_noise_std_m: float
     attitude_noise_mean_rad: float
@@ -72,6 +76,22 @@ class VehicleParams:
     @property
     def total_mass_kg(self) -> float:
         return self.body.mass_kg + sum(self.arm.link_mass_kg)
+
+
+_RATES_OF_THE_CONDITIONS = ("pose_rate_hz", "joint_rate_hz")
+
+
+def _check_torque_limit_fits_the_joint_bus(limit_nm: float) -> None:
+    """The simulator saturates joint torques to the vehicle's limit; for that limit to mean
+    the same in process and over the wire, the joint bus must carry every torque up to it."""
+    from quadarm_iface.joint_bus import torque_range_nm     # the DBC, read once
+
+    lo, hi = torque_range_nm()
+    if not (lo <= -limit_nm and limit_nm <= hi):
+        raise ConfigError(
+            f"vehicle.arm.joint_torque_limit_nm: {limit_nm!r} N m is beyond what the joint bus "
+            f"carries ([{lo}, {hi}] N m, the Tau signals of firmware_iface/joint_bus.dbc): "
+            f"set at most {min(-lo, hi)!r}, or widen those signals")
 
 
 def load_vehicle(path: str | Path | None = None) -> VehicleParams:
@@ -104,13 +124,18 @@ def vehicle_from_dict(data: dict) -> VehicleParams:
         link_mass_kg=a.vector("link_mass_kg", N_JOINTS, lo=1e-9),
         link_inertia_kg_m2=a.vector("link_inertia_kg_m2", N_JOINTS, lo=1e-12),
         joint_limit_rad=a.number("joint_limit_rad", math.pi, lo=0.0, lo_open=True, hi=2 * math.pi),
-        joint_torque_limit_nm=a.number("joint_torque_limit_nm", 1.0, lo=0.0, lo_open=True),
+        joint_torque_limit_nm=a.number("joint_torque_limit_nm", lo=0.0, lo_open=True),
     )
+    _check_torque_limit_fits_the_joint_bus(arm.joint_torque_limit_nm)
     a.done()
     s = root.table("sensors")
+    for key in _RATES_OF_THE_CONDITIONS:
+        if s.has(key):
+            raise ConfigError(
+                f"vehicle.sensors.{key}: not a vehicle field: the sensor rates are set per "
+                f"conditions ({key} in quadarm_sitl/data/conditions.toml, or the file named by "
+                "the run's conditions_file); remove it from the vehicle file")
     sensors = SensorParams(
-        pose_rate_hz=s.number("pose_rate_hz", lo=0.0, lo_open=True, hi=10000.0),
-        joint_rate_hz=s.number("joint_rate_hz", lo=0.0, lo_open=True, hi=10000.0),
         position_noise_mean_m=s.number("position_noise_mean_m", 0.0, lo=-1.0, hi=1.0),
         position_noise_std_m=s.number("position_noise_std_m", 0.0, lo=0.0, hi=1.0),
         attitude_noise_mean_rad=s.number("attitude_noise_mean_rad", 0.0, lo=-1.0, hi=1.0),

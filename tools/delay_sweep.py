@@ -18,7 +18,7 @@ import numpy as np
 
 from quadarm_iface.types import Commands
 from quadarm_sitl.config import load_run_config
-from quadarm_sitl.controller import PaperController
+from quadarm_sitl.flight.controllers import build_controller
 from quadarm_sitl.flight.inproc import run_inproc
 
 
@@ -27,19 +27,18 @@ class DelayedCommands:
     before the first of them lands, the hover share of the weight (the failsafe's)."""
 
     def __init__(self, cfg, delay_ticks: int):
-        self.controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
+        self.controller = build_controller(cfg)
         self.delay_ticks = delay_ticks
         self.line = collections.deque()          # (tick it acts at, commands)
         weight_n = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2
         self.held = Commands(np.full(4, weight_n / 4.0), np.zeros(5))
         self.tick = 0
 
-    @property
-    def internals(self):
-        return self.controller.internals
+    def internals(self) -> dict | None:
+        return self.controller.internals()
 
-    def step(self, meas, t_s: float) -> Commands:
-        self.line.append((self.tick + self.delay_ticks, self.controller.step(meas, t_s)))
+    def step(self, t_s: float, meas) -> Commands:
+        self.line.append((self.tick + self.delay_ticks, self.controller.step(t_s, meas)))
         while self.line and self.line[0][0] <= self.tick:
             self.held = self.line.popleft()[1]
         self.tick += 1

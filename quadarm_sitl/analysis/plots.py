@@ -27,10 +27,10 @@ from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from quadarm_iface.frames import wrap_angle, zyx_from_rotation  # noqa: E402
 
+from quadarm_sitl.flightlog import topics as T  # noqa: E402
 from quadarm_sitl.flightlog.reader import FlightLog  # noqa: E402
 
 DPI = 110
-WIRE_TOPICS = ("/mavlink/sim_to_controller", "/mavlink/controller_to_sim", "/can/joint_bus")
 ZYX_NAMES = (r"yaw $\psi_e$", r"pitch $\theta_e$", r"roll $\phi_e$")
 XYZ_NAMES = ("x", "y", "z")
 _COLORS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -75,9 +75,9 @@ def _ee_euler(d: dict) -> list:
 def _ee_pairs(log: FlightLog):
     """Desired and actual EE pose at the ticks both are logged for (matched on log time):
     (t_s, x_e_d (n, 6), p_e (n, 3), phi_e (n, 3))."""
-    desired = {t: d["x_e_d"] for t, d in _rows(log, "/desired/ee", "x_e_d")}
+    desired = {t: d["x_e_d"] for t, d in _rows(log, T.DESIRED_EE, "x_e_d")}
     t_s, xd, p, e = [], [], [], []
-    for t, d in _rows(log, "/truth/state", "ee_p_world_m"):
+    for t, d in _rows(log, T.TRUTH, "ee_p_world_m"):
         if t not in desired or ("ee_euler_zyx_rad" not in d and "ee_R_world" not in d):
             continue
         t_s.append(d.get("t_s", t * 1e-9))
@@ -212,7 +212,7 @@ def fig7_tracking_errors(log: FlightLog, out: Path) -> Path | None:
 
 
 def fig5_clik_errors(log: FlightLog, out: Path) -> Path | None:
-    _tn, t, err = _series(log, "/controller/internals", "clik_error", 6)
+    _tn, t, err = _series(log, T.INTERNALS, "clik_error", 6)
     if not t.size:
         return None
     fig, axes = plt.subplots(2, 1, figsize=(8.0, 6.0), sharex=True)
@@ -233,7 +233,7 @@ def fig5_clik_errors(log: FlightLog, out: Path) -> Path | None:
 
 
 def fig8_rotor_thrusts(log: FlightLog, out: Path) -> Path | None:
-    _tn, t, f = _series(log, "/commands/applied", "rotor_thrust_n", 4)
+    _tn, t, f = _series(log, T.COMMANDS, "rotor_thrust_n", 4)
     if not t.size:
         return None
     fig, ax = plt.subplots(figsize=(8.0, 4.5))
@@ -250,7 +250,7 @@ def fig8_rotor_thrusts(log: FlightLog, out: Path) -> Path | None:
 
 
 def fig9_joint_torques(log: FlightLog, out: Path) -> Path | None:
-    _tn, t, tau = _series(log, "/commands/applied", "joint_torque_nm", 5)
+    _tn, t, tau = _series(log, T.COMMANDS, "joint_torque_nm", 5)
     if not t.size:
         return None
     # linear, one panel per joint with its own scale: joints 4-5 are one to three orders
@@ -273,7 +273,7 @@ def fig9_joint_torques(log: FlightLog, out: Path) -> Path | None:
 
 
 def fig10_inertia_norm(log: FlightLog, out: Path) -> Path | None:
-    rows = _rows(log, "/controller/internals", "M_norm", "M0_norm")
+    rows = _rows(log, T.INTERNALS, "M_norm", "M0_norm")
     if not rows:
         return None
     t = np.array([d.get("t_s", tn * 1e-9) for tn, d in rows], dtype=float)
@@ -311,7 +311,7 @@ def _tick_dt(log: FlightLog) -> float:
 def _bins(log: FlightLog, dt: float) -> np.ndarray:
     """1 s bins of log time from 0 to the end of the last logged tick (a tail shorter than
     half a second joins the bin before it, so the last rate is not a spike or a dip)."""
-    per_tick = [rows[-1][0] for topic in ("/truth/state", "/commands/applied")
+    per_tick = [rows[-1][0] for topic in (T.TRUTH, T.COMMANDS)
                 if (rows := log.topic(topic))]
     ends = per_tick or [rows[-1][0] for rows in log.messages.values() if rows]
     t_end = (max(ends) * 1e-9 if ends else 0.0) + dt
@@ -333,11 +333,11 @@ def _rate(times_s: np.ndarray, edges: np.ndarray) -> np.ndarray:
 
 
 def wire_health(log: FlightLog, out: Path) -> Path | None:
-    if not any(log.topic(t) for t in WIRE_TOPICS):
+    if not any(log.topic(t) for t in T.WIRE_TRAFFIC):
         return None
     dt = _tick_dt(log)
     edges = _bins(log, dt)
-    events = _rows(log, "/wire/events", "event")
+    events = _rows(log, T.WIRE_EVENTS, "event")
     fig, axes = plt.subplots(2, 2, figsize=(12.0, 8.0))
     (ax_mav, ax_can), (ax_tick, ax_src) = axes
 
@@ -358,8 +358,8 @@ def wire_health(log: FlightLog, out: Path) -> Path | None:
             for t_ns, d in log.topic(topic):
                 name = d.get("name") if isinstance(d, dict) else None
                 by_name.setdefault(name or "undecoded", []).append(t_ns * 1e-9)
-            short = {"/mavlink/sim_to_controller": "sim->ctl",
-                     "/mavlink/controller_to_sim": "ctl->sim"}.get(topic, topic)
+            short = {T.MAVLINK_SIM_TO_CONTROLLER: "sim->ctl",
+                     T.MAVLINK_CONTROLLER_TO_SIM: "ctl->sim"}.get(topic, topic)
             for name, ts in sorted(by_name.items()):
                 label = f"{short}: {name}" if prefix else name
                 # coincident rates (e.g. ATTITUDE and LOCAL_POSITION_NED, both 25/s)
@@ -383,16 +383,16 @@ def wire_health(log: FlightLog, out: Path) -> Path | None:
         if ax.get_legend_handles_labels()[0]:
             ax.legend(loc="upper center", fontsize=7, ncol=2 if prefix else 3)
 
-    streams(("/mavlink/sim_to_controller", "/mavlink/controller_to_sim"), ax_mav, True)
+    streams(T.MAVLINK, ax_mav, True)
     ax_mav.set_title("MAVLink message rates per stream (1 s bins)", fontsize=10)
-    streams(("/can/joint_bus",), ax_can, False)
+    streams((T.CAN_JOINT_BUS,), ax_can, False)
     ax_can.set_title("CAN joint-bus frame rates per frame (1 s bins)", fontsize=10)
 
     # per-tick counts: every tick the ground truth was logged for, zero included
-    ticks = sorted({t for t, _d in log.topic("/truth/state")})
+    ticks = sorted({t for t, _d in log.topic(T.TRUTH)})
     width = 0.4
-    for j, (topic, label) in enumerate((("/can/joint_bus", "CAN frames"),
-                                        ("/mavlink/controller_to_sim",
+    for j, (topic, label) in enumerate(((T.CAN_JOINT_BUS, "CAN frames"),
+                                        (T.MAVLINK_CONTROLLER_TO_SIM,
                                          "MAVLink controller->sim"))):
         per_tick = Counter(t for t, _d in log.topic(topic))
         counts = Counter(per_tick.get(t, 0) for t in ticks) if ticks else Counter(
@@ -412,7 +412,7 @@ def wire_health(log: FlightLog, out: Path) -> Path | None:
 
     sources: dict[str, list[float]] = {}
     top = 0.0
-    for t_ns, d in _rows(log, "/commands/applied", "source"):
+    for t_ns, d in _rows(log, T.COMMANDS, "source"):
         sources.setdefault(str(d["source"]), []).append(t_ns * 1e-9)
     for i, (src, ts) in enumerate(sorted(sources.items())):
         rate = _rate(np.array(ts), edges)

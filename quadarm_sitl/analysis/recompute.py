@@ -1,9 +1,23 @@
-"""The run's summary metrics, recomputed from its flight log alone.
+"""The run's summary, again, from its flight log alone (docs/log-format.md, "The summary").
 
-The same `FlightMetrics` as the run, fed from the logged ground truth, desired EE pose,
-applied commands and controller internals (in the wire run these are the values the
-telemetry carried, which is also what the run's own summary used), so the numbers are
-the run's exactly.
+Every key of the run's own summary (its `--summary` JSON, which is also the log's
+`summary` metadata) is one of three kinds:
+
+- recomputed from the log's messages (`RECOMPUTED`): the metrics, by the same
+  `FlightMetrics` as the run, fed from the logged ground truth, desired EE pose, applied
+  commands and controller internals (in the wire run these are the values the telemetry
+  carried, which is also what the run's own summary used), so the numbers are the run's
+  exactly; and, for wire runs, `failsafe` (its `/wire/events` record);
+- read from the `run` metadata, written when the run started (`FROM_RUN_METADATA`):
+  `config` and, for wire runs, `mode`;
+- carried from the `summary` metadata (`CARRIED`), because no record holds them:
+  `wall_time_s` and `rtf` (the wall clock), `wire` and `faults` (the processes' own
+  counters: datagrams, frames, re-sends, latencies), `interrupted` (the signal that ended
+  the run), and any key this module does not know.
+
+A log that holds its summary gives exactly the run's keys, with the run's values. A log
+cut short by a kill has no summary: it gives the keys of its transport, the carried ones
+null, and `log_complete: false`.
 """
 
 from __future__ import annotations
@@ -11,17 +25,35 @@ from __future__ import annotations
 import numpy as np
 
 from quadarm_sitl.config import Divergence
-from quadarm_sitl.flightlog.reader import FlightLog
 from quadarm_sitl.flight.metrics import FlightMetrics
+from quadarm_sitl.flightlog import topics as T
+from quadarm_sitl.flightlog.reader import FlightLog
 
 METRIC_KEYS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
                "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
                "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
                "joint_torque_max_nm", "diverged_at_s", "divergence_reason")
+RECOMPUTED = (*METRIC_KEYS, "failsafe")
+FROM_RUN_METADATA = ("config", "mode")
+CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
+
+# The keys of a summary, in the run's order, when the log has none to follow (cut short)
+INPROC_KEYS = (METRIC_KEYS[:2] + ("wall_time_s", "rtf") + METRIC_KEYS[2:]
+               + ("config", "interrupted"))
+WIRE_KEYS = INPROC_KEYS[:-1] + ("mode", "wire", "failsafe", "interrupted", "faults")
 
 
 class LogUnreadable(ValueError):
     """The log lacks what the analysis needs (e.g. cut before its run metadata)."""
+
+
+def failsafe_record(log: FlightLog) -> dict | None:
+    """The failsafe as the simulator logged it when it engaged (the summary's `failsafe`),
+    None when it never did."""
+    for _t, ev in log.topic(T.WIRE_EVENTS):
+        if ev.get("event") == "failsafe":
+            return dict(ev["detail"])
+    return None
 
 
 def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
@@ -32,11 +64,11 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
     metrics = FlightMetrics(Divergence(**cfg["divergence"]))
     dt = 1.0 / cfg["conditions"]["control_rate_hz"]
     # every per-tick topic is logged at log time = tick * dt: match on it
-    desired = {t: np.array(d["x_e_d"]) for t, d in log.topic("/desired/ee")}
-    commands = dict(zip((t for t, _d in log.topic("/commands/applied")), log.commands()))
-    clik = {t: np.array(d["clik_error"]) for t, d in log.topic("/controller/internals")}
+    desired = {t: np.array(d["x_e_d"]) for t, d in log.topic(T.DESIRED_EE)}
+    commands = dict(zip((t for t, _d in log.topic(T.COMMANDS)), log.commands()))
+    clik = {t: np.array(d["clik_error"]) for t, d in log.topic(T.INTERNALS)}
     sim_time = 0.0
-    for (t_ns, _d), truth in zip(log.topic("/truth/state"), log.truths()):
+    for (t_ns, _d), truth in zip(log.topic(T.TRUTH), log.truths()):
         if t_ns not in commands or t_ns not in desired:
             break                      # a log cut short mid-tick
         t = round(t_ns * 1e-9 / dt) * dt         # k * dt, as the run computed it
@@ -44,20 +76,34 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
             sim_time = t
             break
         sim_time = t + dt
-    for _t, ev in log.topic("/wire/events"):
-        if ev["event"] == "failsafe" and metrics.diverged_at_s is None:
-            metrics.diverged_at_s = ev["detail"]["engaged_at_s"]
-            metrics.divergence_reason = "failsafe: " + ev["detail"]["reason"]
-    return metrics, {"sim_time_s": sim_time}
+    failsafe = failsafe_record(log)
+    if failsafe is not None and metrics.diverged_at_s is None:
+        metrics.diverged_at_s = failsafe["engaged_at_s"]
+        metrics.divergence_reason = "failsafe: " + failsafe["reason"]
+    return metrics, {"sim_time_s": sim_time, "failsafe": failsafe}
 
 
 def recompute_summary(log: FlightLog) -> dict:
-    """The summary's metric keys (and the run's wall time, when the log has it)."""
+    """The run's summary from the log: equal to the run's own, key for key (above)."""
     metrics, extra = recompute_metrics(log)
-    run = log.run_summary or {}
-    wall = run.get("wall_time_s") or 0.0
-    summary = metrics.summary(extra["sim_time_s"], wall, log.config)
-    if not wall:
-        summary["wall_time_s"] = summary["rtf"] = None
-    summary["log_complete"] = log.complete
+    wire = log.run_info.get("transport") == "wire"
+    run = log.run_summary
+    carried = run or {}
+    ours = {k: v for k, v in metrics.summary(extra["sim_time_s"], 0.0, log.config).items()
+            if k not in CARRIED}
+    if wire:
+        ours["failsafe"] = extra["failsafe"]
+        mode = log.run_info.get("mode")
+        if mode is not None:        # a log of before the `run` metadata had it: carried
+            ours["mode"] = mode
+    keys = list(run) if run is not None else list(WIRE_KEYS if wire else INPROC_KEYS)
+    summary = {k: ours[k] if k in ours else carried.get(k) for k in keys}
+    if not log.complete:
+        summary["log_complete"] = False
     return summary
+
+
+def carried_keys(summary: dict) -> list[str]:
+    """The keys of a summary from `recompute_summary` that were carried, not recomputed."""
+    return [k for k in summary if k not in RECOMPUTED and k not in FROM_RUN_METADATA
+            and k != "log_complete"]

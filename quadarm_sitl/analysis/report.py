@@ -15,12 +15,11 @@ from urllib.parse import quote
 
 import numpy as np
 
+from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 from quadarm_sitl.flight.metrics import FINAL_WINDOW_S
-from .recompute import METRIC_KEYS
+from .recompute import METRIC_KEYS, carried_keys
 
-WIRE_TOPICS = ("/mavlink/sim_to_controller", "/mavlink/controller_to_sim", "/can/joint_bus",
-               "/wire/events")
 
 CAPTIONS = {
     "fig4_path3d": "Fig. 4: end-effector path, desired vs actual",
@@ -84,7 +83,7 @@ def _finite(x) -> float | None:
 
 # -- what the log holds -------------------------------------------------------------------
 def _last_time_s(log: FlightLog) -> float | None:
-    rows = log.topic("/truth/state")
+    rows = log.topic(T.TRUTH)
     if rows and isinstance(rows[-1][1], dict):
         return float(rows[-1][1].get("t_s", rows[-1][0] * 1e-9))
     ends = [r[-1][0] for r in log.messages.values() if r]
@@ -103,7 +102,7 @@ def _array(log: FlightLog, topic: str, key: str) -> np.ndarray:
 
 
 def _thrust_percentiles(log: FlightLog) -> tuple[float, float] | None:
-    f = _array(log, "/commands/applied", "rotor_thrust_n")
+    f = _array(log, T.COMMANDS, "rotor_thrust_n")
     f = f[np.isfinite(f)] if f.size else f
     if not f.size:
         return None
@@ -113,7 +112,7 @@ def _thrust_percentiles(log: FlightLog) -> tuple[float, float] | None:
 def _inertia_norm_gap(log: FlightLog) -> tuple[float, float] | None:
     """(max over the run of | ||M|| - ||M0|| | / ||M||, the time of that max)."""
     rows = [(d.get("t_s", t * 1e-9), d["M_norm"], d["M0_norm"])
-            for t, d in log.topic("/controller/internals")
+            for t, d in log.topic(T.INTERNALS)
             if isinstance(d, dict) and "M_norm" in d and "M0_norm" in d]
     if not rows:
         return None
@@ -274,6 +273,7 @@ def _metrics_table(log: FlightLog, summary: dict) -> list[str]:
     keys = list(METRIC_KEYS) + ["wall_time_s", "rtf", "log_complete"]
     keys += [k for k in summary if k not in keys and k != "config"
              and not isinstance(summary[k], dict)]
+    carried = set(carried_keys(summary))
     rows = []
     for k in keys:
         if k not in summary:
@@ -282,7 +282,7 @@ def _metrics_table(log: FlightLog, summary: dict) -> list[str]:
         unit = _unit(k) if not isinstance(v, (bool, str)) and v is not None else ""
         if k == "rtf":
             unit = "x real time" if _finite(v) is not None else ""
-        row = [f"`{k}`", f"{_num(v)} {unit}".strip()]
+        row = [f"`{k}`", f"{_num(v)} {unit}".strip() + (" (carried)" if k in carried else "")]
         if own:
             row.append(_same(v, own[k]) if k in own else "")
         rows.append(row)
@@ -291,7 +291,9 @@ def _metrics_table(log: FlightLog, summary: dict) -> list[str]:
            "Recomputed from the log alone (`quadarm_sitl.analysis.recompute`); EE errors are "
            "ground truth against the desired pose, the orientation error is the norm of the "
            "wrapped difference of the ZYX angles; \"final\" values are means over the last "
-           f"{FINAL_WINDOW_S:g} s of the run (the whole run when it is shorter)."
+           f"{FINAL_WINDOW_S:g} s of the run (the whole run when it is shorter). Values "
+           "marked (carried) no record of the log holds (the wall clock, the processes' "
+           "counters): they are the run's own summary's, from the log's metadata."
            + ("" if own else " The log has no run summary to compare with (cut short)."), ""]
     return out + _table(header, rows) + [""]
 
@@ -321,13 +323,13 @@ def _flatten(d: dict, prefix: str = "") -> list[tuple[str, object]]:
 
 
 def _wire_section(log: FlightLog) -> list[str]:
-    if not any(log.topic(t) for t in WIRE_TOPICS):
+    if not any(log.topic(t) for t in T.WIRE):
         return []
     t_last = _last_time_s(log)
     duration = (t_last or 0.0) + 1.0 / float(
         (log.config.get("conditions") or {}).get("control_rate_hz", 250.0))
     rows = []
-    for topic in WIRE_TOPICS[:3]:
+    for topic in T.WIRE_TRAFFIC:
         msgs = log.topic(topic)
         names = Counter((d.get("name") if isinstance(d, dict) else None) or "undecoded"
                         for _t, d in msgs)
@@ -340,7 +342,7 @@ def _wire_section(log: FlightLog) -> list[str]:
            f"Messages logged per topic and per message (mean rates over the "
            f"{duration:.2f} s of log time).", ""]
     out += _table(["topic", "message", "count", "mean rate [1/s]"], rows) + [""]
-    events = [d for _t, d in log.topic("/wire/events") if isinstance(d, dict)]
+    events = [d for _t, d in log.topic(T.WIRE_EVENTS) if isinstance(d, dict)]
     kinds = Counter(str(d.get("event")) for d in events)
     if events:
         out += ["Wire events: " + ", ".join(f"{n} x `{k}`" for k, n in sorted(kinds.items()))
@@ -356,7 +358,7 @@ def _wire_section(log: FlightLog) -> list[str]:
         out += [""]
     else:
         out += ["Wire events: none logged (no re-sends, no failsafe).", ""]
-    sources = Counter(str(d.get("source")) for _t, d in log.topic("/commands/applied")
+    sources = Counter(str(d.get("source")) for _t, d in log.topic(T.COMMANDS)
                       if isinstance(d, dict) and "source" in d)
     if sources:
         out += ["Applied commands by source: "

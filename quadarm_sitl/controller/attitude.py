@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from quadarm_iface.frames import euler_rate_map, rotation_from_zyx
-from quadarm_sim.linalg import solve
+from quadarm_sim.linalg import SingularMatrixError, solve
 
 from .dynamics import P, PHI, Q
 
@@ -31,4 +31,10 @@ def torque_demand(M: np.ndarray, h: np.ndarray, alpha_p, alpha_phi, alpha_q) -> 
 def body_torque(u_mu: np.ndarray, euler_zyx_rad) -> np.ndarray:
     """eq. (31): mu_b = R_b^T T(phi_b)^-T u_mu, the inverse of u_mu = T^T R_b mu_b (eq. 13)."""
     T = euler_rate_map(euler_zyx_rad)
-    return rotation_from_zyx(euler_zyx_rad).T @ solve(T.T, u_mu)
+    try:
+        return rotation_from_zyx(euler_zyx_rad).T @ solve(T.T, u_mu, "T(phi_b)^T")
+    except SingularMatrixError:
+        raise SingularMatrixError(
+            f"eq. (31): T(phi_b)^T is singular at [psi, theta, phi] = "
+            f"{np.round(np.asarray(euler_zyx_rad, float), 6).tolist()} rad (theta = +-pi/2: "
+            "the singularity of the ZYX Euler angles)") from None

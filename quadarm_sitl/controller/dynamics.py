@@ -23,6 +23,15 @@ ZETA_COLS = np.array([0, 1, 2, 3, 6, 7, 8, 9, 10])
 SIGMA_COLS = np.array([4, 5])
 
 
+def mass_matrix_norms(M: np.ndarray) -> tuple[float, float]:
+    """Frobenius norms of M(xi) and of M0 (Fig. 10): M0 is M with the theta and phi columns
+    of M_pphi (and the matching rows of M_pphi^T) zeroed, the terms (23) leaves out."""
+    M0 = M.copy()
+    M0[P, 4:6] = 0.0
+    M0[4:6, P] = 0.0
+    return float(np.linalg.norm(M)), float(np.linalg.norm(M0))
+
+
 def xi_from(zeta: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """xi = [p_b, psi, theta, phi, q] from zeta = [p_b, psi, q] and sigma_b = [theta, phi]."""
     return np.concatenate([zeta[:4], sigma, zeta[4:]])

@@ -1,31 +1,32 @@
 """The hierarchical controller of Arleo et al. (MED 2013), Section III, Fig. 2.
 
-One `step(measurements, t_s) -> Commands` per control tick:
+A controller of the contract (quadarm_iface.controller): built from the vehicle's data
+sheet, the run's rates and the scenario's reference, and stepped once per control tick as
+`step(t_s, measurements) -> Commands`:
   velocity estimate (first-order filter on measured positions)
   -> CLIK (16) -> position (20), (21), (23)-(27) -> attitude (28)-(31)
   -> arm (19), (33) -> rotor allocation (32).
-The controller knows the airframe description (its nominal model) and the scenario's
-desired EE trajectory; it never sees the plant's state.
+The controller knows the airframe description (its nominal model, with the run's model
+error: `inertia_scale`, `scale_gravity`) and the desired EE trajectory it is given; it
+never sees the plant's state. Its gains are a profile of gains.toml.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from quadarm_iface.frames import zyx_from_rotation
+from quadarm_iface.controller import Rates, Reference
 from quadarm_iface.types import Commands, Measurements
 from quadarm_sim.vehicle import VehicleParams
 
-from quadarm_sitl.config import Conditions, Gains, Scenario
-from quadarm_sitl.flight.trajectory import DesiredTrajectory
+from quadarm_sitl.config import Gains
 from .allocation import RotorAllocation
 from .arm import joint_accel, joint_torque
 from .attitude import body_torque, tilt_accel, torque_demand
 from .clik import Clik
-from .dynamics import NominalModel
+from .dynamics import NominalModel, mass_matrix_norms
 from .filters import DirtyDerivative, LowPass
 from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
 
@@ -61,11 +62,11 @@ def _filter_or_none(tau_s: float, dt_s: float, n: int):
 
 
 class PaperController:
-    def __init__(self, vehicle: VehicleParams, gains: Gains, conditions: Conditions,
-                 scenario: Scenario):
+    def __init__(self, vehicle: VehicleParams, rates: Rates, reference: Reference, *,
+                 gains: Gains, inertia_scale: float = 1.0, scale_gravity: bool = False):
         self.gains = gains
-        self.dt = 1.0 / conditions.control_rate_hz
-        self.model = NominalModel(vehicle, conditions.inertia_scale, conditions.scale_gravity)
+        self.dt = rates.dt_s
+        self.model = NominalModel(vehicle, inertia_scale, scale_gravity)
         self.clik = Clik(self.model, gains.clik_gain, self.dt)
         tau_v = gains.velocity_filter_tau_s
         self.pose_velocity = DirtyDerivative(tau_v, self.dt, 6, wrap=[0, 0, 0, 1, 1, 1])
@@ -77,11 +78,13 @@ class PaperController:
         self.reference_accel = _filter_or_none(gains.reference_accel_tau_s, self.dt, 9)
         self.tilt_rate_ff = _filter_or_none(gains.attitude_feedforward_tau_s, self.dt, 2)
         self.allocation = RotorAllocation(vehicle.rotors)
-        xi0 = np.concatenate([scenario.p0_world_m, scenario.euler0_zyx_rad, scenario.q0_joint_rad])
-        p_e0, R_e0, _ = self.model.ee_pose_jacobian(xi0)
-        self.trajectory = DesiredTrajectory(scenario.trajectory, p_e0, zyx_from_rotation(R_e0))
-        self.internals: ControllerInternals | None = None
+        self.trajectory = reference
+        self.last: ControllerInternals | None = None    # what the last step computed
         self._started = False
+
+    def internals(self) -> dict | None:
+        """The last step's internals by name (the contract's optional part)."""
+        return None if self.last is None else self.last.as_dict()
 
     def _estimate_rates(self, meas: Measurements) -> np.ndarray:
         """xi_dot from the first-order filter on measured positions (paper Section IV).
@@ -105,7 +108,7 @@ class PaperController:
                 self._joint_stamp = meas.joint_stamp_s
         return np.concatenate([self._pose_rate, self._joint_rate])
 
-    def step(self, meas: Measurements, t_s: float) -> Commands:
+    def step(self, t_s: float, meas: Measurements) -> Commands:
         g = self.gains
         xi = np.concatenate([meas.p_world_m, meas.euler_zyx_rad, meas.q_joint_rad])
         xi_dot = self._estimate_rates(meas)
@@ -144,10 +147,8 @@ class PaperController:
         tau = joint_torque(M, h, alpha_p, alpha_phib, alpha_q)                    # (33)
         f = self.allocation(f_z, mu_b)                                            # (32)
 
-        m_sq = float(M.ravel() @ M.ravel())
-        m_pphi = M[0:3, 4:6].ravel()           # and its transpose: what M0 leaves out
-        self.internals = ControllerInternals(
+        M_norm, M0_norm = mass_matrix_norms(M)                                    # Fig. 10
+        self.last = ControllerInternals(
             t_s, x_d, zeta_r, zeta_r_dot, self.clik.error.copy(), f_z, theta_r, phi_r,
-            np.concatenate([alpha_p, alpha_phib, alpha_q]), math.sqrt(m_sq),
-            math.sqrt(max(0.0, m_sq - 2.0 * float(m_pphi @ m_pphi))))
+            np.concatenate([alpha_p, alpha_phib, alpha_q]), M_norm, M0_norm)
         return Commands(rotor_thrust_n=f, joint_torque_nm=tau)

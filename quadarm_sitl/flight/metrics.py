@@ -21,11 +21,6 @@ from quadarm_sitl.config import Divergence
 FINAL_WINDOW_S = 5.0
 
 
-def _norm(v: np.ndarray) -> float:
-    """np.linalg.norm of a vector, bit for bit (it is sqrt(v . v)), without its overhead."""
-    return math.sqrt(v @ v)
-
-
 @dataclass
 class FlightMetrics:
     divergence: Divergence
@@ -46,16 +41,16 @@ class FlightMetrics:
                commands: Commands) -> bool:
         """Record one tick; return False (and keep the reason) when the run diverges."""
         ee_euler = zyx_from_rotation(truth.ee_R_world)
-        pos_err = _norm(x_e_d[:3] - truth.ee_p_world_m)
-        rot_err = _norm(wrap_angle(x_e_d[3:] - ee_euler))
+        pos_err = float(np.linalg.norm(x_e_d[:3] - truth.ee_p_world_m))
+        rot_err = float(np.linalg.norm(wrap_angle(x_e_d[3:] - ee_euler)))
         self.ee_trace.append((truth.t_s, *truth.ee_p_world_m, *ee_euler))
         self.vehicle_trace.append((truth.t_s, *truth.p_world_m, *truth.euler_zyx_rad))
         self.t_s.append(truth.t_s)
         self.ee_pos_err_m.append(pos_err)
         self.ee_rot_err_rad.append(rot_err)
         if clik_error is not None:
-            self.ik_pos_err_m.append(_norm(clik_error[:3]))
-            self.ik_rot_err_rad.append(_norm(clik_error[3:]))
+            self.ik_pos_err_m.append(float(np.linalg.norm(clik_error[:3])))
+            self.ik_rot_err_rad.append(float(np.linalg.norm(clik_error[3:])))
         f = commands.rotor_thrust_n
         if np.all(np.isfinite(f)):
             self.rotor_min_n = min(self.rotor_min_n, float(f.min()))
@@ -84,7 +79,7 @@ class FlightMetrics:
         tilt = float(np.max(np.abs(truth.euler_zyx_rad[1:])))
         if tilt > d.tilt_rad:
             return f"vehicle tilt {tilt:.3f} rad > {d.tilt_rad} rad"
-        speed = _norm(truth.v_world_m_s)
+        speed = float(np.linalg.norm(truth.v_world_m_s))
         if speed > d.speed_m_s:
             return f"vehicle speed {speed:.2f} m/s > {d.speed_m_s} m/s"
         return None

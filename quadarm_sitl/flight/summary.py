@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 
@@ -19,9 +20,22 @@ def clean(value):
 
 
 def write_summary(summary: dict, path: str | Path) -> None:
+    """Write the JSON whole or not at all (a temporary file beside it, then renamed): a
+    process waiting for it (the simulator for the controller's report) never reads half.
+    A path that is no regular file (/dev/stdout, a pipe) is written in place."""
     path = Path(path)
+    text = json.dumps(clean(summary), indent=2) + "\n"
+    if path.exists() and not path.is_file():
+        path.write_text(text)
+        return
+    path = Path(os.path.realpath(path))          # a symlink's file, not the link
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(clean(summary), indent=2) + "\n")
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def format_summary(s: dict) -> str:

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import can
 
+from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 
-MAVLINK_TOPICS = ("/mavlink/sim_to_controller", "/mavlink/controller_to_sim")
 CAN_FORMATS = (".log", ".blf", ".asc")        # candump, Vector BLF, Vector ASC
 
 
@@ -47,7 +47,7 @@ def _epoch_ns(log: FlightLog) -> int:
 
 def mavlink_records(log: FlightLog) -> list[tuple[int, bytes]]:
     """(log time ns, raw frame) of every MAVLink message, both directions, in time order."""
-    rows = [(t, bytes.fromhex(d["raw_hex"])) for topic in MAVLINK_TOPICS
+    rows = [(t, bytes.fromhex(d["raw_hex"])) for topic in T.MAVLINK
             for t, d in log.topic(topic)]
     rows.sort(key=lambda r: r[0])          # stable: same-time messages keep their order
     return rows
@@ -70,7 +70,7 @@ def export_tlog(log: FlightLog, path: str | Path) -> int:
 def can_messages(log: FlightLog) -> list[can.Message]:
     base = _epoch_ns(log)
     out = []
-    for t_ns, d in log.topic("/can/joint_bus"):
+    for t_ns, d in log.topic(T.CAN_JOINT_BUS):
         data = bytes.fromhex(d["data_hex"])
         out.append(can.Message(timestamp=(base + t_ns) * 1e-9, arbitration_id=d["arbitration_id"],
                                is_extended_id=d["is_extended_id"], dlc=d["dlc"], data=data,

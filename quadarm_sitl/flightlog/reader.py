@@ -22,11 +22,9 @@ from mcap.stream_reader import StreamReader
 from mcap.records import Channel, McapRecord, Message, Metadata
 
 from quadarm_iface.types import Commands
-from quadarm_sim.plant import PlantTruth
 
-JSON_TOPICS = ("/truth/state", "/desired/ee", "/commands/applied", "/controller/internals",
-               "/mavlink/sim_to_controller", "/mavlink/controller_to_sim", "/can/joint_bus",
-               "/wire/events")
+from quadarm_sitl.flightlog import topics as T
+
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 RECOVERED = "recovered"          # metadata written by `quadarm-sitl recover` into its copy
 
@@ -37,6 +35,37 @@ CUT_ERRORS = (McapError, struct.error, zstandard.ZstdError, ValueError)
 
 class NotAFlightLog(ValueError):
     """The path is not an MCAP file that can be read (missing, a folder, another format)."""
+
+
+@dataclass(frozen=True)
+class LoggedTruth:
+    """One `/truth/state` record: the plant's ground truth as the log holds it (the fields
+    of the simulator's `PlantTruth`, which the metrics read; the reader's own type, so that
+    reading a log does not load the plant and Pinocchio)."""
+    t_s: float
+    p_world_m: np.ndarray
+    euler_zyx_rad: np.ndarray
+    v_world_m_s: np.ndarray
+    omega_body_rad_s: np.ndarray
+    q_joint_rad: np.ndarray
+    qd_joint_rad_s: np.ndarray
+    ee_p_world_m: np.ndarray
+    ee_R_world: np.ndarray          # 3 x 3
+    ee_euler_zyx_rad: np.ndarray
+    rotor_thrust_n: np.ndarray
+
+    @classmethod
+    def from_record(cls, d: dict) -> "LoggedTruth":
+        return cls(t_s=d["t_s"], p_world_m=np.array(d["p_world_m"]),
+                   euler_zyx_rad=np.array(d["euler_zyx_rad"]),
+                   v_world_m_s=np.array(d["v_world_m_s"]),
+                   omega_body_rad_s=np.array(d["omega_body_rad_s"]),
+                   q_joint_rad=np.array(d["q_joint_rad"]),
+                   qd_joint_rad_s=np.array(d["qd_joint_rad_s"]),
+                   ee_p_world_m=np.array(d["ee_p_world_m"]),
+                   ee_R_world=np.array(d["ee_R_world"]).reshape(3, 3),
+                   ee_euler_zyx_rad=np.array(d["ee_euler_zyx_rad"]),
+                   rotor_thrust_n=np.array(d["rotor_thrust_n"]))
 
 
 @dataclass
@@ -59,22 +88,18 @@ class FlightLog:
         return self.metadata.get(RECOVERED, {}).get("from")
 
     @property
+    def run_info(self) -> dict:
+        """The `run` metadata (seed, transport, mode, git revision, ...), as strings."""
+        return self.metadata.get("run", {})
+
+    @property
     def run_summary(self) -> dict | None:
+        """The run's final summary (metadata `summary`), None when the run wrote none."""
         s = self.metadata.get("summary")
         return json.loads(s["json"]) if s else None
 
-    def truths(self) -> list[PlantTruth]:
-        out = []
-        for _t, d in self.topic("/truth/state"):
-            out.append(PlantTruth(
-                t_s=d["t_s"], p_world_m=np.array(d["p_world_m"]),
-                euler_zyx_rad=np.array(d["euler_zyx_rad"]), v_world_m_s=np.array(d["v_world_m_s"]),
-                omega_body_rad_s=np.array(d["omega_body_rad_s"]),
-                q_joint_rad=np.array(d["q_joint_rad"]), qd_joint_rad_s=np.array(d["qd_joint_rad_s"]),
-                ee_p_world_m=np.array(d["ee_p_world_m"]),
-                ee_R_world=np.array(d["ee_R_world"]).reshape(3, 3),
-                rotor_thrust_n=np.array(d["rotor_thrust_n"])))
-        return out
+    def truths(self) -> list[LoggedTruth]:
+        return [LoggedTruth.from_record(d) for _t, d in self.topic(T.TRUTH)]
 
     def series(self, topic: str, key: str) -> tuple[np.ndarray, np.ndarray]:
         """(t_s, values) of one field of a JSON topic."""
@@ -84,11 +109,11 @@ class FlightLog:
 
     def commands(self) -> list[Commands]:
         return [Commands(np.array(d["rotor_thrust_n"]), np.array(d["joint_torque_nm"]))
-                for _t, d in self.topic("/commands/applied")]
+                for _t, d in self.topic(T.COMMANDS)]
 
 
 def _decode(topic: str, data: bytes):
-    return json.loads(data) if topic in JSON_TOPICS else data
+    return json.loads(data) if topic in T.JSON else data
 
 
 def check_is_mcap(path: Path) -> None:

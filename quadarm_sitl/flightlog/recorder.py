@@ -28,6 +28,8 @@ from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
 from quadarm_iface.types import Commands
 from quadarm_sim.plant import PlantTruth
 
+from quadarm_sitl.flightlog import topics as T
+
 CHUNK_SIZE = 64 * 1024        # ~0.2 s of flight: what a SIGKILL may lose at most
 TF_EVERY = 5                  # FrameTransforms and poses every 5th tick (50 Hz at 250 Hz)
 PACKAGES = ("quadarm-sitl", "pin", "numpy", "pymavlink", "python-can", "cantools", "mcap")
@@ -50,32 +52,34 @@ MAVLINK_SCHEMA = {   # `fields` holds whatever the message has: not closed
                    "raw_hex": {"type": "string"}, "fields": {"type": "object"}}}
 
 JSON_CHANNELS = {
-    "/truth/state": ("quadarm.PlantTruth", _object({
+    T.TRUTH: ("quadarm.PlantTruth", _object({
         "t_s": {"type": "number"}, "p_world_m": _vec(3), "euler_zyx_rad": _vec(3),
         "v_world_m_s": _vec(3), "omega_body_rad_s": _vec(3), "q_joint_rad": _vec(5),
         "qd_joint_rad_s": _vec(5), "ee_p_world_m": _vec(3), "ee_R_world": _vec(9),
         "ee_euler_zyx_rad": _vec(3), "rotor_thrust_n": _vec(4)})),
-    "/desired/ee": ("quadarm.DesiredEE", _object({
+    T.DESIRED_EE: ("quadarm.DesiredEE", _object({
         "t_s": {"type": "number"}, "x_e_d": _vec(6), "x_e_d_dot": _vec(6)})),
-    "/commands/applied": ("quadarm.Commands", _object({
+    T.COMMANDS: ("quadarm.Commands", _object({
         "t_s": {"type": "number"}, "rotor_thrust_n": _vec(4), "joint_torque_nm": _vec(5),
         "source": {"type": "string", "enum": ["controller", "held", "failsafe"]}})),
-    "/controller/internals": ("quadarm.ControllerInternals", _object({
+    T.INTERNALS: ("quadarm.ControllerInternals", _object({
         "t_s": {"type": "number"}, "x_e_d": _vec(6), "zeta_r": _vec(9), "zeta_r_dot": _vec(9),
         "clik_error": _vec(6), "f_z_n": {"type": "number"}, "theta_r_rad": {"type": "number"},
         "phi_r_rad": {"type": "number"}, "alpha": _vec(11),
         "M_norm": {"type": "number"}, "M0_norm": {"type": "number"}})),
-    "/mavlink/sim_to_controller": ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
-    "/mavlink/controller_to_sim": ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
-    "/can/joint_bus": ("quadarm.CanFrame", _object({
+    T.MAVLINK_SIM_TO_CONTROLLER: ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
+    T.MAVLINK_CONTROLLER_TO_SIM: ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
+    T.CAN_JOINT_BUS: ("quadarm.CanFrame", _object({
         "t_s": {"type": "number"}, "arbitration_id": {"type": "integer"},
         "is_extended_id": {"type": "boolean"}, "dlc": {"type": "integer"},
         "data_hex": {"type": "string"}, "name": {"type": ["string", "null"]},
         "signals": {"type": ["object", "null"]}})),
-    "/wire/events": ("quadarm.WireEvent", _object({
+    T.WIRE_EVENTS: ("quadarm.WireEvent", _object({
         "t_s": {"type": "number"}, "event": {"type": "string"},
         "detail": {"type": "object"}})),
 }
+PROTOBUF_CHANNELS = {T.TF: FrameTransforms, T.EE_DESIRED_POSE: PoseInFrame,
+                     T.EE_ACTUAL_POSE: PoseInFrame}
 
 
 def git_revision() -> str:
@@ -139,7 +143,9 @@ def _l(v) -> list:
 
 
 class FlightRecorder:
-    def __init__(self, path: str | Path, config: dict, seed: int, transport: str):
+    def __init__(self, path: str | Path, config: dict, seed: int, transport: str,
+                 mode: str | None = None):
+        """`mode` (lockstep, realtime: wire runs) goes into the `run` metadata."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = _ChunkFlushingFile(open(self.path, "wb"))
@@ -150,13 +156,13 @@ class FlightRecorder:
             "seed": str(seed), "transport": transport, "git_revision": git_revision(),
             "config": json.dumps(config, default=str),
             "packages": json.dumps(package_versions()),
-            "started_wall_ns": str(time.time_ns())})
+            "started_wall_ns": str(time.time_ns()),
+            **({"mode": mode} if mode else {})})
         self._channels = {}
         for topic, (name, schema) in JSON_CHANNELS.items():
             sid = self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
             self._channels[topic] = self.writer.register_channel(topic, "json", sid)
-        for topic, cls in (("/tf", FrameTransforms), ("/ee/desired", PoseInFrame),
-                           ("/ee/actual", PoseInFrame)):
+        for topic, cls in PROTOBUF_CHANNELS.items():
             sid = register_schema(self.writer, cls)
             self._channels[topic] = self.writer.register_channel(topic, "protobuf", sid)
         self.finished = False
@@ -174,7 +180,7 @@ class FlightRecorder:
         """One tick of ground truth at log time t = tick * dt (its own `t_s` is the plant's
         clock, which the metrics use). `frame_tree()` gives the bodies' placements (asked
         for on the ticks that log them)."""
-        self._write("/truth/state", t, _dumps({
+        self._write(T.TRUTH, t, _dumps({
             "t_s": truth.t_s,
             "p_world_m": truth.p_world_m, "euler_zyx_rad": truth.euler_zyx_rad,
             "v_world_m_s": truth.v_world_m_s, "omega_body_rad_s": truth.omega_body_rad_s,
@@ -182,7 +188,7 @@ class FlightRecorder:
             "ee_p_world_m": truth.ee_p_world_m, "ee_R_world": truth.ee_R_world.ravel(),
             "ee_euler_zyx_rad": zyx_from_rotation(truth.ee_R_world),
             "rotor_thrust_n": truth.rotor_thrust_n}))
-        self._json("/desired/ee", t, {"x_e_d": x_e_d, "x_e_d_dot": x_e_d_dot})
+        self._json(T.DESIRED_EE, t, {"x_e_d": x_e_d, "x_e_d_dot": x_e_d_dot})
         if tick % TF_EVERY == 0:
             self._foxglove(t, truth, frame_tree(), x_e_d)
 
@@ -195,9 +201,9 @@ class FlightRecorder:
             x.parent_frame_id, x.child_frame_id = parent, child
             x.translation.x, x.translation.y, x.translation.z = (float(v) for v in p)
             x.rotation.x, x.rotation.y, x.rotation.z, x.rotation.w = (float(v) for v in q)
-        self._write("/tf", t, tf.SerializeToString())
-        for topic, p, R in (("/ee/desired", x_e_d[:3], rotation_from_zyx(x_e_d[3:])),
-                            ("/ee/actual", truth.ee_p_world_m, truth.ee_R_world)):
+        self._write(T.TF, t, tf.SerializeToString())
+        for topic, p, R in ((T.EE_DESIRED_POSE, x_e_d[:3], rotation_from_zyx(x_e_d[3:])),
+                            (T.EE_ACTUAL_POSE, truth.ee_p_world_m, truth.ee_R_world)):
             pose = PoseInFrame()
             pose.timestamp.seconds, pose.timestamp.nanos = sec, nsec
             pose.frame_id = "world"
@@ -208,13 +214,13 @@ class FlightRecorder:
             self._write(topic, t, pose.SerializeToString())
 
     def commands(self, t_s: float, cmd: Commands, source: str) -> None:
-        self._json("/commands/applied", t_s, {"rotor_thrust_n": cmd.rotor_thrust_n,
+        self._json(T.COMMANDS, t_s, {"rotor_thrust_n": cmd.rotor_thrust_n,
                                               "joint_torque_nm": cmd.joint_torque_nm,
                                               "source": source})
 
     # -- the controller's side ---------------------------------------------------
     def internals(self, t_s: float, values: dict) -> None:
-        self._json("/controller/internals", t_s, values)
+        self._json(T.INTERNALS, t_s, values)
 
     # -- the wire -------------------------------------------------------------------
     def mavlink(self, t_s: float, topic: str, msg) -> None:
@@ -226,16 +232,18 @@ class FlightRecorder:
             "raw_hex": bytes(msg.get_msgbuf()).hex(), "fields": fields})
 
     def can_frame(self, t_s: float, frame, decoded) -> None:
-        self._json("/can/joint_bus", t_s, {
+        self._json(T.CAN_JOINT_BUS, t_s, {
             "arbitration_id": frame.arbitration_id, "is_extended_id": frame.is_extended_id,
             "dlc": frame.dlc, "data_hex": bytes(frame.data).hex(),
             "name": decoded[0] if decoded else None,
             "signals": ({k: float(v) for k, v in decoded[2].items()} if decoded else None)})
 
     def event(self, t_s: float, event: str, **detail) -> None:
-        self._json("/wire/events", t_s, {"event": event, "detail": detail})
+        self._json(T.WIRE_EVENTS, t_s, {"event": event, "detail": detail})
 
     def finish(self, summary: dict | None = None) -> None:
+        """Write the `summary` metadata (the run's final summary, as its --summary file
+        has it; none when the run ended without one) and the summary section."""
         if self.finished:
             return
         if summary is not None:

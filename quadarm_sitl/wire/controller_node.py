@@ -2,7 +2,8 @@
 
 It listens for the simulator's MAVLink pose (ATTITUDE + LOCAL_POSITION_NED, paired by
 time_boot_ms) and JointState frames; when the three frames of tick k are in, and the pose
-count they announce has arrived, it steps the paper's controller once and answers tick k
+count they announce has arrived, it steps its controller once (the paper's, or any of
+the contract, quadarm_iface.controller) and answers tick k
 with HIL_ACTUATOR_CONTROLS (time_usec = k * dt) and JointTorque A/B/C (Tick = k). A tick
 sent again (a re-send) is answered again from the cache, without stepping again.
 """
@@ -17,16 +18,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointTorque, TICK_MODULO,
-                                     drain_bus, new_bus_counts, ticks_ahead)
-from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion, internals_message
+from quadarm_iface.controller import internals_of
+from quadarm_iface.joint_bus import (FrameAssembler, JointTorque, TICK_MODULO, drain_bus,
+                                     ticks_ahead)
+from quadarm_iface.mavlink_wire import NedConversion, internals_message
 from quadarm_iface.types import Measurements
 
 from quadarm_sitl.config import RunConfig
-from quadarm_sitl.controller import PaperController
-from quadarm_sitl.wire.faults import FaultyOutput
 from quadarm_sitl.config.wire import WireConfig
-from quadarm_sitl.wire.links import UdpLink, open_joint_bus
+from quadarm_sitl.flight.controllers import build_controller
+from quadarm_sitl.wire.endpoint import CONTROLLER_TO_SIM, Endpoint
 from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable
 from quadarm_sitl.wire.simulator import rate_hz
 
@@ -42,30 +43,19 @@ class _Pose:
     pos: object = None
 
 
-class ControllerNode:
+class ControllerNode(Endpoint):
     def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
-                 mode: str = "lockstep", telemetry: bool = True):
-        self.cfg, self.wire = cfg, wire
-        ids = wire.ids
-        self.controller = PaperController(cfg.vehicle, cfg.gains, cfg.conditions, cfg.scenario)
-        self.dt = 1.0 / cfg.conditions.control_rate_hz
-        self.dt_us = round(self.dt * 1e6)
-        self.outputs = {}
-        self.udp = UdpLink(wire.host, wire.controller_port, wire.sim_port,
-                           faults=lambda send: self._faulty("udp.controller_to_sim", send))
-        self.bus = open_joint_bus(wire, can_interface)
-        self.can_out = self._faulty("can.controller_to_sim", self.bus.send)
-        self.mav = MavlinkCodec(ids.controller_system, ids.controller_component,
-                                (ids.sim_system, ids.sim_component),
-                                ("ATTITUDE", "LOCAL_POSITION_NED"),
-                                signing_key=wire.signing_key, link_id=2)
-        self.joints = JointBusCodec()
+                 mode: str = "lockstep", telemetry: bool = True, controller=None):
+        """`controller`: any object of the contract (quadarm_iface.controller); default the
+        paper's controller for cfg."""
+        super().__init__(cfg, wire, can_interface, CONTROLLER_TO_SIM,
+                         ("ATTITUDE", "LOCAL_POSITION_NED"))
+        self.controller = build_controller(cfg) if controller is None else controller
         self.states = FrameAssembler("state")
         self.ned = NedConversion(wire.world_frame)
         self.realtime = mode == "realtime"
         self.telemetry = telemetry and wire.telemetry
         self.skipped_ticks = 0
-        self.cpu = None              # the CPU this process is pinned to (or None)
         self.pose_arrivals = []      # wall times of complete pose samples
         self.joint_arrivals = []     # wall times of complete joint-state ticks
         self.poses_received = 0
@@ -78,7 +68,6 @@ class ControllerNode:
         self._tick_base = 0          # unwrapping of the 16-bit tick
         self._last_tick16 = None
         self.steps = 0
-        self.can_counts = new_bus_counts()
         self.late_window_ticks = round(cfg.conditions.control_rate_hz)   # 1 s, as the sim's
         self._ref_wall = None        # when the last tick was stepped (or the sim first heard)
         self.forged_end_of_run = 0   # EndOfRun frames of a tick already answered: ignored
@@ -153,18 +142,6 @@ class ControllerNode:
         self._last_tick16 = tick16
         return self._tick_base + tick16
 
-    def _faulty(self, stream: str, send) -> FaultyOutput:
-        out = FaultyOutput(self.cfg.faults.stream(stream), send, self.cfg.seed, stream)
-        self.outputs[stream] = out
-        return out
-
-    def _answer(self, datagrams: list[bytes], frames) -> None:
-        for d in datagrams:
-            self.udp.send(d)
-        for f in frames:
-            self.can_out(f)
-            self.can_counts["sent"] += 1
-
     def _serve_pending(self) -> None:
         if self.realtime:
             self._serve_newest()
@@ -179,7 +156,7 @@ class ControllerNode:
             if self._cache is not None:
                 behind = (self._cache[0] - state.tick) % TICK_MODULO
                 if behind == 0:
-                    self._answer(self._cache[1], self._cache[2])  # a re-send: answer again
+                    self.transmit(self._cache[1], self._cache[2])  # a re-send: answer again
                     continue
                 if behind < TICK_MODULO // 2:
                     continue                                    # an older duplicate: drop
@@ -217,12 +194,9 @@ class ControllerNode:
             self._joint_stamp = t
         pose_stamp, p, euler = self._pose
         meas = Measurements(t, pose_stamp, p, euler, self._joint_stamp, state.q_joint_rad)
-        cmd = self.controller.step(meas, t)
+        cmd = self.controller.step(t, meas)
         if self.steps == 0:
-            self.mav.mav.seq = 0        # the link's sequence starts with the first answer,
-            self.udp.sent = 0           # and so do the accounts: discovery heartbeats sent
-            self.mav.counters.heartbeat_sent = 0    # before tick 0 are not counted
-            self.outputs["udp.controller_to_sim"].reset_counts()
+            self.restart_accounts()     # the run's accounts start with the first answer
         pack = self.mav.pack if answer else self.mav.encode
         datagrams = []
         if not self.realtime and k % round(self.cfg.conditions.control_rate_hz) == 0:
@@ -235,14 +209,15 @@ class ControllerNode:
         self._cache = (state.tick, datagrams, frames)
         self._ref_wall = time.perf_counter()
         if answer:
-            self._answer(datagrams, frames)
+            self.transmit(datagrams, frames)
             if self.telemetry and self.realtime:     # real time: after the commands
                 self.udp.send(self._telemetry(k, pack))
         self.steps += 1
 
     def _telemetry(self, k: int, pack) -> bytes:
-        """The controller's internals of tick k as DEBUG_FLOAT_ARRAY (SPEC.md)."""
-        return pack(internals_message(k * self.dt_us, self.controller.internals.as_dict()))
+        """The controller's internals of tick k as DEBUG_FLOAT_ARRAY (SPEC.md; array_id 0
+        when the controller has none in the telemetry's layout)."""
+        return pack(internals_message(k * self.dt_us, internals_of(self.controller)))
 
     def serve(self, startup_timeout_s: float = 60.0) -> dict:
         """Answer ticks until EndOfRun. Raises SimulatorSilent when the simulator goes
@@ -300,15 +275,4 @@ class ControllerNode:
         return {"steps": self.steps, "skipped_ticks": self.skipped_ticks,
                 "rates_hz": {"pose": rate_hz(self.pose_arrivals),
                              "joint_state": rate_hz(self.joint_arrivals)},
-                "mavlink": self.mav.counters.as_dict(),
-                "can": dict(self.can_counts), "foreign_datagrams": self.udp.foreign,
-                "forged_end_of_run": self.forged_end_of_run,
-                "cpu": self.cpu,
-                "datagrams_sent": self.udp.sent,
-                "faults_injected": {k: o.counts for k, o in self.outputs.items()}}
-
-    def close(self) -> None:
-        for out in self.outputs.values():
-            out.close()
-        self.udp.close()
-        self.bus.shutdown()
+                "forged_end_of_run": self.forged_end_of_run, **self.accounts()}

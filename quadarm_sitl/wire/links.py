@@ -73,6 +73,9 @@ class UdpLink:
         for addr in self.extra:
             self._sendto(data, addr)
 
+    def reset_sent(self) -> None:
+        self.sent = 0
+
     def recv_all(self) -> list[tuple[bytes, tuple]]:
         """Datagrams from the peer's address; others are counted (`foreign`) and dropped."""
         out = []

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import select
 import shutil
 import signal
 import subprocess
@@ -101,12 +102,18 @@ def _python(role: str) -> list[str]:
 
 
 def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[int, dict | None, dict | None]:
-    """Start controller and simulator with the same options; wait; return their reports."""
+    """Start controller and simulator with the same options; wait; return their reports:
+    the simulator's is the run's summary, merged already (`merge` of it returns it as it
+    is), the controller's as it wrote it."""
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-sitl-"))
     sim_json, ctl_json = tmp / "sim.json", tmp / "controller.json"
     controller = subprocess.Popen([*_python("controller"), "controller", *common,
                                    "--report", str(ctl_json)], preexec_fn=_die_with_parent)
+    # the simulator merges the controller's report into the summary it writes (the log's
+    # and sim.json), so that the log holds the run's final summary
     sim = subprocess.Popen([*_python("sim"), "sim", *common, *sim_extra, "--summary", str(sim_json),
+                            "--controller-report", str(ctl_json),
+                            "--controller-pid", str(controller.pid),
                             *(["--progress"] if progress else [])], preexec_fn=_die_with_parent)
     rc = 0
     stopped_by = []                 # the signal that interrupted this run: passed on as is
@@ -151,6 +158,66 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
     return rc, reports[0], reports[1]
 
 
+REPORT_WAIT_S = 3.0        # the controller ends ~0.3 s after EndOfRun: a bound, not a pause
+
+
+class ControllerWatch:
+    """Whether the controller process still runs (without a pid: not known, taken as
+    running). Made when the simulator starts, while the controller surely runs: a pidfd
+    pins that process, so that a pid reused later is never taken for it (Linux 5.3;
+    elsewhere /proc is asked)."""
+
+    def __init__(self, pid: int | None):
+        self.pid, self._fd, self._gone = pid, None, False
+        if pid is None:
+            return
+        try:
+            self._fd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            self._gone = True
+        except (OSError, AttributeError):
+            pass
+
+    def alive(self) -> bool:
+        if self._gone or self.pid is None:
+            return not self._gone
+        if self._fd is not None:
+            self._gone = bool(select.select([self._fd], [], [], 0)[0])   # readable: exited
+            return not self._gone
+        try:
+            state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except (OSError, IndexError):
+            return False
+        return state not in ("Z", "X")
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def _load_report(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):              # not there yet, or being written
+        return None
+
+
+def await_controller_report(path: str | Path, watch: ControllerWatch | None = None,
+                            timeout_s: float = REPORT_WAIT_S) -> dict | None:
+    """The controller's report once it is written (whole: it parses), at most `timeout_s`
+    from now; None at once when the controller has ended without writing one."""
+    path = Path(path)
+    end = time.monotonic() + timeout_s
+    while True:
+        report = _load_report(path)
+        if report is not None:
+            return report
+        if not (watch is None or watch.alive()) or time.monotonic() >= end:
+            return _load_report(path)          # written just before it ended
+        time.sleep(0.01)
+
+
 def wire_streams(sim: dict, controller: dict | None) -> dict:
     """Per stream: transmissions by one side (re-sends included), arrivals at the other.
 
@@ -186,9 +253,20 @@ def wire_streams(sim: dict, controller: dict | None) -> dict:
     }
 
 
+def merged(summary: dict) -> bool:
+    """A summary `merge` made (the simulator's own report keeps its counters under
+    `wire.simulator`)."""
+    return "simulator" not in (summary.get("wire") or {})
+
+
 def merge(sim: dict, controller: dict | None) -> dict:
-    """The summary: the simulator's metrics, the controller's CLIK errors, the wire section."""
+    """The run's summary: the simulator's metrics and report, the controller's report, the
+    wire and faults sections. The one merge of a run: the simulator makes it before it
+    finishes its log (`quadarm-sitl sim --controller-report`), so a summary merged already
+    is returned as it is (a copy), whatever `controller` is."""
     out = dict(sim)
+    if merged(out):
+        return out
     wire = dict(out["wire"])
     sides = wire.pop("simulator")
     wire.update(wire_streams(sides, controller))

@@ -1,0 +1,40 @@
+"""Where configuration files are: the packaged ones (`builtin:NAME`) and user paths."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from quadarm_sim.tomlcheck import ConfigError
+from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML
+
+DATA = resources.files("quadarm_sitl") / "data"
+BUILTIN = {
+    "vehicle": DEFAULT_VEHICLE_TOML,
+    "gains": DATA / "gains.toml",
+    "conditions": DATA / "conditions.toml",
+    "paper_helix": DATA / "scenarios" / "paper_helix.toml",
+    "short_hop": DATA / "scenarios" / "short_hop.toml",
+    "run": DATA / "run.toml",
+}
+
+
+def source_name(source) -> str:
+    """How an error names a configuration file: `builtin:NAME` for the packaged ones, else
+    the path as given."""
+    for name, builtin in BUILTIN.items():
+        if source == builtin:
+            return f"builtin:{name}"
+    return str(source)
+
+
+def resolve(ref: str, base: Path | None):
+    """The file a run file's reference names: a builtin, or a path (relative ones against
+    the run file's folder `base`)."""
+    if ref.startswith("builtin:"):
+        name = ref.removeprefix("builtin:")
+        if name not in BUILTIN:
+            raise ConfigError(f"unknown builtin {ref!r}; known: {', '.join(BUILTIN)}")
+        return BUILTIN[name]
+    path = Path(ref)
+    return path if path.is_absolute() or base is None else base / path

@@ -1,0 +1,83 @@
+"""One side of the wire, the scaffolding both processes share: a UDP link to the peer, a
+node on the joint bus, the MAVLink and joint-bus codecs, fault injection on everything it
+sends, and its accounts. The simulator (wire/simulator.py) and the controller node
+(wire/controller_node.py) are endpoints with their own receive logic."""
+
+from __future__ import annotations
+
+from quadarm_iface.joint_bus import JointBusCodec, new_bus_counts
+from quadarm_iface.mavlink_wire import MavlinkCodec
+
+from quadarm_sitl.config import RunConfig
+from quadarm_sitl.config.wire import WireConfig
+from quadarm_sitl.wire.faults import FaultyOutput
+from quadarm_sitl.wire.links import UdpLink, open_joint_bus
+
+SIM_TO_CONTROLLER, CONTROLLER_TO_SIM = "sim_to_controller", "controller_to_sim"
+
+
+class Endpoint:
+    def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str, direction: str,
+                 accept: tuple[str, ...]):
+        """`direction`: what this side sends (SIM_TO_CONTROLLER or CONTROLLER_TO_SIM);
+        `accept`: the MAVLink messages it consumes."""
+        self.cfg, self.wire = cfg, wire
+        self.dt = 1.0 / cfg.conditions.control_rate_hz
+        self.dt_us = round(self.dt * 1e6)
+        ids = wire.ids
+        is_sim = direction == SIM_TO_CONTROLLER
+        own = (ids.sim_system, ids.sim_component) if is_sim else \
+            (ids.controller_system, ids.controller_component)
+        peer = (ids.controller_system, ids.controller_component) if is_sim else \
+            (ids.sim_system, ids.sim_component)
+        listen, peer_port = ((wire.sim_port, wire.controller_port) if is_sim
+                             else (wire.controller_port, wire.sim_port))
+        self.on_fault = None           # (stream, kind) -> None: the flight log's events
+        self.outputs: dict[str, FaultyOutput] = {}
+        self.udp = UdpLink(wire.host, listen, peer_port, (wire.gcs_port,) if is_sim else (),
+                           faults=lambda send: self._faulty(f"udp.{direction}", send))
+        self.bus = open_joint_bus(wire, can_interface)
+        self.can_out = self._faulty(f"can.{direction}", self.bus.send)
+        self.mav = MavlinkCodec(*own, peer, accept, signing_key=wire.signing_key,
+                                link_id=1 if is_sim else 2)
+        self.joints = JointBusCodec()
+        self.can_counts = new_bus_counts()
+        self.cpu = None                # the CPU this process is pinned to (or None)
+
+    def _faulty(self, stream: str, send) -> FaultyOutput:
+        out = FaultyOutput(self.cfg.faults.stream(stream), send, self.cfg.seed, stream,
+                           self._note_fault)
+        self.outputs[stream] = out
+        return out
+
+    def _note_fault(self, stream: str, kind: str) -> None:
+        if self.on_fault is not None:
+            self.on_fault(stream, kind)
+
+    def transmit(self, datagrams: list[bytes], frames) -> None:
+        """Datagrams to the peer, then frames on the bus, each through its faults."""
+        for d in datagrams:
+            self.udp.send(d)
+        for f in frames:
+            self.can_out(f)
+            self.can_counts["sent"] += 1
+
+    def restart_accounts(self) -> None:
+        """The accounts start at tick 0: what went out before (discovery HEARTBEATs) is
+        not counted, and the MAVLink sequence starts with the first message of the run."""
+        self.mav.restart_sequence()
+        self.udp.reset_sent()
+        for out in self.outputs.values():
+            out.reset_counts()
+
+    def accounts(self) -> dict:
+        return {"mavlink": self.mav.counters.as_dict(), "can": dict(self.can_counts),
+                "foreign_datagrams": self.udp.foreign, "datagrams_sent": self.udp.sent,
+                "cpu": self.cpu,
+                "faults_injected": {k: o.counts for k, o in self.outputs.items()}}
+
+    def close(self) -> None:
+        for out in self.outputs.values():
+            out.close()
+        self.udp.close()
+        self.bus.shutdown()

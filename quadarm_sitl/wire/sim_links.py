@@ -1,0 +1,221 @@
+"""The tick loop's links to a controller over the wire (firmware_iface/SPEC.md): when the
+simulator sends a tick's data, how long it waits, and which answer counts.
+
+- `LockstepLink`: sim time advances only when the answer to tick k is in; time-outs bring
+  re-sends, and after `lockstep_max_resends` the controller is taken as lost (later ticks
+  look for an answer once, without waiting, until one arrives again).
+- `RealtimeLink`: ticks are paced by the wall clock; the answer to tick k is given until
+  `realtime_reply_window` of the tick, a later one is used from the next tick on.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quadarm_iface.joint_bus import TICK_MODULO
+from quadarm_iface.types import Commands
+
+from quadarm_sitl.flight.loop import NO_ANSWER, Answer
+from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable
+from quadarm_sitl.wire.simulator import Simulator, percentiles, rate_hz
+
+TELEMETRY_GRACE_S = 0.001     # real time: how long the telemetry may trail the commands
+
+
+@dataclass
+class ExchangeStats:
+    ticks: int = 0
+    stalls: int = 0              # ticks that needed at least one re-send
+    resends: int = 0
+    latency_s: list = field(default_factory=list)   # tick data sent -> its answer in
+
+
+class _WireLink:
+    """What both wire links share: sending a tick, the end, the log, the report."""
+    mode = ""
+
+    def __init__(self, sim: Simulator):
+        self.sim, self.wire = sim, sim.wire
+        self.stats = ExchangeStats()
+        self._sent = ([], [])          # this tick's datagrams and frames (for re-sends)
+        self.sent_at = 0.0             # perf_counter when this tick's data went out
+
+    def start(self) -> None:
+        self.sim.cpu = pin_to_cpu("simulator", self.wire.instance, self.wire.cpu_affinity)
+        self.sim.await_controller()
+
+    def begin_tick(self, k: int, t: float) -> None:
+        self.sim.tick = k
+
+    def send(self, k, truth, meas, pose_new, pose_count, joint_new) -> None:
+        self._sent = self.sim.tick_messages(k, truth, meas, pose_new, pose_count, joint_new)
+        self.sim.transmit(*self._sent)
+        self.sent_at = time.perf_counter()
+        self.stats.ticks += 1
+
+    def end(self, end_tick, truth, meas) -> None:
+        self.sim.end_of_run(end_tick, truth, meas)
+
+    def log_traffic(self, recorder) -> None:
+        self.sim.log_traffic(recorder)
+
+    def report(self, failsafe, sensor_faults) -> dict:
+        """The simulator's accounts (merged with the controller's into streams by the run)."""
+        s = self.stats
+        return {"simulator": self.sim.accounts() | {
+                    "sensor_faults": dict(sensor_faults.counts),
+                    "input_checks": dict(self.sim.input_checks,
+                                         saturated_commands=failsafe.saturated_commands)},
+                "max_command_age_s": failsafe.max_command_age_s,
+                "lockstep": {"ticks": s.ticks, "stalls": s.stalls, "resends": s.resends,
+                             "missed": failsafe.missed, "failsafe_ticks": failsafe.failsafe_ticks,
+                             "reply_latency_ms": percentiles(np.asarray(s.latency_s) * 1e3)}}
+
+
+class LockstepLink(_WireLink):
+    mode = "lockstep"
+    log_while_waiting = True       # the log of the last tick is written while the controller works
+
+    def __init__(self, sim: Simulator):
+        super().__init__(sim)
+        self._peer_lost = False
+
+    def now(self, t: float) -> float:
+        return t                   # staleness on sim time
+
+    def _reply(self, k: int) -> Commands | None:
+        """The complete answer to tick k (controls, torques, and the telemetry if expected)."""
+        sim, tick16 = self.sim, k % TICK_MODULO
+        if k in sim._rotor and tick16 in sim._torque and \
+                (k in sim._internals or not self.wire.telemetry):
+            return Commands(sim._rotor.pop(k), sim._torque.pop(tick16))
+        return None
+
+    def _resend(self, k: int) -> None:
+        self.sim.transmit(*self._sent)
+        if self.sim.recorder:
+            self.sim.recorder.event(k * self.sim.dt, "resend", tick=k)
+
+    def answer(self, k: int) -> Answer:
+        """The answer to tick k, re-sending the tick's data on time-outs."""
+        w, sim = self.wire, self.sim
+        deadline = self.sent_at + w.lockstep_timeout_s
+        resends = 0
+        fds = [sim.udp, sim.bus]
+        while True:
+            sim._drain()
+            reply = self._reply(k)
+            if reply is not None:
+                self.stats.latency_s.append(time.perf_counter() - self.sent_at)
+                self._peer_lost = False
+                return Answer(k, reply, sim._internals.pop(k, None))
+            if self._peer_lost:
+                return NO_ANSWER
+            now = time.perf_counter()
+            if now >= deadline:
+                if resends >= w.lockstep_max_resends:
+                    self._peer_lost = True
+                    return NO_ANSWER
+                resends += 1
+                self.stats.resends += 1
+                self.stats.stalls += resends == 1
+                self._resend(k)
+                deadline = now + w.lockstep_timeout_s
+            # with a CPU of its own the simulator polls: no wake-up to wait for
+            wait_readable(fds, deadline, now if sim.cpu is not None else deadline)
+
+
+class RealtimeLink(_WireLink):
+    mode = "realtime"
+    log_while_waiting = False      # the log after the answer: it must not delay it
+
+    def __init__(self, sim: Simulator):
+        super().__init__(sim)
+        self.wall0 = None
+        self.tick_starts = []
+        self._sent_wall = {}       # tick -> wall time its data went out
+
+    def start(self) -> None:
+        super().start()
+        self.wall0 = time.perf_counter()
+
+    def now(self, t: float) -> float:
+        return time.perf_counter()    # staleness on wall time
+
+    def begin_tick(self, k: int, t: float) -> None:
+        super().begin_tick(k, t)
+        deadline = self.wall0 + t
+        self._serve_until(deadline, deadline - self.wire.realtime_spin_s)   # pace
+        self.tick_starts.append(time.perf_counter())
+
+    def send(self, k, truth, meas, pose_new, pose_count, joint_new) -> None:
+        super().send(k, truth, meas, pose_new, pose_count, joint_new)
+        self._sent_wall[k] = self.sent_at
+
+    def _serve_until(self, until: float, poll_from: float, done=lambda: False) -> None:
+        """Read arrivals until `done()` or the clock (perf_counter) reaches `until`,
+        asleep in select() before `poll_from` and polling after it."""
+        sim = self.sim
+        while not done() and time.perf_counter() < until:
+            wait_readable([sim.udp, sim.bus], until, poll_from)
+            sim._drain()
+
+    def _poll_from_now(self, until: float) -> float:
+        return time.perf_counter() if self.wire.realtime_spin_s > 0 else until
+
+    def answer(self, k: int) -> Answer:
+        """Give the answer to tick k until the reply window closes, then take the newest
+        complete answer (any tick; older ones discarded) and its telemetry, which may
+        trail the commands by TELEMETRY_GRACE_S."""
+        sim, tick16 = self.sim, k % TICK_MODULO
+        until = self.wall0 + k * sim.dt + self.wire.realtime_reply_window * sim.dt
+        self._serve_until(until, self._poll_from_now(until),
+                          lambda: k in sim._rotor and tick16 in sim._torque)
+        answered, reply = self._newest_reply()
+        if reply is None:
+            return NO_ANSWER
+        if self.wire.telemetry:
+            until = time.perf_counter() + TELEMETRY_GRACE_S
+            self._serve_until(until, self._poll_from_now(until),
+                              lambda: answered in sim._internals)
+        internals = sim._internals.pop(answered, None)
+        for old in [t for t in sim._internals if t < answered]:
+            del sim._internals[old]
+        return Answer(answered, reply, internals)
+
+    def _newest_reply(self) -> tuple[int | None, Commands | None]:
+        sim = self.sim
+        sim._drain()
+        ticks = [k for k in sim._rotor if k % TICK_MODULO in sim._torque]
+        if not ticks:
+            return None, None
+        k = max(ticks)
+        sent = self._sent_wall.pop(k, None)
+        if sent is not None:
+            self.stats.latency_s.append(time.perf_counter() - sent)
+        reply = Commands(sim._rotor[k], sim._torque[k % TICK_MODULO])
+        for old in [t for t in sim._rotor if t <= k]:
+            del sim._rotor[old]
+        for old in [t for t in sim._torque if (k - t) % TICK_MODULO < TICK_MODULO // 2]:
+            del sim._torque[old]
+        for old in [t for t in self._sent_wall if t < k]:
+            del self._sent_wall[old]
+        return k, reply
+
+    def report(self, failsafe, sensor_faults) -> dict:
+        return super().report(failsafe, sensor_faults) | {"realtime": self._realtime_report()}
+
+    def _realtime_report(self) -> dict:
+        dt = self.sim.dt
+        starts = np.asarray(self.tick_starts)
+        periods = np.diff(starts) * 1e3
+        lateness = (starts - starts[0] - np.arange(len(starts)) * dt) if len(starts) else starts
+        return {
+            "tick_period_ms": percentiles(periods),
+            "deadline_misses": int(np.sum(lateness > dt)),
+            "deadline_miss_pct": float(100 * np.mean(lateness > dt)) if len(starts) else 0.0,
+            "rates_hz": {name: rate_hz(times) for name, times in self.sim.arrivals.items()},
+        }
