@@ -85,8 +85,14 @@ def format_summary(s: dict) -> str:
         f"{window} {s['ee_pos_err_final_m'] * 1e3:6.2f} mm",
         f"  EE orientation error max {s['ee_rot_err_max_rad'] * 1e3:7.1f} mrad "
         f"{window} {s['ee_rot_err_final_rad'] * 1e3:6.2f} mrad",
-        f"  CLIK error           max {s['ik_pos_err_max_m'] * 1e3:7.2f} mm   "
-        f"max {s['ik_rot_err_max_rad'] * 1e3:.2f} mrad",
+        _clik_line(s),
         f"  rotor thrust         {s['rotor_thrust_min_n']:.1f} .. {s['rotor_thrust_max_n']:.1f} N",
         f"  joint torque max     [{tau}] N m",
     ] + lines)
+
+
+def _clik_line(s: dict) -> str:
+    pos, rot = s.get("ik_pos_err_max_m"), s.get("ik_rot_err_max_rad")
+    if pos is None or rot is None or pos != pos or rot != rot:      # None or NaN
+        return "  CLIK error           n/a (the controller reports no CLIK error)"
+    return f"  CLIK error           max {pos * 1e3:7.2f} mm   max {rot * 1e3:.2f} mrad"
