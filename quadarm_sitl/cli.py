@@ -276,7 +276,7 @@ def _run_wire(cfg, args) -> int:
     if sim is None:
         print(f"quadarm-sitl: the simulator left no summary (exit status {rc})", file=sys.stderr)
         return EXIT_PROCESS_DIED
-    summary = merge(sim, controller)
+    summary = merge(sim, controller)        # the simulator's, merged already when it could
     summary["wire"]["can_interface"] = interface
     return _end_of_run(summary, args, logged=bool(args.log and not args.no_log))
 

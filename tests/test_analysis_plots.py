@@ -14,6 +14,7 @@ from netns import have_netns
 from quadarm_sitl.analysis.plots import write_plots
 from quadarm_sitl.analysis.recompute import recompute_summary
 from quadarm_sitl.analysis.report import write_report
+from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog, read_log
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -89,7 +90,7 @@ def test_every_figure_is_written_as_a_readable_png(analysed, name):
     for p in plots:
         _assert_valid_png(p)
     if name == "wire":
-        assert log.topic("/can/joint_bus") and log.topic("/mavlink/controller_to_sim")
+        assert log.topic(T.CAN_JOINT_BUS) and log.topic(T.MAVLINK_CONTROLLER_TO_SIM)
 
 
 @pytest.mark.parametrize("name", ["inproc", pytest.param("wire", marks=needs_netns)])
@@ -120,7 +121,7 @@ def test_diverged_run_is_plotted_and_reported_as_diverged(analysed):
     assert "**diverged** at" in text and "table2" in text
     assert "not a steady state" in text
     assert len(_links(report)) == len(plots) == len(FIGURES)
-    assert log.topic("/truth/state")[-1][1]["t_s"] < 10.0          # a short time axis
+    assert log.topic(T.TRUTH)[-1][1]["t_s"] < 10.0          # a short time axis
 
 
 @pytest.mark.parametrize("name", ["inproc", pytest.param("wire", marks=needs_netns)])
@@ -128,7 +129,7 @@ def test_log_cut_in_half_still_gives_plots_and_a_report_saying_so(analysed, name
     full_log, _plots, _report = analysed(name)
     log, plots, report = analysed(f"{name}_half")
     assert not log.complete
-    assert 0 < len(log.topic("/truth/state")) < len(full_log.topic("/truth/state"))
+    assert 0 < len(log.topic(T.TRUTH)) < len(full_log.topic(T.TRUTH))
     expected = FIGURES | ({WIRE} if name == "wire" else set())
     assert {p.name for p in plots} == expected
     for p in plots:
@@ -143,7 +144,7 @@ def test_a_missing_topic_skips_its_figures_only(analysed, tmp_path):
     log, _plots, _report = analysed("inproc")
     without = FlightLog(log.path, log.complete, dict(log.metadata),
                         {k: v for k, v in log.messages.items()
-                         if k != "/controller/internals"})
+                         if k != T.INTERNALS})
     plots = write_plots(without, tmp_path)
     assert {p.name for p in plots} == FIGURES - {"fig5_clik_errors.png",
                                                  "fig10_inertia_norm.png"}

@@ -17,6 +17,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from conftest import cmdline, descendants
 from quadarm_sitl.analysis.recompute import METRIC_KEYS
+from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import read_log
 from quadarm_sitl.flightlog.recorder import JSON_CHANNELS
 
@@ -71,7 +72,8 @@ def test_mcap_is_valid_and_every_channel_decodes_with_its_schema(logs):
             else:
                 assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf"
         assert counts == {k: v for k, v in summary.statistics.channel_message_counts.items() if v}
-        for _s, channel, _m, decoded in reader.iter_decoded_messages(topics=["/tf", "/ee/actual"]):
+        for _s, _channel, _m, decoded in reader.iter_decoded_messages(
+                topics=[T.TF, T.EE_ACTUAL_POSE]):
             assert decoded.DESCRIPTOR.full_name in ("foxglove.FrameTransforms",
                                                     "foxglove.PoseInFrame")
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
@@ -92,6 +94,7 @@ def test_analyze_reproduces_the_summary_exactly(logs, tmp_path, name):
     again = json.loads((out / "summary.json").read_text())
     for key in METRIC_KEYS:
         assert again[key] == run_summary[key], key
+    assert again == run_summary              # the rest too (tests/test_one_summary.py)
     assert (out / "report.md").exists()
 
 
@@ -104,7 +107,7 @@ def test_exports_read_back_frame_for_frame_and_message_for_message(logs, tmp_pat
     assert proc.returncode == 0, proc.stderr
     log = read_log(log_path)
     frames = [(d["arbitration_id"], bytes.fromhex(d["data_hex"]))
-              for _t, d in log.topic("/can/joint_bus")]
+              for _t, d in log.topic(T.CAN_JOINT_BUS)]
     assert len(frames) == 6 * 1000 + 9
     for ext in ("log", "blf", "asc"):
         back = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(out[ext]))]
@@ -115,8 +118,7 @@ def test_exports_read_back_frame_for_frame_and_message_for_message(logs, tmp_pat
     back = []
     while (m := tlog.recv_match()) is not None:
         back.append(bytes(m.get_msgbuf()))
-    logged = sorted(((t, d["raw_hex"]) for topic in ("/mavlink/sim_to_controller",
-                                                     "/mavlink/controller_to_sim")
+    logged = sorted(((t, d["raw_hex"]) for topic in T.MAVLINK
                      for t, d in log.topic(topic)), key=lambda r: r[0])
     assert back == [bytes.fromhex(h) for _t, h in logged]
     assert len(back) == 204 + 2004
@@ -155,7 +157,7 @@ def test_a_sigkilled_run_leaves_a_log_analyze_reads_up_to_the_kill(tmp_path, tra
     proc.wait(60)
     partial = read_log(log)
     assert not partial.complete
-    n_truth = len(partial.topic("/truth/state"))
+    n_truth = len(partial.topic(T.TRUTH))
     assert n_truth > 100
     out = tmp_path / "analysis"
     res = subprocess.run([*CLI, "analyze", str(log), "--out", str(out), "--quiet"],

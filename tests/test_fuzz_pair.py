@@ -16,11 +16,11 @@ import pytest
 from mcap.reader import make_reader
 
 from netns import have_netns, run_job
+from quadarm_sitl.flightlog import topics
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
 
-FLIGHT_TOPICS = ("/truth/state", "/commands/applied", "/desired/ee", "/controller/internals",
-                 "/tf", "/ee/desired", "/ee/actual")
+FLIGHT_TOPICS = (*topics.FLIGHT, *topics.PROTOBUF)
 METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
            "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
            "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",

@@ -128,7 +128,7 @@ def test_analyze_the_summary_metadata_and_the_run_summary_are_one(flights, analy
 def test_each_kind_of_run_says_what_it_was(flights, name):
     _log, s = flights[name]
     wire = name.startswith("wire")
-    assert ("wire" in s) == ("failsafe" in s) == ("faults" in s) == ("mode" in s) == wire
+    assert ("wire" in s) == ("faults" in s) == ("mode" in s) == wire and "failsafe" in s
     if name.endswith(("_sigint", "_sigterm")):
         assert s["interrupted"]["signal"] == ("SIGINT" if name.endswith("_sigint") else "SIGTERM")
         assert 0 < s["interrupted"]["at_s"] == s["sim_time_s"] < 4.0
@@ -143,7 +143,7 @@ def test_each_kind_of_run_says_what_it_was(flights, name):
         assert s["mode"] == ("realtime" if name == "wire_realtime" else "lockstep")
         if name == "wire_failsafe":                # killed by the fault: no report
             assert "controller" not in s["wire"]
-        elif name != "wire_realtime":
+        else:
             assert s["wire"]["controller"]["steps"] > 0
         assert ("realtime" in s["wire"]) == (name == "wire_realtime")
 
@@ -158,11 +158,9 @@ def test_only_the_keys_no_record_holds_are_carried(flights, name):
     log.metadata["summary"] = {"json": json.dumps(lie)}
     again = _as_json(recompute_summary(log))
     carried = carried_keys(again)
-    assert set(carried) <= set(CARRIED)
-    wall_clock = {"wall_time_s", "rtf"}
-    wire_accounts = {"wire", "faults", "interrupted"} if name.startswith("wire") else set()
-    assert set(carried) == wall_clock | wire_accounts | ({"interrupted"} if not wire_accounts
-                                                          else set())
+    wall_clock, the_signal = {"wall_time_s", "rtf"}, {"interrupted"}
+    wire_accounts = {"wire", "faults"} if name.startswith("wire") else set()
+    assert set(carried) == wall_clock | the_signal | wire_accounts == set(CARRIED) & set(summary)
     for k in summary:
         if k in carried:
             assert again[k] == "not the run's", k
@@ -272,7 +270,8 @@ def test_analyze_export_and_recover_do_not_load_pinocchio(flights, tmp_path):
     log = str(flights["wire"][0])
     proc = subprocess.run([sys.executable, "-c", CHECK_NO_PINOCCHIO,
                            f"analyze {log} --out {tmp_path / 'a'} --quiet",
-                           f"export {log} --tlog {tmp_path / 'x.tlog'} --candump {tmp_path / 'x.log'}",
+                           f"export {log} --tlog {tmp_path / 'x.tlog'} "
+                           f"--candump {tmp_path / 'x.log'}",
                            f"recover {log} -o {tmp_path / 'r.mcap'}"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr

@@ -19,6 +19,7 @@ from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, 
                                      new_bus_counts)
 from quadarm_sitl.config.faults import StreamFaults
 from quadarm_sitl.wire.faults import FaultyOutput
+from quadarm_sitl.flightlog import topics
 from quadarm_sitl.flightlog.reader import read_log
 
 from netns import have_netns, run_job
@@ -51,8 +52,8 @@ def test_a_torque_frame_for_a_tick_not_flown_is_dropped_and_the_log_stays_whole(
     assert can_counts["received"] == edges["report"]["can"]["sent"]
     summary, n = _indexed_summary(edges["log"])          # finished: footer and indexes
     assert summary is not None and n > 0
-    log = read_log(edges["log"], topics=("/can/joint_bus",))
-    assert log.complete and min(t for t, _ in log.topic("/can/joint_bus")) >= 0
+    log = read_log(edges["log"], topics=(topics.CAN_JOINT_BUS,))
+    assert log.complete and min(t for t, _ in log.topic(topics.CAN_JOINT_BUS)) >= 0
 
 
 @needs_netns
@@ -121,8 +122,8 @@ def test_an_early_end_is_stamped_where_it_happened(tmp_path):
     dt = 1 / 250
     end_tick = round(summary["sim_time_s"] / dt)
     assert summary["sim_time_s"] < 2.0
-    log = read_log(log_path, topics=("/can/joint_bus",))
-    ends = [(t, d["signals"]) for t, d in log.topic("/can/joint_bus")
+    log = read_log(log_path, topics=(topics.CAN_JOINT_BUS,))
+    ends = [(t, d["signals"]) for t, d in log.topic(topics.CAN_JOINT_BUS)
             if d["signals"] and d["signals"].get("EndOfRun")]
     assert len(ends) == 3                               # JointStateC, sent three times
     assert {s["Tick"] for _t, s in ends} == {end_tick}

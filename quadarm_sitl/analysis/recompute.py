@@ -7,7 +7,7 @@ Every key of the run's own summary (its `--summary` JSON, which is also the log'
   `FlightMetrics` as the run, fed from the logged ground truth, desired EE pose, applied
   commands and controller internals (in the wire run these are the values the telemetry
   carried, which is also what the run's own summary used), so the numbers are the run's
-  exactly; and, for wire runs, `failsafe` (its `/wire/events` record);
+  exactly; and `failsafe` (its `/wire/events` record);
 - read from the `run` metadata, written when the run started (`FROM_RUN_METADATA`):
   `config` and, for wire runs, `mode`;
 - carried from the `summary` metadata (`CARRIED`), because no record holds them:
@@ -39,8 +39,8 @@ CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
 
 # The keys of a summary, in the run's order, when the log has none to follow (cut short)
 INPROC_KEYS = (METRIC_KEYS[:2] + ("wall_time_s", "rtf") + METRIC_KEYS[2:]
-               + ("config", "interrupted"))
-WIRE_KEYS = INPROC_KEYS[:-1] + ("mode", "wire", "failsafe", "interrupted", "faults")
+               + ("config", "failsafe", "interrupted"))
+WIRE_KEYS = INPROC_KEYS[:-2] + ("mode", "wire", "failsafe", "interrupted", "faults")
 
 
 class LogUnreadable(ValueError):
@@ -91,8 +91,8 @@ def recompute_summary(log: FlightLog) -> dict:
     carried = run or {}
     ours = {k: v for k, v in metrics.summary(extra["sim_time_s"], 0.0, log.config).items()
             if k not in CARRIED}
+    ours["failsafe"] = extra["failsafe"]
     if wire:
-        ours["failsafe"] = extra["failsafe"]
         mode = log.run_info.get("mode")
         if mode is not None:        # a log of before the `run` metadata had it: carried
             ours["mode"] = mode

@@ -9,14 +9,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from quadarm_iface.frames import wrap_angle, zyx_from_rotation
 from quadarm_iface.types import Commands
-from quadarm_sim.plant import PlantTruth
 
 from quadarm_sitl.config import Divergence
+
+if TYPE_CHECKING:              # the analysis reads logs with these metrics: no Pinocchio there
+    from quadarm_sim.plant import PlantTruth
 
 FINAL_WINDOW_S = 5.0
 

@@ -4,6 +4,11 @@ Where the joint bus is `udp_multicast` and no namespace was made yet, the run re
 itself inside a private network namespace (`unshare -rn`, loopback up, multicast routed to
 lo), so that the multicast never leaves the machine. Both processes are children of the
 run; they are ended when the task is done, on Ctrl-C, or when either dies.
+
+Over ~250 lines because it holds the whole contract between the two processes and the
+run's summary, in one place: the namespace, the pair runner, the hand-over of the
+controller's report to the simulator (`ControllerWatch`, `await_controller_report`) and
+the one `merge` of the two reports (docs/log-format.md, "The summary").
 """
 
 from __future__ import annotations
@@ -111,8 +116,8 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
                                    "--report", str(ctl_json)], preexec_fn=_die_with_parent)
     # the simulator merges the controller's report into the summary it writes (the log's
     # and sim.json), so that the log holds the run's final summary
-    sim = subprocess.Popen([*_python("sim"), "sim", *common, *sim_extra, "--summary", str(sim_json),
-                            "--controller-report", str(ctl_json),
+    sim = subprocess.Popen([*_python("sim"), "sim", *common, *sim_extra,
+                            "--summary", str(sim_json), "--controller-report", str(ctl_json),
                             "--controller-pid", str(controller.pid),
                             *(["--progress"] if progress else [])], preexec_fn=_die_with_parent)
     rc = 0
@@ -162,33 +167,26 @@ REPORT_WAIT_S = 3.0        # the controller ends ~0.3 s after EndOfRun: a bound,
 
 
 class ControllerWatch:
-    """Whether the controller process still runs (without a pid: not known, taken as
-    running). Made when the simulator starts, while the controller surely runs: a pidfd
-    pins that process, so that a pid reused later is never taken for it (Linux 5.3;
-    elsewhere /proc is asked)."""
+    """Whether the controller process still runs. A pidfd, opened when the simulator starts
+    (while the controller surely runs), pins that process: a pid reused later is never
+    taken for it. Without a pid, or without pidfds (Linux < 5.3): not known, taken as
+    running (the wait is bounded)."""
 
     def __init__(self, pid: int | None):
-        self.pid, self._fd, self._gone = pid, None, False
+        self._fd, self._gone = None, False
         if pid is None:
             return
         try:
             self._fd = os.pidfd_open(pid)
         except ProcessLookupError:
             self._gone = True
-        except (OSError, AttributeError):
+        except OSError:
             pass
 
     def alive(self) -> bool:
-        if self._gone or self.pid is None:
-            return not self._gone
-        if self._fd is not None:
+        if self._fd is not None and not self._gone:
             self._gone = bool(select.select([self._fd], [], [], 0)[0])   # readable: exited
-            return not self._gone
-        try:
-            state = Path(f"/proc/{self.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        except (OSError, IndexError):
-            return False
-        return state not in ("Z", "X")
+        return not self._gone
 
     def close(self) -> None:
         if self._fd is not None:

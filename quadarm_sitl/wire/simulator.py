@@ -22,12 +22,11 @@ from quadarm_iface.mavlink_wire import NedConversion, internals_from
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
 from quadarm_sitl.flight.loop import TickLoop
+from quadarm_sitl.flightlog import topics
 from quadarm_sitl.flightlog.recorder import FlightRecorder
 from quadarm_sitl.wire.endpoint import SIM_TO_CONTROLLER, Endpoint
 from quadarm_sitl.wire.links import open_joint_bus
 
-SIM_TO_CONTROLLER_TOPIC = "/mavlink/sim_to_controller"
-CONTROLLER_TO_SIM_TOPIC = "/mavlink/controller_to_sim"
 
 
 class Simulator(Endpoint):
@@ -70,7 +69,7 @@ class Simulator(Endpoint):
             messages.append(self.mav.heartbeat(vehicle=True))
         datagrams = [self.mav.pack(m) for m in messages]
         if self.recorder:
-            self._mavlink_to_log += [(k * self.dt, SIM_TO_CONTROLLER_TOPIC, m) for m in messages]
+            self._mavlink_to_log += [(k * self.dt, topics.MAVLINK_SIM_TO_CONTROLLER, m) for m in messages]
         frames = self.joints.encode_state(JointState(k, meas.q_joint_rad, pose_count,
                                                      joint_new, end))
         return datagrams, frames
@@ -83,7 +82,7 @@ class Simulator(Endpoint):
                 tick, rem = (divmod(m.time_usec, self.dt_us) if kind != "HEARTBEAT"
                              else (self.tick, 0))
                 if self.recorder and self.tick >= 0:
-                    self._mavlink_to_log.append((tick * self.dt, CONTROLLER_TO_SIM_TOPIC, m))
+                    self._mavlink_to_log.append((tick * self.dt, topics.MAVLINK_CONTROLLER_TO_SIM, m))
                 if rem != 0:
                     continue
                 if kind == "HIL_ACTUATOR_CONTROLS":
