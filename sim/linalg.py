@@ -21,5 +21,6 @@ def solve(a: np.ndarray, b: np.ndarray, what: str = "the matrix") -> np.ndarray:
     try:
         return np.linalg.solve(a, b)
     except np.linalg.LinAlgError:
+        matrix = np.array2string(np.asarray(a), precision=6)
         raise SingularMatrixError(f"{what} is singular (LAPACK gesv found a zero pivot); "
-                                  f"matrix:\n{np.array2string(np.asarray(a), precision=6)}") from None
+                                  f"matrix:\n{matrix}") from None

@@ -89,8 +89,7 @@ def test_default_vehicle_has_the_papers_values():
     assert [row[0] for row in v.arm.dh] == [0.0, 0.0, 0.0, 0.0, 0.018]
     assert [row[3] for row in v.arm.dh] == pytest.approx([-math.pi / 2, math.pi / 2, 0.0,
                                                           -math.pi / 2, 0.0])
-    s = v.sensors
-    assert (s.pose_rate_hz, s.joint_rate_hz) == (25.0, 250.0)
+    assert v.arm.joint_torque_limit_nm == 0.15
     assert v.gravity_m_s2 == 9.81
     assert v.total_mass_kg == pytest.approx(2.0995)
 
@@ -159,7 +158,8 @@ def test_vehicle_other_ranges(vehicle_data):
         (("rotors", "thrust_min_n"), 2e9, r"vehicle\.rotors\.thrust_min_n: must be below"),
         (("rotors", "arm_length_m"), True, r"vehicle\.rotors\.arm_length_m: must be a number"),
         (("rotors", "motor_time_constant_s"), -0.1, r"vehicle\.rotors\.motor_time_constant_s"),
-        (("sensors", "pose_rate_hz"), 0.0, r"vehicle\.sensors\.pose_rate_hz"),
+        (("arm", "joint_torque_limit_nm"), 0.0,
+         r"vehicle\.arm\.joint_torque_limit_nm: 0\.0 out of range"),
         (("sensors", "position_noise_std_m"), -1e-3, r"vehicle\.sensors\.position_noise_std_m"),
         (("gravity", "g_m_s2"), float("nan"), r"vehicle\.gravity\.g_m_s2"),
         (("arm", "joint_limit_rad"), 7.0, r"vehicle\.arm\.joint_limit_rad"),
@@ -169,6 +169,51 @@ def test_vehicle_other_ranges(vehicle_data):
         data[table][key] = value
         with pytest.raises(ConfigError, match=pattern):
             vehicle_from_dict(data)
+
+
+def test_sensor_rates_have_one_source_the_conditions(vehicle_data, tmp_path):
+    """The rates are the conditions' (conditions.toml); the vehicle file no longer has
+    them, and a vehicle file that still sets one is refused, saying where rates live."""
+    assert {"pose_rate_hz", "joint_rate_hz"}.isdisjoint(vehicle_data["sensors"])
+    assert not hasattr(load_vehicle().sensors, "pose_rate_hz")
+    for key in ("pose_rate_hz", "joint_rate_hz"):
+        data = copy.deepcopy(vehicle_data)
+        data["sensors"][key] = 50.0
+        with pytest.raises(ConfigError, match=rf"vehicle\.sensors\.{key}: not a vehicle field: "
+                           rf"the sensor rates are set per conditions \({key} in "
+                           r"quadarm_sitl/data/conditions\.toml"):
+            vehicle_from_dict(data)
+    # What sets the rate of a run: its conditions entry.
+    write(tmp_path / "cond.toml", CONDITIONS.format(pose=50.0, joint=125.0, scale=1.0))
+    run = load_run_config(write(tmp_path / "run.toml",
+                                'conditions_file = "cond.toml"\nconditions = "c"\n'))
+    assert (run.conditions.pose_rate_hz, run.conditions.joint_rate_hz) == (50.0, 125.0)
+    assert run.ticks_per(run.conditions.pose_rate_hz) == 5
+
+
+def test_joint_torque_limit_is_the_vehicles_and_must_fit_the_joint_bus(vehicle_data):
+    """One limit, stated once (vehicle.toml): checked on load against the DBC's torque
+    signals, so that the simulator's saturation to it can act on torques from the wire."""
+    from quadarm_iface.joint_bus import torque_range_nm
+
+    lo, hi = torque_range_nm()
+    assert (lo, hi) == (-0.16777216, 0.16777214)          # 24-bit signed, 2e-8 N m per bit
+    limit = load_vehicle().arm.joint_torque_limit_nm
+    assert 0.0182 * 5 < limit < hi          # room above the paper task's 0.018 N m, below the bus
+    for too_big in (1.0, 0.1678, 1e9):
+        data = copy.deepcopy(vehicle_data)
+        data["arm"]["joint_torque_limit_nm"] = too_big
+        with pytest.raises(ConfigError, match=(
+                rf"vehicle\.arm\.joint_torque_limit_nm: {re.escape(repr(too_big))} N m is "
+                r"beyond what the joint bus carries \(\[-0\.16777216, 0\.16777214\] N m, "
+                r"the Tau signals of firmware_iface/joint_bus\.dbc\): set at most 0\.16777214")):
+            vehicle_from_dict(data)
+    data = copy.deepcopy(vehicle_data)
+    data["arm"]["joint_torque_limit_nm"] = hi                  # the whole range: accepted
+    assert vehicle_from_dict(data).arm.joint_torque_limit_nm == hi
+    del data["arm"]["joint_torque_limit_nm"]                   # no default elsewhere
+    with pytest.raises(ConfigError, match=r"vehicle\.arm\.joint_torque_limit_nm: missing"):
+        vehicle_from_dict(data)
 
 
 def test_vehicle_file_errors(tmp_path):
@@ -241,6 +286,55 @@ def test_run_relative_paths_resolve_against_run_file(tmp_path):
     path = write(tmp_path / "run.toml", 'gains_file = "my_gains.toml"\ngains = "table2"\n')
     run = load_run_config(path)
     assert run.gains == load_gains("table2")
+
+
+def test_model_decisions_describe_the_run_flown(tmp_path):
+    """config.model_decisions is built from the run: its scenario, conditions, vehicle and
+    plant rate (it used to be a constant that named the paper's helix for every run)."""
+    paper = load_run_config().to_dict()["model_decisions"]
+    assert paper["task"].startswith("paper_helix: helix about world z, 2.5 turns")
+    assert "radius 1.5 m" in paper["task"] and "31 s on a quintic" in paper["task"]
+    assert "then 5 s hover (36 s in all)" in paper["task"]
+    assert paper["sensor_hold"].startswith("25 Hz pose and 250 Hz joints")
+    assert paper["inertia_scaling"] == "M and C xi_dot scaled by 0.9, gravity exact"
+    assert paper["joint_torque_limit"].startswith("+-0.15 N m")
+    assert paper["plant_integrator"].endswith("fixed step 1 ms")
+    hop = load_run_config(overrides={"scenario": "builtin:short_hop"}).to_dict()["model_decisions"]
+    assert hop["task"].startswith("short_hop: helix about world z, 0.25 turns")
+    assert "2.5 turns" not in hop["task"] and "radius 0.3 m" in hop["task"]
+    assert "then 1 s hover (4 s in all)" in hop["task"]
+    ideal = load_run_config(overrides={"conditions": "ideal"}).to_dict()["model_decisions"]
+    assert ideal["sensor_hold"].startswith("1000 Hz pose and 1000 Hz joints")
+    assert ideal["noise"].startswith("none") and "scaled by 1," in ideal["inertia_scaling"]
+    write(tmp_path / "wp.toml", SCENARIO.format(waypoints="[[3.0, 0.1, 0, 0, 0, 0, 0]]"))
+    vehicle = load_toml(DEFAULT_VEHICLE_TOML)
+    vehicle["arm"]["joint_torque_limit_nm"] = 0.1
+    vehicle["rotors"].update(motor_time_constant_s=0.02, thrust_min_n=0.0, thrust_max_n=12.0)
+    write(tmp_path / "vehicle.toml", "\n".join(
+        [f"[{name}]\n" + "\n".join(f"{k} = {v!r}" for k, v in table.items())
+         for name, table in vehicle.items()]) + "\n")
+    run = load_run_config(write(tmp_path / "run.toml", 'scenario = "wp.toml"\n'
+                                'vehicle = "vehicle.toml"\nplant_rate_hz = 2000.0\n'))
+    other = run.to_dict()["model_decisions"]
+    assert other["task"] == ("wp: 1 waypoint(s) (EE offsets from its start pose), 2 s on a "
+                             "quintic time law from t = 1 s, then 7 s hover (10 s in all)")
+    assert other["joint_torque_limit"].startswith("+-0.1 N m")
+    assert other["rotor_model"] == ("first-order motor lag, time constant 0.02 s, thrust per "
+                                    "rotor in [0, 12] N")
+    assert other["plant_integrator"].endswith("fixed step 0.5 ms")
+    assert set(other) == set(paper)
+
+
+def test_config_package_modules_are_short_and_export_the_old_names():
+    from pathlib import Path
+
+    for path in Path(cfg.__file__).parent.glob("*.py"):
+        assert len(path.read_text().splitlines()) <= 250, path.name
+    for name in ("BUILTIN", "DATA", "Conditions", "ConfigError", "Divergence", "Gains",
+                 "RunConfig", "Scenario", "Trajectory", "WireConfig", "Faults",
+                 "check_instance", "gains_from_table", "load_conditions", "load_gains",
+                 "load_run_config", "load_scenario", "source_name", "model_decisions"):
+        assert hasattr(cfg, name), name
 
 
 # --------------------------------------------------------------------------------------

@@ -20,13 +20,16 @@ from quadarm_iface.frames import (euler_rate_map, rotation_from_zyx, wrap_angle,
                                   zyx_from_rotation)
 from quadarm_sim.description import (BODY_LINK, EE_FRAME, LINK_NAMES, SHIPPED_URDF,
                                      build_plant_model, build_xi_model, urdf_text)
+from quadarm_sim.linalg import SingularMatrixError, solve
 from quadarm_sim.plant import Plant
 from quadarm_sim.rotors import RotorModel, allocation_matrix
 from quadarm_sim.vehicle import N_JOINTS, load_vehicle
 from quadarm_sitl.controller.allocation import RotorAllocation
+from quadarm_sitl.controller import attitude
 from quadarm_sitl.controller.attitude import body_torque
+from quadarm_sitl.controller.clik import Clik, ClikSingularityError
 from quadarm_sitl.controller.dynamics import (SIGMA_COLS, ZETA_COLS, NominalModel,
-                                              xi_from)
+                                              mass_matrix_norms, xi_from)
 from quadarm_sitl.controller.position import thrust_and_tilt
 
 N_RANDOM = 8
@@ -467,6 +470,88 @@ def test_ee_jacobian_columns_against_finite_differences(vehicle, rng):
 
 
 # --------------------------------------------------------------------------------------
+# Solves: the public LAPACK call, and a singular matrix named (the CLIK (16), eq. 31)
+
+def test_solve_is_numpy_solve_for_a_regular_matrix(rng):
+    for n in (3, 6):
+        for _ in range(20):
+            a, b = rng.normal(size=(n, n)), rng.normal(size=n)
+            np.testing.assert_array_equal(solve(a, b, "a"), np.linalg.solve(a, b))
+
+
+def test_solve_names_a_singular_matrix_instead_of_returning_nan():
+    a = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]])   # row 2 = 2 row 1
+    with pytest.raises(SingularMatrixError, match=r"^the CLIK's matrix is singular \(LAPACK "
+                       r"gesv found a zero pivot\); matrix:\n\[\[1"):
+        solve(a, np.ones(3), "the CLIK's matrix")
+    assert issubclass(SingularMatrixError, np.linalg.LinAlgError)
+
+
+class _NoRollModel:
+    """The nominal model with the EE's world-x angular row of the Jacobian zeroed: no
+    coordinate of zeta can roll the EE, so J_zeta J_zeta^T is exactly singular."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def ee_pose_jacobian(self, xi):
+        p, R, J = self.model.ee_pose_jacobian(xi)
+        J = J.copy()
+        J[3, :] = 0.0
+        return p, R, J
+
+
+def test_clik_at_a_singularity_raises_naming_the_matrix_and_the_configuration(vehicle):
+    model = NominalModel(vehicle)
+    zeta = np.array([0.1, -0.2, 1.0, 0.3, -1.5, -1.4, 1.6, 0.2, -0.1])
+    sigma = np.array([0.05, -0.02])
+    x_d = np.array([0.2, -0.1, 0.8, 0.3, 0.1, 0.0])
+    regular = Clik(model, 50.0, 0.004)
+    regular.zeta_r = zeta.copy()
+    _, zeta_r_dot = regular.step(x_d, np.zeros(6), sigma, None)
+    J_zeta = model.ee_pose_jacobian(xi_from(zeta, sigma))[2][:, ZETA_COLS]
+    rhs = 50.0 * regular.error
+    R_e = model.ee_pose_jacobian(xi_from(zeta, sigma))[1]
+    rhs[3:] = euler_rate_map(zyx_from_rotation(R_e)) @ rhs[3:]          # T_A of eq. (16)
+    np.testing.assert_array_equal(zeta_r_dot, J_zeta.T @ np.linalg.solve(J_zeta @ J_zeta.T, rhs))
+    singular = Clik(_NoRollModel(model), 50.0, 0.004)
+    singular.zeta_r = zeta.copy()
+    with pytest.raises(ClikSingularityError, match=(
+            r"^CLIK \(eq\. 16\): J_zeta J_zeta\^T is singular \(J_zeta of rank 5 < 6: a "
+            r"kinematic singularity.*\) at p_b = \[0\.1, -0\.2, 1\] m, "
+            r"\[psi, theta, phi\] = \[0\.3, 0\.05, -0\.02\] rad, "
+            r"q = \[-1\.5, -1\.4, 1\.6, 0\.2, -0\.1\] rad$")) as err:
+        singular.step(x_d, np.zeros(6), sigma, None)
+    assert isinstance(err.value, SingularMatrixError)
+    assert np.array_equal(singular.zeta_r, zeta)          # nothing advanced
+
+
+def test_eq31_at_the_euler_singularity_raises_naming_it(monkeypatch):
+    def T_at_vertical(euler):                  # T(phi_b) of eq. (9) with cos(theta) = 0
+        psi = euler[0]
+        return np.array([[0.0, -math.sin(psi), 0.0], [0.0, math.cos(psi), 0.0],
+                         [1.0, 0.0, -1.0]])
+    monkeypatch.setattr(attitude, "euler_rate_map", T_at_vertical)
+    with pytest.raises(SingularMatrixError, match=r"^eq\. \(31\): T\(phi_b\)\^T is singular "
+                       r"at \[psi, theta, phi\] = \[0\.2, 1\.570796, 0\.1\] rad \(theta = "
+                       r"\+-pi/2: the singularity of the ZYX Euler angles\)$"):
+        body_torque(np.ones(3), [0.2, math.pi / 2, 0.1])
+
+
+def test_mass_matrix_norms_of_fig10(vehicle, rng):
+    model = NominalModel(vehicle)
+    for _ in range(4):
+        M, _ = model.dynamics(random_xi(rng), rng.normal(size=11))
+        M0 = np.array(M)
+        M0[0:3, 4:6] = 0.0          # theta, phi columns of M_pphi ...
+        M0[4:6, 0:3] = 0.0          # ... and the rows of M_pphi^T
+        norm, norm0 = mass_matrix_norms(M)
+        assert norm == pytest.approx(math.sqrt(sum(float(x) ** 2 for x in M.ravel())), rel=1e-15)
+        assert norm0 == pytest.approx(math.sqrt(sum(float(x) ** 2 for x in M0.ravel())), rel=1e-15)
+        assert norm0 < norm
+
+
+# --------------------------------------------------------------------------------------
 # The plant
 
 def test_plant_conserves_energy_and_momentum_without_gravity(vehicle, rng):
@@ -571,13 +656,17 @@ def test_plant_truth_is_consistent(vehicle, rng):
 
 
 def test_plant_clips_joint_torque(vehicle):
+    """To the vehicle's joint_torque_limit_nm (0.15 N m): above it the torque has no effect."""
+    limit = vehicle.arm.joint_torque_limit_nm
     results = []
-    for tau in (1.0, 5.0):
+    for tau in (limit / 2, limit, 1.0, 5.0):
         plant = Plant(vehicle)
         plant.reset([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], np.zeros(N_JOINTS))
         plant.step(np.zeros(4), np.full(N_JOINTS, tau), 0.01)
         results.append(plant.v.copy())
-    np.testing.assert_array_equal(results[0], results[1])
+    np.testing.assert_array_equal(results[1], results[2])
+    np.testing.assert_array_equal(results[1], results[3])
+    assert not np.array_equal(results[0], results[1])
 
 
 # --------------------------------------------------------------------------------------

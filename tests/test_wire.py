@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, JointTorque,
-                                     Q_RESOLUTION_RAD, TAU_RESOLUTION_NM)
+                                     Q_RESOLUTION_RAD, TAU_RESOLUTION_NM, torque_range_nm)
 from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion
 
 METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
@@ -49,6 +49,27 @@ def test_joint_torque_round_trip_within_quantisation_and_saturation_flagged():
     out = [asm.add(*codec.decode(f)) for f in codec.encode_torque(JointTorque(10, big, 0))][-1]
     assert out.saturated_mask == 0b10001
     assert out.joint_torque_nm[0] == pytest.approx(0.16777214, abs=1e-9)   # (2^23 - 1) * 2e-8
+
+
+def test_torques_above_the_vehicle_limit_cross_the_wire_so_the_simulator_saturation_acts():
+    """The vehicle's joint torque limit lies inside the DBC's Tau range: a torque between the
+    two arrives unclipped and unflagged, and it is the simulator's saturation to the
+    vehicle's limit (the same as in process) that acts on it."""
+    from quadarm_sim.vehicle import load_vehicle
+
+    limit = load_vehicle().arm.joint_torque_limit_nm
+    codec = JointBusCodec()
+    sig = codec.db.get_message_by_name("JointTorqueC").get_signal_by_name("Tau5")
+    lo, hi = torque_range_nm()
+    assert (lo, hi) == (sig.minimum, sig.maximum)
+    between = (limit + hi) / 2
+    tau = np.array([between, -between, limit, 0.0, 0.0])
+    asm = FrameAssembler("torque")
+    out = [asm.add(*codec.decode(f)) for f in codec.encode_torque(JointTorque(3, tau, 0))][-1]
+    assert out.saturated_mask == 0
+    np.testing.assert_allclose(out.joint_torque_nm, tau, rtol=0, atol=TAU_RESOLUTION_NM)
+    assert np.all(np.abs(out.joint_torque_nm[:2]) > limit)
+    assert np.array_equal(np.clip(out.joint_torque_nm, -limit, limit)[:2], [limit, -limit])
 
 
 def test_ned_conversions_both_ways():

@@ -23,7 +23,7 @@ class ClikSingularityError(SingularMatrixError):
 
 
 def _singularity_message(xi: np.ndarray, J_zeta: np.ndarray) -> str:
-    fmt = lambda v: np.array2string(np.asarray(v), precision=6, separator=", ")  # noqa: E731
+    fmt = lambda v: "[" + ", ".join(f"{x:.6g}" for x in v) + "]"            # noqa: E731
     return (f"CLIK (eq. 16): J_zeta J_zeta^T is singular (J_zeta of rank "
             f"{np.linalg.matrix_rank(J_zeta)} < 6: a kinematic singularity, the vehicle's "
             f"position and yaw and the arm cannot move the EE in every direction) at "

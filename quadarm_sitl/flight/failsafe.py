@@ -36,7 +36,9 @@ class Failsafe:
         self.saturated_commands = 0
         self.max_command_age_s = 0.0
 
-    def _engage(self, t: float, age_s: float, reason: str) -> None:
+    def engage(self, t: float, age_s: float, reason: str) -> None:
+        if self.engaged is not None:
+            return
         self.engaged = {"engaged_at_s": t, "commands_age_s": age_s, "reason": reason,
                         "action": "rotors at hover share, joint torques zero"}
         self.ends_at = t + self.hold_s
@@ -57,7 +59,7 @@ class Failsafe:
         source: "controller", "held" or "failsafe"."""
         if new is not None and not np.all(np.isfinite(new.rotor_thrust_n)):
             if self.engaged is None:
-                self._engage(t, 0.0, "non-finite rotor setpoint")
+                self.engage(t, 0.0, "non-finite rotor setpoint")
             new = None
         if new is not None:
             self.held, self.fresh_at = new, now
@@ -66,7 +68,7 @@ class Failsafe:
         age = now - self.fresh_at
         self.max_command_age_s = max(self.max_command_age_s, age)
         if self.engaged is None and age >= self.stale_after_s:
-            self._engage(t, age, "controller commands stale")
+            self.engage(t, age, "controller commands stale")
         if self.engaged is not None:
             self.failsafe_ticks += 1
             return self.hover, "failsafe"

@@ -43,6 +43,7 @@ class Answer:
     tick: int | None = None
     commands: Commands | None = None
     internals: dict | None = None
+    failure: str | None = None     # the controller raised instead of answering
 
 
 NO_ANSWER = Answer()
@@ -82,7 +83,10 @@ class InProcessLink:
         self._meas = meas
 
     def answer(self, k: int) -> Answer:
-        cmd = self.controller.step(self._meas.t_s, self._meas)
+        try:
+            cmd = self.controller.step(self._meas.t_s, self._meas)
+        except Exception as exc:   # noqa: BLE001 - a controller's error ends its flight, reported
+            return Answer(failure=f"{type(exc).__name__}: {exc}")
         return Answer(k, cmd, in_layout(internals_of(self.controller)))
 
     def now(self, t: float) -> float:
@@ -172,6 +176,8 @@ class TickLoop:
             answer = link.answer(k)
             if rec and not link.log_while_waiting:      # real time: after the answer
                 self._log(record, k, t, truth, x_e_d, x_e_d_dot)
+            if answer.failure is not None:
+                failsafe.engage(t, 0.0, f"the controller raised {answer.failure}")
             cmd, source = failsafe.commands(t, link.now(t), answer.commands)
             record = TickRecord(t, cmd, source, answer.tick, answer.internals)
             end_tick = k + 1

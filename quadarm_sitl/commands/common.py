@@ -1,0 +1,179 @@
+"""What the commands share: the run options, loading the configuration and the
+controller, the signals that end a run, the exit codes, the end-of-run print."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import asdict
+
+from quadarm_sim.tomlcheck import ConfigError
+
+from quadarm_sitl.config import check_instance, load_run_config
+from quadarm_sitl.config.faults import Faults, parse_fault_options
+from quadarm_sitl.flight.summary import format_summary, write_summary
+
+EXIT_DIVERGED = 1
+EXIT_CONFIG = 2
+EXIT_PROCESS_DIED = 3
+EXIT_INTERRUPTED = 130
+EXIT_BROKEN_PIPE = 141          # 128 + SIGPIPE: what a tool killed by a closed pipe returns
+
+
+def _progress(total_s: float, enabled: bool):
+    from tqdm import tqdm
+    return tqdm(total=round(total_s, 2), unit="sim s", disable=not enabled,
+                bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+
+
+def _load(args):
+    try:
+        cfg = load_run_config(args.config, overrides={
+            "gains": args.gains, "conditions": args.conditions, "seed": args.seed,
+            "scenario": args.scenario, "faults": parse_fault_options(args.fault)})
+        check_instance(cfg.wire, args.instance or 0)
+        return cfg
+    except ConfigError as exc:
+        _config_error(exc)
+        return None
+
+
+def _config_error(message) -> None:
+    print(f"quadarm-sitl: configuration error: {message}", file=sys.stderr)
+
+
+def fault_keys(faults: Faults) -> list[str]:
+    """The `--fault` keys of what `faults` injects: `udp.loss` when both directions have
+    it alike, `udp.sim_to_controller.loss` when one has it."""
+    keys = []
+    for bus in ("udp", "can"):
+        down = asdict(faults.stream(f"{bus}.sim_to_controller"))
+        up = asdict(faults.stream(f"{bus}.controller_to_sim"))
+        for name in down:
+            if down[name] and down[name] == up[name]:
+                keys.append(f"{bus}.{name}")
+                continue
+            if down[name]:
+                keys.append(f"{bus}.sim_to_controller.{name}")
+            if up[name]:
+                keys.append(f"{bus}.controller_to_sim.{name}")
+    for key, value in (("sensor.pose_dropout_s", faults.pose_dropout_s),
+                       ("sensor.joint_dropout_s", faults.joint_dropout_s),
+                       ("kill.controller_at_s", faults.kill_controller_at_s),
+                       ("kill.simulator_at_s", faults.kill_simulator_at_s)):
+        if value is not None:
+            keys.append(key)
+    return keys
+
+
+def _common_argv(args) -> list[str]:
+    out = []
+    for flag in ("config", "scenario", "conditions", "gains", "seed", "instance",
+                 "can_interface", "mode", "controller"):
+        value = getattr(args, flag, None)
+        if value is not None:
+            out += [f"--{flag.replace('_', '-')}", str(value)]
+    for fault in args.fault or []:
+        out += ["--fault", fault]
+    return out
+
+
+def _wire(cfg, args):
+    from quadarm_sitl.wire.links import resolve_can_interface
+    wire = cfg.wire.for_instance(args.instance or 0)
+    if args.can_interface:
+        from dataclasses import replace
+        wire = replace(wire, can_interface=args.can_interface)
+    return wire, resolve_can_interface(wire)
+
+
+def _recorder(args, cfg, transport: str):
+    """The flight recorder for --log PATH (default runs/<time>.mcap), None with --no-log."""
+    if getattr(args, "no_log", False) or not getattr(args, "log", None):
+        return None
+    from quadarm_sitl.flightlog.recorder import FlightRecorder
+    return FlightRecorder(args.log, cfg.to_dict(), cfg.seed, transport,
+                          mode=args.mode if transport == "wire" else None)
+
+
+def default_log_path() -> str:
+    import time
+    return time.strftime("runs/%Y%m%d-%H%M%S.mcap")
+
+
+def _sigterm_interrupts() -> None:
+    """SIGTERM ends an in-process run like Ctrl-C (the log is finalised)."""
+    import signal
+
+    def handler(_signum, _frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _on_stop_signals(stop) -> None:
+    """SIGINT and SIGTERM end the run at the next tick (the summary is still written)."""
+    import signal
+
+    def handler(signum, _frame):
+        stop(signal.Signals(signum).name)
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def _controller(cfg, args):
+    """The controller --controller names (default: the paper's), or None after a
+    one-line error."""
+    from quadarm_sitl.flight.controllers import build_controller
+    try:
+        return build_controller(cfg, getattr(args, "controller", None))
+    except ConfigError as exc:
+        _config_error(exc)
+        return None
+
+
+def _end_of_run(summary: dict, args, logged: bool) -> int:
+    """Write the summary file, then print: a closed stdout cannot cost the file."""
+    if args.summary:
+        write_summary(summary, args.summary)
+    print(format_summary(summary))
+    if args.summary:
+        print(f"  summary written to {args.summary}")
+    if logged:
+        print(f"  flight log: {args.log} (quadarm-sitl analyze {args.log})")
+    if summary.get("interrupted"):
+        return EXIT_INTERRUPTED
+    return 0 if summary["stable"] else EXIT_DIVERGED
+
+
+def _instance_number(text: str) -> int:
+    """argparse type of --instance: a whole number, 0 or more."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"{n}: instances are numbered 0, 1, 2, ...")
+    return n
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", help="run configuration TOML (default: the packaged run.toml)")
+    p.add_argument("--scenario", help="scenario TOML, or builtin:paper_helix | builtin:short_hop")
+    p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
+    p.add_argument("--gains", help="default | delay_tolerant | table2 (or a profile in the gains file)")
+    p.add_argument("--seed", type=int, help="random seed of the sensor noise")
+    p.add_argument("--instance", type=_instance_number,
+                   help="shift ports and CAN channel/group by N (0, 1, 2, ...)")
+    p.add_argument("--can-interface", choices=["auto", "socketcan", "udp_multicast", "virtual"],
+                   help="joint bus interface (default: from the config, auto)")
+    p.add_argument("--fault", action="append", metavar="KEY=VALUE",
+                   help="inject a fault, e.g. udp.loss=0.05, can.loss=0.05, udp.delay_s=0.02, "
+                        "sensor.pose_dropout_s=[2,3], kill.controller_at_s=5 (repeatable)")
+    p.add_argument("--controller", metavar="MODULE:CLASS",
+                   help="the controller to fly: MODULE:CLASS or path/to/file.py:CLASS, a class "
+                        "of the controller contract (docs/controllers.md); default: the paper's")
+    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
+                   help="lockstep: sim time advances when the controller has answered "
+                        "(deterministic); realtime: paced by the wall clock")
+
+

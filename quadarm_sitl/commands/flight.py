@@ -1,0 +1,151 @@
+"""`quadarm-sitl run`, `sim` and `controller`: a flight in process, or the two processes
+of the wire (alone, or as a pair that `run` starts)."""
+
+from __future__ import annotations
+
+import sys
+
+from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_DIVERGED, EXIT_INTERRUPTED,
+                                          EXIT_PROCESS_DIED, _common_argv, _config_error,
+                                          _controller, _end_of_run, _load, _on_stop_signals,
+                                          _progress, _recorder, _sigterm_interrupts, _wire,
+                                          default_log_path, fault_keys)
+from quadarm_sitl.flight.summary import write_summary
+
+
+def cmd_sim(args) -> int:
+    cfg = _load(args)
+    if cfg is None:
+        return EXIT_CONFIG
+    from quadarm_sitl.wire.pair import ControllerWatch
+    from quadarm_sitl.wire.simulator import Simulator
+    controller = ControllerWatch(args.controller_pid) if args.controller_report else None
+    wire, interface = _wire(cfg, args)
+    recorder = _recorder(args, cfg, "wire")
+    sim = Simulator(cfg, wire, interface, recorder)
+    _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
+    dt = sim.dt
+    every = max(1, round(0.5 / dt))
+    try:
+        with _progress(cfg.scenario.duration_s, args.progress) as bar:
+            def on_tick(k: int, n: int) -> None:
+                if (k + 1) % every == 0 or k + 1 == n:
+                    bar.n = round((k + 1) * dt, 2)
+                    bar.refresh()
+            summary = sim.run(args.mode, on_tick, trace_path=args.trace)
+    except BaseException:
+        if recorder:
+            recorder.finish()
+        raise
+    finally:
+        sim.close()
+    summary = _final_summary(summary, interface, args.controller_report, controller)
+    if recorder:
+        recorder.finish(summary)
+    if args.summary:
+        write_summary(summary, args.summary)
+    if summary["interrupted"]:
+        return EXIT_INTERRUPTED
+    return 0 if summary["stable"] else EXIT_DIVERGED
+
+
+def _final_summary(summary: dict, interface: str, controller_report, controller) -> dict:
+    """The simulator's summary as the log and --summary get it: with the joint bus's
+    interface, and, given --controller-report, merged with the controller's report (waited
+    for a few seconds at most, not at all once the controller has ended), as `run` would
+    merge it: the run's final summary."""
+    summary["wire"]["can_interface"] = interface
+    if not controller_report:
+        return summary
+    from quadarm_sitl.wire.pair import await_controller_report, merge
+    try:
+        return merge(summary, await_controller_report(controller_report, controller))
+    finally:
+        controller.close()
+
+
+def cmd_controller(args) -> int:
+    cfg = _load(args)
+    if cfg is None:
+        return EXIT_CONFIG
+    from quadarm_sitl.wire.controller_node import ControllerNode, SimulatorSilent
+    controller = _controller(cfg, args)
+    if controller is None:
+        return EXIT_CONFIG
+    wire, interface = _wire(cfg, args)
+    node = ControllerNode(cfg, wire, interface, mode=args.mode, controller=controller)
+    stopped = []
+    _on_stop_signals(lambda name: (stopped.append(name), setattr(node, "finished", True)))
+    try:
+        report = node.serve()
+    except SimulatorSilent as exc:
+        print(f"quadarm-sitl controller: {exc}; exiting", file=sys.stderr)
+        report, rc = node.report(), 3
+    else:
+        rc = 0
+    finally:
+        node.close()
+    if args.report:
+        write_summary(report, args.report)
+    return EXIT_INTERRUPTED if stopped else rc
+
+
+def cmd_run(args) -> int:
+    if args.log is None and not args.no_log:
+        args.log = default_log_path()
+    cfg = _load(args)
+    if cfg is None:
+        return EXIT_CONFIG
+    if args.transport == "wire":
+        return _run_wire(cfg, args)
+    if fault_keys(cfg.faults):
+        _config_error(f"{', '.join(fault_keys(cfg.faults))}: faults act on the wire run only "
+                      "(the simulator and controller processes inject them); the in-process "
+                      "run applies none: drop them or fly with --transport wire")
+        return EXIT_CONFIG
+    from quadarm_sitl.flight.inproc import run_inproc
+    controller = _controller(cfg, args)
+    if controller is None:
+        return EXIT_CONFIG
+    dt = 1.0 / cfg.conditions.control_rate_hz
+    every = max(1, round(0.5 / dt))
+    with _progress(cfg.scenario.duration_s, not args.quiet and sys.stderr.isatty()) as bar:
+        def on_tick(k: int, n: int) -> None:
+            if (k + 1) % every == 0 or k + 1 == n:
+                bar.n = round((k + 1) * dt, 2)
+                bar.refresh()
+        recorder = _recorder(args, cfg, "inproc")
+        stop = []                # a signal ends the run at the next tick, never mid-write
+        _on_stop_signals(stop.append)
+        summary = None
+        try:
+            summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder,
+                                 stop_requested=lambda: stop[0] if stop else None,
+                                 controller=controller)
+        finally:
+            if recorder:
+                recorder.finish(summary)
+    return _end_of_run(summary, args, logged=recorder is not None)
+
+
+def _run_wire(cfg, args) -> int:
+    from quadarm_sitl.wire.pair import in_private_netns, merge, reexec_in_netns, run_pair
+    _sigterm_interrupts()
+    if args.controller and _controller(cfg, args) is None:     # fail before anything starts
+        return EXIT_CONFIG
+    _wire_cfg, interface = _wire(cfg, args)
+    if interface == "udp_multicast" and not in_private_netns():
+        return reexec_in_netns(sys.argv[1:] if args.argv is None else args.argv)
+    common = _common_argv(args) + ["--can-interface", interface]
+    sim_extra = (["--trace", args.trace] if args.trace else []) + \
+        (["--log", args.log] if args.log and not args.no_log else [])
+    rc, sim, controller = run_pair(common, sim_extra,
+                                   progress=not args.quiet and sys.stderr.isatty())
+    if sim is None:
+        print(f"quadarm-sitl: the simulator left no summary (exit status {rc})", file=sys.stderr)
+        return EXIT_PROCESS_DIED
+    summary = merge(sim, controller)        # the simulator's, merged already when it could
+    summary["wire"]["can_interface"] = interface
+    return _end_of_run(summary, args, logged=bool(args.log and not args.no_log))
+
+
