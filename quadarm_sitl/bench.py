@@ -89,7 +89,7 @@ def pacing_loop(seconds: float) -> dict:
                                "max": float(periods.max())}}
 
 
-def tick_breakdown_us(n: int = 300) -> dict:
+def tick_breakdown_us(n: int = 300, controller: str | None = None) -> dict:
     """Cost of each part of one 4 ms tick, in microseconds (median of n)."""
     from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointState, JointTorque
     from quadarm_iface.mavlink_wire import MavlinkCodec
@@ -100,7 +100,7 @@ def tick_breakdown_us(n: int = 300) -> dict:
 
     cfg = load_run_config()
     plant, sensors = build_plant_and_sensors(cfg)
-    ctl = build_controller(cfg)
+    ctl = build_controller(cfg, controller)
     out = {}
 
     def timed(name, fn):
@@ -164,7 +164,9 @@ def tick_breakdown_us(n: int = 300) -> dict:
             k = state["k"]
             rec.truth(k, k * TICK_S, truth, tree, x, x)
             rec.commands(k * TICK_S, cmd, "controller")
-            rec.internals(k * TICK_S, ctl.internals())
+            internals = ctl.internals() if hasattr(ctl, "internals") else None
+            if internals is not None:
+                rec.internals(k * TICK_S, internals)
             state["k"] += 1
         timed("logging_per_tick", log_tick)
         rec.finish()
@@ -172,9 +174,11 @@ def tick_breakdown_us(n: int = 300) -> dict:
     return out
 
 
-def run_bench(out_dir: Path, quick: bool, repeats: int) -> dict:
+def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None = None) -> dict:
+    """`controller`: a --controller spec to bench instead of the paper's controller."""
     out_dir.mkdir(parents=True, exist_ok=True)
     scenario = ["--scenario", "builtin:short_hop"] if quick else []
+    scenario += ["--controller", controller] if controller else []
     rt_scenario = scenario
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-bench-"))
     runs = {"lockstep_log_on": [], "lockstep_log_off": [], "inproc": [], "realtime": []}
@@ -186,12 +190,12 @@ def run_bench(out_dir: Path, quick: bool, repeats: int) -> dict:
         runs["realtime"].append(_run([*rt_scenario, "--mode", "realtime", "--no-log"], tmp, f"rt{i}"))
         baselines["udp"].append(udp_ping_pong_ms(500 if quick else 3000))
         baselines["pacing"].append(pacing_loop(1.0 if quick else 30.0))
-        baselines["breakdown"].append(tick_breakdown_us(100 if quick else 500))
+        baselines["breakdown"].append(tick_breakdown_us(100 if quick else 500, controller))
     rtf = lambda key: stats([s["rtf"] for s in runs[key]])                      # noqa: E731
     rt = runs["realtime"]
     floor_rtf = [TICK_S * 1e6 / b["floor_total"] for b in baselines["breakdown"]]
     result = {
-        "quick": quick, "repeats": repeats,
+        "quick": quick, "repeats": repeats, "controller": controller or "paper",
         "lockstep_rtf_log_on": rtf("lockstep_log_on"),
         "lockstep_rtf_log_off": rtf("lockstep_log_off"),
         "inproc_rtf": rtf("inproc"),

@@ -16,7 +16,7 @@ def cmd_bench(args) -> int:
     from pathlib import Path
 
     from quadarm_sitl.bench import markdown, run_bench
-    result = run_bench(Path(args.out), args.quick, args.repeats)
+    result = run_bench(Path(args.out), args.quick, args.repeats, args.controller)
     print(markdown(result))
     print(f"bench written to {args.out}/bench.json and bench.md")
     return 0
@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--out", default="bench", help="output folder (bench.json, bench.md)")
     be.add_argument("--quick", action="store_true", help="short flights and baselines")
     be.add_argument("--repeats", type=int, default=3, help="runs per figure (default 3)")
+    be.add_argument("--controller", metavar="MODULE:CLASS",
+                    help="bench this controller (docs/controllers.md) instead of the paper's")
     be.set_defaults(func=cmd_bench)
     return parser
 
