@@ -71,20 +71,21 @@ class InProcessLink:
 
     def __init__(self, controller):
         self.controller = controller
+        self._t = 0.0
         self._meas = None
 
     def start(self) -> None:
         pass
 
     def begin_tick(self, k: int, t: float) -> None:
-        pass
+        self._t = t                # the tick's time k dt, as the wire's time fields carry it
 
     def send(self, k, truth, meas, pose_new, pose_count, joint_new) -> None:
         self._meas = meas
 
     def answer(self, k: int) -> Answer:
         try:
-            cmd = self.controller.step(self._meas.t_s, self._meas)
+            cmd = self.controller.step(self._t, self._meas)
         except Exception as exc:   # noqa: BLE001 - a controller's error ends its flight, reported
             return Answer(failure=f"{type(exc).__name__}: {exc}")
         return Answer(k, cmd, in_layout(internals_of(self.controller)))
