@@ -13,16 +13,25 @@ import math
 import numpy as np
 
 
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
 def rotation_from_zyx(euler_zyx_rad) -> np.ndarray:
     """eq. (1): R = Rz(psi) Ry(theta) Rx(phi), euler_zyx_rad = [psi, theta, phi]."""
     psi, theta, phi = euler_zyx_rad
-    cps, sps = math.cos(psi), math.sin(psi)
-    cth, sth = math.cos(theta), math.sin(theta)
-    cph, sph = math.cos(phi), math.sin(phi)
-    return np.array([                          # Rz(psi) Ry(theta) Rx(phi), multiplied out
-        [cps * cth, cps * sth * sph - sps * cph, cps * sth * cph + sps * sph],
-        [sps * cth, sps * sth * sph + cps * cph, sps * sth * cph - cps * sph],
-        [-sth, cth * sph, cth * cph]])
+    return rot_z(psi) @ rot_y(theta) @ rot_x(phi)
 
 
 def zyx_from_rotation(R: np.ndarray) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 Each sample is  value + mean + std * N(0, 1)  (paper Section IV). Samples are taken on
 the lockstep clock's ticks (pose every `pose_every` ticks, joints every `joint_every`)
-and held in between (decision, paper-notes 5). Each sensor has its own random stream,
+and held in between (decision: docs/model-decisions.md). Each sensor has its own random stream,
 derived from the run's seed, so that changing one sensor does not reshuffle the others.
 """
 

@@ -4,7 +4,7 @@ Everything here is checked against an independent computation written in this fi
 (standard DH forward kinematics, cross products for the rotor wrench, the velocity
 transform between the free-flyer and the xi coordinates, finite differences), never
 against the code under test itself. Equation numbers are those of Arleo et al. (MED 2013)
-as corrected in docs/paper-notes (sections 3-4).
+in the checked forms of docs/model-decisions.md.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def R_zyx(psi, theta, phi):
 
 
 def T_map(psi, theta):
-    """T(phi_b): omega_world = T phi_b_dot (paper-notes section 3)."""
+    """T(phi_b) of eq. (9): omega_world = T phi_b_dot."""
     return np.array([[0.0, -math.sin(psi), math.cos(psi) * math.cos(theta)],
                      [0.0, math.cos(psi), math.sin(psi) * math.cos(theta)],
                      [1.0, 0.0, -math.sin(theta)]])

@@ -1,5 +1,5 @@
 """The flight report (Markdown), from the log alone: run facts, our numbers beside the
-paper's (design note `paper-notes.md` section 7), the summary metrics, wire health when the
+paper's (read from the paper's Figs. 5-10), the summary metrics, wire health when the
 log has wire traffic, and the figures of `plots.write_plots` linked relative to the report.
 """
 
@@ -237,8 +237,8 @@ def _paper_table(log: FlightLog, summary: dict) -> list[str]:
                  f"{gap[0]:.2e} (at t = {gap[1]:.2f} s)" if gap else "n/a", ""])
 
     out = ["## Our numbers beside the paper's", "",
-           "The paper's values are read from its Figs. 5-10 (design note `paper-notes.md`, "
-           "section 7): orders of magnitude, not exact numbers. They are for the 36 s helix "
+           "The paper's values are read from its Figs. 5-10: orders of magnitude, "
+           "not exact numbers. They are for the 36 s helix "
            "task in paper conditions. \"ratio\" is ours / paper.", ""]
     caveats = []
     if scen != "paper_helix":

@@ -34,7 +34,6 @@ class DesiredTrajectory:
         self.spec = spec
         self.p0 = np.asarray(ee_start_p_world_m, float)
         self.e0 = np.asarray(ee_start_euler_zyx_rad, float)
-        self._p0, self._e0 = self.p0.tolist(), self.e0.tolist()
 
     def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """x_e,d(t) (6) and its time derivative (6)."""
@@ -44,22 +43,21 @@ class DesiredTrajectory:
         return self._waypoints(t_s)
 
     def _helix(self, t_s: float):
-        # Plain floats: one array each at the end instead of a dozen small numpy calls
-        # (the same operations in the same order, so the same bits).
+        """A circle of radius r about a vertical axis one radius behind the start (world
+        -x), rising `pitch_m_per_turn` a turn, on the time law s(t); the EE angles change
+        by `ee_euler_change_rad` on the same law."""
         spec = self.spec
         T = spec.move_duration_s
         s, ds = time_law(spec.time_law, (t_s - spec.start_s) / T)
-        sdot = ds / T
+        s_dot = ds / T
         r, w = spec.radius_m, 2 * math.pi * spec.turns
-        angle = w * s
-        c, sn = math.cos(angle), math.sin(angle)
-        x0, y0, z0 = self._p0
         rise = spec.pitch_m_per_turn * spec.turns
-        e0, de = self._e0, spec.ee_euler_change_rad
-        x = np.array([x0 - r + r * c, y0 - 0.0 + r * sn, z0 - 0.0 + rise * s,
-                      e0[0] + de[0] * s, e0[1] + de[1] * s, e0[2] + de[2] * s])
-        x_dot = np.array([-r * w * sn * sdot, r * w * c * sdot, rise * sdot,
-                          de[0] * sdot, de[1] * sdot, de[2] * sdot])
+        angle = w * s
+        circle = np.array([r * math.cos(angle) - r, r * math.sin(angle), rise * s])
+        circle_rate = np.array([-r * w * math.sin(angle), r * w * math.cos(angle), rise]) * s_dot
+        turn = np.asarray(spec.ee_euler_change_rad, float)
+        x = np.concatenate([self.p0 + circle, self.e0 + turn * s])
+        x_dot = np.concatenate([circle_rate, turn * s_dot])
         return x, x_dot
 
     def _waypoints(self, t_s: float):
