@@ -6,6 +6,10 @@ count they announce has arrived, it steps its controller once (the paper's, or a
 the contract, quadarm_iface.controller) and answers tick k
 with HIL_ACTUATOR_CONTROLS (time_usec = k * dt) and JointTorque A/B/C (Tick = k). A tick
 sent again (a re-send) is answered again from the cache, without stepping again.
+
+Over ~250 lines because it is the whole firmware side of SPEC.md in one place: pairing the
+pose sample, the tick window and the EndOfRun rule, lockstep and real-time serving, and
+the lost-peer rule; split, each part would need the others' state.
 """
 
 from __future__ import annotations
