@@ -75,15 +75,19 @@ def _common_argv(args) -> list[str]:
             out += [f"--{flag.replace('_', '-')}", str(value)]
     for fault in args.fault or []:
         out += ["--fault", fault]
+    if getattr(args, "no_telemetry", False):
+        out.append("--no-telemetry")
     return out
 
 
 def _wire(cfg, args):
     from quadarm_sitl.wire.links import resolve_can_interface
+    from dataclasses import replace
     wire = cfg.wire.for_instance(args.instance or 0)
     if args.can_interface:
-        from dataclasses import replace
         wire = replace(wire, can_interface=args.can_interface)
+    if getattr(args, "no_telemetry", False):
+        wire = replace(wire, telemetry=False)
     return wire, resolve_can_interface(wire)
 
 
@@ -169,6 +173,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault", action="append", metavar="KEY=VALUE",
                    help="inject a fault, e.g. udp.loss=0.05, can.loss=0.05, udp.delay_s=0.02, "
                         "sensor.pose_dropout_s=[2,3], kill.controller_at_s=5 (repeatable)")
+    p.add_argument("--no-telemetry", action="store_true",
+                   help="the controller sends no DEBUG_FLOAT_ARRAY telemetry and the simulator "
+                        "does not wait for it (a firmware of your own; [wire] telemetry = false)")
     p.add_argument("--controller", metavar="MODULE:CLASS",
                    help="the controller to fly: MODULE:CLASS or path/to/file.py:CLASS, a class "
                         "of the controller contract (docs/controllers.md); default: the paper's")

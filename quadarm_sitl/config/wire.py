@@ -28,6 +28,7 @@ class WireConfig:
     peer_timeout_s: float
     realtime_reply_window: float
     realtime_spin_s: float = 0.0005
+    discovery_timeout_s: float = 120.0
     cpu_affinity: str = "auto"
     ids: MavlinkIds = MavlinkIds()
     telemetry: bool = True
@@ -78,6 +79,7 @@ def wire_from_table(t: Table) -> WireConfig:
             controller_system=t.integer("controller_system_id", 1, lo=1, hi=255),
             controller_component=t.integer("controller_component_id", 191, lo=1, hi=255)),
         telemetry=t.boolean("telemetry", True),
+        discovery_timeout_s=t.number("discovery_timeout_s", 120.0, lo=0.1, hi=3600.0),
         signing_key=_signing_key(t, t.string("signing_key_file", "")),
     )
     t.done()

@@ -119,10 +119,11 @@ class Simulator(Endpoint):
             c = np.clip(c, -1.0, 1.0)
         return c * self.wire.thrust_full_scale_n
 
-    def await_controller(self, timeout_s: float = 120.0) -> None:
-        """Start tick 0 once the controller's HEARTBEAT is heard (or after timeout_s); the
-        accounts then start afresh (the discovery is not part of the run)."""
-        end = time.perf_counter() + timeout_s
+    def await_controller(self) -> None:
+        """Start tick 0 once the controller's HEARTBEAT is heard (or after
+        `discovery_timeout_s`, 120 s); the accounts then start afresh (the discovery is not
+        part of the run)."""
+        end = time.perf_counter() + self.wire.discovery_timeout_s
         while self.mav.counters.heartbeat == 0 and time.perf_counter() < end:
             select.select([self.udp], [], [], 0.1)
             self._drain()
