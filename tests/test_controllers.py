@@ -143,3 +143,15 @@ def test_the_paper_controller_keeps_the_contract():
     cmd = ctl.step(0.0, meas)
     assert cmd.rotor_thrust_n.shape == (4,) and cmd.joint_torque_nm.shape == (5,)
     assert set(ctl.internals()) == {name for name, _n in INTERNALS_LAYOUT}
+
+
+def test_a_controller_that_raises_ends_its_flight_through_the_failsafe(tmp_path):
+    (tmp_path / "boom.py").write_text(
+        "class Boom:\n    def __init__(self, vehicle, rates, reference):\n        pass\n"
+        "    def step(self, t_s, meas):\n        raise ZeroDivisionError(f'at {t_s}')\n")
+    summary, _ee, proc = fly(tmp_path, "boom", "--transport", "inproc",
+                             "--controller", "boom.py:Boom", "--scenario", "builtin:short_hop")
+    assert proc.returncode == 1
+    assert summary["failsafe"]["reason"] == "the controller raised ZeroDivisionError: at 0.0"
+    assert summary["divergence_reason"].startswith("failsafe: the controller raised")
+    assert summary["sim_time_s"] == pytest.approx(0.5, abs=0.01)     # failsafe_hold_s
