@@ -10,10 +10,10 @@ vehicle's limits, record the metrics and the flight log, and integrate the plant
 So the in-process flight and the lockstep flight are the same loop by construction; the
 lockstep flight differs only by the wire's quantisation.
 
-Each part has one job: the link schedules and exchanges (lockstep waits, real time paces),
-`Failsafe` decides which commands fly and `SensorFaults` injects sensor dropouts
-(quadarm_sitl.flight.failsafe),
-`FlightMetrics` measures, the recorder logs, `TickLoop.run` puts them in order and reports.
+Each part has one job: the link schedules and exchanges (lockstep waits, real time paces);
+`Failsafe` decides which commands fly and `SensorFaults` injects sensor dropouts (both in
+quadarm_sitl.flight.failsafe); `FlightMetrics` measures; the recorder logs; `TickLoop.run`
+puts them in order and reports.
 """
 
 from __future__ import annotations
