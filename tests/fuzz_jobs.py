@@ -320,6 +320,26 @@ def job_flooded_peer_timeout(mode: str) -> dict:
             "controller": finish(ctl, 10), "sim": finish(sim, 10)}
 
 
+def job_paused_controller(mode: str) -> dict:
+    """The controller stopped (SIGSTOP) for 1.5 s mid-flight: the simulator (real time)
+    engages the failsafe and flies it on (for 5 s here); the controller, resumed, reads
+    what its socket kept (with a gap where it was full), must follow the ticks that go on
+    and end on EndOfRun."""
+    tmp = Path(tempfile.mkdtemp())
+    cfg = write_config(tmp, scenario="builtin:paper_helix")
+    cfg.write_text(cfg.read_text() + "failsafe_hold_s = 5.0\n[divergence]\n"   # flown on: no end
+                   "ee_pos_err_m = 1000.0\nee_rot_err_rad = 1000.0\ntilt_rad = 1.57\n"
+                   "speed_m_s = 1000.0\n")
+    attacker = Attacker()
+    sim, ctl = start_pair(tmp, "paused", cfg, mode, log=False)
+    started = wait_for_flight(attacker, sim, min_tick=100)
+    ctl.send_signal(signal.SIGSTOP)
+    time.sleep(1.5)
+    ctl.send_signal(signal.SIGCONT)
+    attacker.close()
+    return {"started": started, **results(tmp, "paused", finish(sim, 120), finish(ctl, 30))}
+
+
 if __name__ == "__main__":
     job, mode = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else "lockstep")
     print(json.dumps(globals()[f"job_{job}"](mode), default=str))

@@ -93,23 +93,36 @@ def job_kill_simulator(mode: str) -> dict:
             "controller_exit_after_kill_s": time.monotonic() - killed}
 
 
-def job_gcs(mode: str) -> dict:
-    """Record what a ground station sees over a whole run, with the run's ground truth."""
+def job_gcs(mode: str, *faults: str) -> dict:
+    """Record what a ground station sees over a whole run, with the run's ground truth
+    (each message with its sequence number, each HEARTBEAT with pymavlink's mode name);
+    the ground station asks for the parameters at the first HEARTBEAT. `faults`: --fault
+    options of both processes."""
     tmp = Path(tempfile.mkdtemp())
     cfg = write_config(tmp)
     link = gcs()
-    ctl = start("controller", cfg, mode)
+    fault_args = [a for f in faults for a in ("--fault", f)]
+    ctl = start("controller", cfg, mode, *fault_args)
     sim = start("sim", cfg, mode, "--trace", str(tmp / "trace.npz"),
-                "--summary", str(tmp / "sim.json"))
+                "--summary", str(tmp / "sim.json"), *fault_args)
     seen = []
+    asked = False
     while sim.poll() is None:
         m = link.recv_match(blocking=True, timeout=0.5)
         if m is not None and m.get_type() != "BAD_DATA":
             fields = m.to_dict()
             seen.append({"type": m.get_type(), "wall": time.monotonic(),
                          "src": [m.get_srcSystem(), m.get_srcComponent()],
+                         "seq": m.get_seq(),
+                         **({"mode": mavutil.mode_string_v10(m)}
+                            if m.get_type() == "HEARTBEAT" else {}),
                          **{k: fields[k] for k in fields if k in (
-                             "time_boot_ms", "roll", "pitch", "yaw", "x", "y", "z")}})
+                             "time_boot_ms", "roll", "pitch", "yaw", "x", "y", "z",
+                             "base_mode", "custom_mode", "param_id", "param_value",
+                             "param_index", "param_count")}})
+            if m.get_type() == "HEARTBEAT" and not asked:
+                link.mav.param_request_list_send(m.get_srcSystem(), m.get_srcComponent())
+                asked = True
     sim_end, ctl_end = finish(sim, 60), finish(ctl, 15)
     summary = json.loads((tmp / "sim.json").read_text()) if (tmp / "sim.json").exists() else None
     return {"messages": seen, "trace": str(tmp / "trace.npz"), "sim": sim_end,
@@ -140,5 +153,5 @@ def job_instances(mode: str) -> dict:
 
 if __name__ == "__main__":
     job, mode = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else "lockstep")
-    result = globals()[f"job_{job}"](mode)
+    result = globals()[f"job_{job}"](mode, *sys.argv[3:])
     print(json.dumps(result, default=str))

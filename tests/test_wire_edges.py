@@ -111,6 +111,18 @@ def test_foreign_traffic_does_not_blind_the_controllers_peer_timeout():
 
 
 @needs_netns
+def test_a_controller_away_for_1_5_s_follows_the_ticks_that_went_on_and_ends_on_end_of_run():
+    r = run_job("paused_controller", "realtime", jobs="fuzz_jobs.py")
+    assert r["started"]
+    s = r["summary"]
+    assert s["failsafe"]["reason"] == "controller commands stale"
+    assert s["wire"]["lockstep"]["missed"] > 0              # the simulator went on
+    # the controller rejoined the ticks that ran on, and ended on EndOfRun, not silence
+    assert r["controller"]["rc"] == 0, r["controller"]["stderr"]
+    assert "silent" not in r["controller"]["stderr"]
+
+
+@needs_netns
 def test_an_early_end_is_stamped_where_it_happened(tmp_path):
     log_path, summary_path = tmp_path / "early.mcap", tmp_path / "s.json"
     proc = subprocess.run([*CLI, "run", "--scenario", "builtin:short_hop", "--quiet",

@@ -88,6 +88,8 @@ def _wire(cfg, args):
         wire = replace(wire, can_interface=args.can_interface)
     if getattr(args, "no_telemetry", False):
         wire = replace(wire, telemetry=False)
+    if getattr(args, "gcs", None):
+        wire = replace(wire, gcs_port=args.gcs)       # as given: --instance does not shift it
     return wire, resolve_can_interface(wire)
 
 
@@ -182,5 +184,32 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
                    help="lockstep: sim time advances when the controller has answered "
                         "(deterministic); realtime: paced by the wall clock")
+    if p.prog.split()[-1] in ("run", "sim"):
+        _add_gcs_options(p)
+
+
+GCS_DEFAULT_PORT = 14550
+
+
+def _port_number(text: str) -> int:
+    """argparse type of --gcs: a UDP port, 1 to 65535."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 1 <= n <= 65535:
+        raise argparse.ArgumentTypeError(f"{n}: a port is 1 to 65535")
+    return n
+
+
+def _add_gcs_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--gcs", nargs="?", const=GCS_DEFAULT_PORT, type=_port_number,
+                   metavar="PORT",
+                   help="a ground station on this machine: the simulator's MAVLink stream to "
+                        f"127.0.0.1:PORT (default {GCS_DEFAULT_PORT}) and its requests back, "
+                        "relayed out of the private network namespace when there is one "
+                        "(docs/ground-station.md); [wire] gcs_port for `sim`")
+    # the socketpair end a `run --gcs` in the host's namespace passes down (internal)
+    p.add_argument("--gcs-fd", type=int, default=None, help=argparse.SUPPRESS)
 
 

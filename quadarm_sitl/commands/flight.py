@@ -22,7 +22,7 @@ def cmd_sim(args) -> int:
     controller = ControllerWatch(args.controller_pid) if args.controller_report else None
     wire, interface = _wire(cfg, args)
     recorder = _recorder(args, cfg, "wire")
-    sim = Simulator(cfg, wire, interface, recorder)
+    sim = Simulator(cfg, wire, interface, recorder, gcs_fd=getattr(args, "gcs_fd", None))
     _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
     dt = sim.dt
     every = max(1, round(0.5 / dt))
@@ -98,6 +98,10 @@ def cmd_run(args) -> int:
         return EXIT_CONFIG
     if args.transport == "wire":
         return _run_wire(cfg, args)
+    if getattr(args, "gcs", None):
+        _config_error("--gcs: the ground station is on the wire run only (the simulator "
+                      "process sends to it): fly with --transport wire")
+        return EXIT_CONFIG
     if fault_keys(cfg.faults):
         _config_error(f"{', '.join(fault_keys(cfg.faults))}: faults act on the wire run only "
                       "(the simulator and controller processes inject them); the in-process "
@@ -128,19 +132,50 @@ def cmd_run(args) -> int:
     return _end_of_run(summary, args, logged=recorder is not None)
 
 
+def _say_gcs(port: int) -> None:
+    print(f"quadarm-sitl: ground station stream on udp 127.0.0.1:{port} "
+          f"(mavproxy.py --master udpin:127.0.0.1:{port})", file=sys.stderr)
+
+
+def _reexec_with_gcs_relay(argv: list[str], port: int) -> int:
+    """The pair in its private namespace, the ground station on the host's loopback: a
+    socketpair made here, one end passed down to the simulator (--gcs-fd), the other
+    relayed to 127.0.0.1:PORT by a thread of this process (quadarm_sitl.wire.pair.GcsRelay)."""
+    from quadarm_sitl.wire.pair import GcsRelay, reexec_in_netns
+    relay = GcsRelay(port)
+    _say_gcs(port)
+    fd = relay.inner.fileno()
+    try:
+        return reexec_in_netns([*argv, "--gcs-fd", str(fd)], pass_fds=(fd,))
+    finally:
+        relay.close()
+
+
 def _run_wire(cfg, args) -> int:
     from quadarm_sitl.wire.pair import in_private_netns, merge, reexec_in_netns, run_pair
     _sigterm_interrupts()
     if args.controller and _controller(cfg, args) is None:     # fail before anything starts
         return EXIT_CONFIG
     _wire_cfg, interface = _wire(cfg, args)
+    gcs, gcs_fd = getattr(args, "gcs", None), getattr(args, "gcs_fd", None)
     if interface == "udp_multicast" and not in_private_netns():
-        return reexec_in_netns(sys.argv[1:] if args.argv is None else args.argv)
+        argv = sys.argv[1:] if args.argv is None else args.argv
+        if not gcs:
+            return reexec_in_netns(argv)
+        return _reexec_with_gcs_relay(argv, gcs)
     common = _common_argv(args) + ["--can-interface", interface]
     sim_extra = (["--trace", args.trace] if args.trace else []) + \
         (["--log", args.log] if args.log and not args.no_log else [])
+    sim_fds = ()
+    if gcs_fd is not None:                  # the relay's end (the run in the host's namespace)
+        sim_extra += ["--gcs-fd", str(gcs_fd)]
+        sim_fds = (gcs_fd,)
+    elif gcs:                               # no namespace between (vcan, or made already)
+        sim_extra += ["--gcs", str(gcs)]
+        _say_gcs(gcs)
     rc, sim, controller = run_pair(common, sim_extra,
-                                   progress=not args.quiet and sys.stderr.isatty())
+                                   progress=not args.quiet and sys.stderr.isatty(),
+                                   sim_fds=sim_fds)
     if sim is None:
         print(f"quadarm-sitl: the simulator left no summary (exit status {rc})", file=sys.stderr)
         return EXIT_PROCESS_DIED

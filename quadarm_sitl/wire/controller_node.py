@@ -73,7 +73,8 @@ class ControllerNode(Endpoint):
         self._last_tick16 = None
         self.steps = 0
         self.late_window_ticks = round(cfg.conditions.control_rate_hz)   # 1 s, as the sim's
-        self._ref_wall = None        # when the last tick was stepped (or the sim first heard)
+        self._newest16 = TICK_MODULO - 1   # the newest tick heard from the simulator (-1)
+        self._newest_wall = time.perf_counter()   # when it was heard
         self.forged_end_of_run = 0   # EndOfRun frames of a tick already answered: ignored
         self.finished = False
 
@@ -109,8 +110,6 @@ class ControllerNode(Endpoint):
         states = drain_bus(self.bus, self.joints, self.states, self.can_counts,
                            self._state_in_window)
         heard = heard or self.can_counts["received"] > received
-        if heard and self._ref_wall is None:
-            self._ref_wall = time.perf_counter()
         if states:
             now = time.perf_counter()
             self.joint_arrivals += [now] * sum(not s.end_of_run for s in states)
@@ -118,17 +117,26 @@ class ControllerNode(Endpoint):
         return heard
 
     def _state_in_window(self, tick16: int) -> bool:
-        """A JointState frame belongs to a tick the simulator can have reached: the tick
-        last answered (a re-send), up to `late_window_ticks` before it (a late duplicate),
-        or ahead of it by no more than 2 + twice the ticks of the wall time since then
-        (SPEC.md). Frames of far past or far future ticks are dropped."""
+        """A JointState frame belongs to a tick the simulator can have reached (SPEC.md):
+        not older than `late_window_ticks` (1 s) before the tick last answered (re-sends
+        and late duplicates are in), and not more than `late_window_ticks` ahead of the
+        newest tick heard, plus twice the ticks of the wall time since it was heard (a
+        simulator that has given us up runs on without waiting, frames of it may be lost,
+        and one paced by the wall clock went on while we were away). Frames of far past or
+        far future ticks are dropped."""
         last16 = self._cache[0] if self._cache is not None else TICK_MODULO - 1
-        ahead = ticks_ahead(tick16, last16)
-        if ahead <= 0:               # no tick before 0: the unwrapped tick stays >= 0
+        behind_last = ticks_ahead(tick16, last16)
+        if behind_last <= 0:         # no tick before 0: the unwrapped tick stays >= 0
             last = self._tick_base + last16 if self._cache is not None else -1
-            return ahead >= -self.late_window_ticks and last + ahead >= 0
-        since = 0.0 if self._ref_wall is None else time.perf_counter() - self._ref_wall
-        return ahead <= 2 + 2 * since / self.dt
+            if behind_last < -self.late_window_ticks or last + behind_last < 0:
+                return False
+        ahead = ticks_ahead(tick16, self._newest16)
+        if ahead > 0:
+            now = time.perf_counter()
+            if ahead > self.late_window_ticks + 2 * (now - self._newest_wall) / self.dt:
+                return False
+            self._newest16, self._newest_wall = tick16, now
+        return True
 
     def _ends_the_run(self, state) -> bool:
         """EndOfRun counts when it belongs to the run's end: its Tick is the tick after
@@ -211,7 +219,6 @@ class ControllerNode(Endpoint):
             k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n)))
         frames = self.joints.encode_torque(JointTorque(k, cmd.joint_torque_nm, 0))
         self._cache = (state.tick, datagrams, frames)
-        self._ref_wall = time.perf_counter()
         if answer:
             self.transmit(datagrams, frames)
             if self.telemetry and self.realtime:     # real time: after the commands

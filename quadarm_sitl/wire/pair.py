@@ -3,7 +3,10 @@
 Where the joint bus is `udp_multicast` and no namespace was made yet, the run re-executes
 itself inside a private network namespace (`unshare -rn`, loopback up, multicast routed to
 lo), so that the multicast never leaves the machine. Both processes are children of the
-run; they are ended when the task is done, on Ctrl-C, or when either dies.
+run; they are ended when the task is done, on Ctrl-C, or when either dies. With `run --gcs
+PORT` the run in the host's namespace relays the simulator's ground-station stream out of
+the private one (`GcsRelay`: an AF_UNIX datagram socketpair made before the re-execution,
+one end passed down to the simulator, the other relayed to 127.0.0.1:PORT and back).
 
 Over ~250 lines because it holds the whole contract between the two processes and the
 run's summary, in one place: the namespace, the pair runner, the hand-over of the
@@ -18,7 +21,9 @@ import os
 import select
 import shutil
 import signal
+import socket
 import subprocess
+import threading
 import sys
 import tempfile
 import time
@@ -42,8 +47,66 @@ def in_private_netns() -> bool:
     return os.environ.get(NETNS_ENV) == "1"
 
 
-def reexec_in_netns(argv: list[str]) -> int:
-    """Run `python -m quadarm_sitl.cli argv...` inside a new user + network namespace."""
+class GcsRelay:
+    """In the host's namespace: relays datagrams between one end of an AF_UNIX datagram
+    socketpair (the other end, `inner`, goes down to the simulator in the private
+    namespace) and a UDP socket on 127.0.0.1 (an ephemeral port) that sends to
+    127.0.0.1:`port` only and takes datagrams from that address only: a ground station
+    listening there (`udpin:127.0.0.1:PORT`) sees the vehicle and is answered. Nothing is
+    sent anywhere but 127.0.0.1; a datagram that finds no room is dropped."""
+
+    def __init__(self, port: int):
+        self.inner, self._outer = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+        self._outer.setblocking(False)
+        self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._udp.bind(("127.0.0.1", 0))
+        self._udp.setblocking(False)
+        self.gcs = ("127.0.0.1", port)
+        self.counts = {"to_gcs": 0, "from_gcs": 0, "foreign": 0, "dropped": 0}
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, daemon=True, name="gcs-relay")
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop:
+            try:
+                ready = select.select([self._outer, self._udp], [], [], 0.2)[0]
+            except (OSError, ValueError):          # closed
+                return
+            if self._outer in ready:
+                self._pump(self._outer, lambda d: self._udp.sendto(d, self.gcs), "to_gcs")
+            if self._udp in ready:
+                self._pump(self._udp, self._outer.send, "from_gcs")
+
+    def _pump(self, src: socket.socket, send, account: str) -> None:
+        while True:
+            try:
+                data, addr = src.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:                        # ECONNREFUSED: no ground station yet
+                if src is self._udp:
+                    continue
+                return
+            if src is self._udp and addr != self.gcs:
+                self.counts["foreign"] += 1
+                continue
+            try:
+                send(data)
+                self.counts[account] += 1
+            except OSError:
+                self.counts["dropped"] += 1
+
+    def close(self) -> None:
+        self._stop = True
+        self._thread.join(timeout=1.0)
+        for s in (self.inner, self._outer, self._udp):
+            s.close()
+
+
+def reexec_in_netns(argv: list[str], pass_fds: tuple[int, ...] = ()) -> int:
+    """Run `python -m quadarm_sitl.cli argv...` inside a new user + network namespace
+    (`pass_fds`: descriptors the run inside keeps, the ground station's socketpair end)."""
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         print("quadarm-sitl: udp_multicast needs a private network namespace, but "
               "`unshare` or `ip` is missing (util-linux, iproute2)", file=sys.stderr)
@@ -51,7 +114,7 @@ def reexec_in_netns(argv: list[str]) -> int:
     env = dict(os.environ, **{NETNS_ENV: "1"})
     cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, sys.executable, "-m",
            "quadarm_sitl.cli", *argv]
-    proc = subprocess.Popen(cmd, env=env, preexec_fn=_die_with_parent)
+    proc = subprocess.Popen(cmd, env=env, preexec_fn=_die_with_parent, pass_fds=pass_fds)
 
     def pass_on_sigterm(_signum, _frame):    # `kill` of this run: the pair ends at once
         if proc.poll() is None:
@@ -106,10 +169,11 @@ def _python(role: str) -> list[str]:
     return [sys.executable, *profile, "-m", "quadarm_sitl.cli"]
 
 
-def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[int, dict | None, dict | None]:
+def run_pair(common: list[str], sim_extra: list[str], progress: bool,
+             sim_fds: tuple[int, ...] = ()) -> tuple[int, dict | None, dict | None]:
     """Start controller and simulator with the same options; wait; return their reports:
     the simulator's is the run's summary, merged already (`merge` of it returns it as it
-    is), the controller's as it wrote it."""
+    is), the controller's as it wrote it. `sim_fds`: descriptors the simulator inherits."""
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-sitl-"))
     sim_json, ctl_json = tmp / "sim.json", tmp / "controller.json"
     controller = subprocess.Popen([*_python("controller"), "controller", *common,
@@ -119,7 +183,8 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool) -> tuple[i
     sim = subprocess.Popen([*_python("sim"), "sim", *common, *sim_extra,
                             "--summary", str(sim_json), "--controller-report", str(ctl_json),
                             "--controller-pid", str(controller.pid),
-                            *(["--progress"] if progress else [])], preexec_fn=_die_with_parent)
+                            *(["--progress"] if progress else [])], preexec_fn=_die_with_parent,
+                           pass_fds=sim_fds)
     rc = 0
     stopped_by = []                 # the signal that interrupted this run: passed on as is
 
@@ -273,6 +338,10 @@ def merge(sim: dict, controller: dict | None) -> dict:
             "steps", "skipped_ticks", "rates_hz", "forged_end_of_run")}
     wire["cpus"] = {"simulator": sides.get("cpu"),                 # null: not pinned
                     "controller": (controller or {}).get("cpu")}
+    if sides.get("ground_station") is not None:
+        wire["ground_station"] = sides["ground_station"]
+    if sides.get("requests_answered"):       # answers to the controller's own requests
+        wire["requests_answered"] = sides["requests_answered"]
     out["wire"] = wire
     out["faults"] = faults_section(out.get("config", {}).get("faults", {}), sides,
                                    controller, wire)

@@ -54,6 +54,7 @@ class _WireLink:
         self._sent = self.sim.tick_messages(k, truth, meas, pose_new, pose_count, joint_new)
         self.sim.transmit(*self._sent)
         self.sent_at = time.perf_counter()
+        self.sim.flush_gcs()           # the tick's messages once: re-sends are not copied
         self.stats.ticks += 1
 
     def end(self, end_tick, truth, meas) -> None:
