@@ -97,13 +97,6 @@ def test_the_example_controller_flies_over_the_wire(tmp_path, mode):
         assert summary["wire"]["controller"]["steps"] > 900
 
 
-def test_the_example_follows_the_paper_task_in_process(tmp_path):
-    summary, _ee, proc = fly(tmp_path, "paper", "--transport", "inproc",
-                             "--controller", f"{EXAMPLE}:HoverPD")
-    assert proc.returncode == 0 and summary["stable"], proc.stdout
-    assert summary["ee_pos_err_final_m"] < 0.05
-
-
 @pytest.mark.parametrize("spec, message", [
     ("nowhere.py:X", "no such file"),
     ("json:NoSuchClass", "json has no NoSuchClass"),

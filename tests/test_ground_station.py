@@ -24,7 +24,8 @@ from netns import have_netns, run_job                   # noqa: E402
 from quadarm_iface.mavlink_wire import PARAM_NAMES, VEHICLE_BASE_MODE   # noqa: E402
 from quadarm_sitl.config import load_run_config         # noqa: E402
 from quadarm_sitl.wire.pair import GcsRelay             # noqa: E402
-from quadarm_sitl.wire.simulator import Simulator, answers   # noqa: E402
+from quadarm_sitl.wire.ground_station import answers     # noqa: E402
+from quadarm_sitl.wire.simulator import Simulator         # noqa: E402
 
 PY = [sys.executable, "-m", "quadarm_sitl.cli"]
 POSE_MS = list(range(0, 4000, 40))       # short_hop: 4 s, a pose sample each 40 ms (25 Hz)

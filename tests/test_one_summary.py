@@ -24,7 +24,7 @@ from quadarm_sitl.flight.summary import clean
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import read_log
 from quadarm_sitl.flightlog.recorder import JSON_CHANNELS, PROTOBUF_CHANNELS
-from quadarm_sitl.wire.pair import ControllerWatch, await_controller_report, merge
+from quadarm_sitl.wire.reports import ControllerWatch, await_controller_report, merge
 
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
 PACKAGE = Path(__file__).resolve().parents[1] / "quadarm_sitl"

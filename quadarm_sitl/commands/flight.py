@@ -17,7 +17,7 @@ def cmd_sim(args) -> int:
     cfg = _load(args)
     if cfg is None:
         return EXIT_CONFIG
-    from quadarm_sitl.wire.pair import ControllerWatch
+    from quadarm_sitl.wire.reports import ControllerWatch
     from quadarm_sitl.wire.simulator import Simulator
     controller = ControllerWatch(args.controller_pid) if args.controller_report else None
     wire, interface = _wire(cfg, args)
@@ -57,7 +57,7 @@ def _final_summary(summary: dict, interface: str, controller_report, controller)
     summary["wire"]["can_interface"] = interface
     if not controller_report:
         return summary
-    from quadarm_sitl.wire.pair import await_controller_report, merge
+    from quadarm_sitl.wire.reports import await_controller_report, merge
     try:
         return merge(summary, await_controller_report(controller_report, controller))
     finally:
@@ -152,7 +152,8 @@ def _reexec_with_gcs_relay(argv: list[str], port: int) -> int:
 
 
 def _run_wire(cfg, args) -> int:
-    from quadarm_sitl.wire.pair import in_private_netns, merge, reexec_in_netns, run_pair
+    from quadarm_sitl.wire.pair import in_private_netns, reexec_in_netns, run_pair
+    from quadarm_sitl.wire.reports import merge
     _sigterm_interrupts()
     if args.controller and _controller(cfg, args) is None:     # fail before anything starts
         return EXIT_CONFIG

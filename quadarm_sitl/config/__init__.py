@@ -19,13 +19,10 @@ from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, N_JOINTS, VehicleParams, l
 from quadarm_sitl.config.decisions import model_decisions
 from quadarm_sitl.config.faults import Faults, faults_from_table, merge_tables
 from quadarm_sitl.config.files import BUILTIN, DATA, resolve, source_name
-from quadarm_sitl.config.files import resolve as _resolve
-from quadarm_sitl.config.profiles import (Conditions, Gains, _conditions_from_file,
-                                          gains_from_table, load_conditions, load_gains)
-from quadarm_sitl.config.run import (Divergence, RunConfig, _check_command_line,
-                                     _check_plant_rate, _given, _run_fields, _RunFields,
-                                     check_instance, load_run_config)
-from quadarm_sitl.config.scenario import Scenario, Trajectory, _scenario_from_file, load_scenario
+from quadarm_sitl.config.profiles import (Conditions, Gains, gains_from_table, load_conditions,
+                                          load_gains)
+from quadarm_sitl.config.run import Divergence, RunConfig, check_instance, load_run_config
+from quadarm_sitl.config.scenario import Scenario, Trajectory, load_scenario
 from quadarm_sitl.config.wire import WireConfig, wire_from_table
 
 __all__ = [

@@ -5,6 +5,9 @@ simulator's --summary (`wire.lockstep`, `failsafe`, `stable`, the simulator's ow
 accounts under `wire.simulator`) and from the exit times of both processes. A rule that
 needs another one (`needs`) is not judged when that one failed: its case would fail for
 the same reason, so the table names the first rule broken, not its echoes.
+
+Just over 250 lines because it is the list of the protocol's rules: one case and one judge
+a rule, side by side so that each verdict reads beside what it judges.
 """
 
 from __future__ import annotations
