@@ -7,6 +7,7 @@ udp_multicast joint bus and every UDP socket of the job on this machine.
 import json
 import os
 import shutil
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -32,3 +33,15 @@ def run_job(job: str, *args: str, timeout: float = 300, jobs: str = JOBS.name) -
                           capture_output=True, text=True, timeout=timeout, env=env)
     assert proc.returncode == 0, f"job {job} failed:\n{proc.stdout}\n{proc.stderr}"
     return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def free_ports(n: int) -> list[int]:
+    """n UDP ports on 127.0.0.1 free a moment ago (for pairs run in this process, outside a
+    namespace)."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    ports = [s.getsockname()[1] for s in socks]
+    for s in socks:
+        s.close()
+    return ports

@@ -15,22 +15,13 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, drain_bus,
                                      new_bus_counts)
+from netns import free_ports
 from quadarm_iface.mavlink_wire import MavlinkCodec
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.wire.controller_node import ControllerNode
 from quadarm_sitl.wire.simulator import Simulator
 
 KEY = bytes(range(32))
-
-
-def free_ports(n):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
 
 
 def make_pair(signing_key=None):

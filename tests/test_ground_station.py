@@ -20,7 +20,7 @@ os.environ["MAVLINK20"] = "1"          # mavutil: parse MAVLink 2
 from pymavlink import mavutil          # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2   # noqa: E402
 
-from netns import have_netns, run_job                   # noqa: E402
+from netns import free_ports, have_netns, run_job       # noqa: E402
 from quadarm_iface.mavlink_wire import PARAM_NAMES, VEHICLE_BASE_MODE   # noqa: E402
 from quadarm_sitl.config import load_run_config         # noqa: E402
 from quadarm_sitl.wire.pair import GcsRelay             # noqa: E402
@@ -171,16 +171,6 @@ def test_gcs_port_of_the_run_file_inside_the_namespace_under_resends():
 
 # -- in one process ------------------------------------------------------------------
 
-def _free_ports(n):
-    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
-    for s in socks:
-        s.bind(("127.0.0.1", 0))
-    ports = [s.getsockname()[1] for s in socks]
-    for s in socks:
-        s.close()
-    return ports
-
-
 def _recv_all(sock, mav, wait_s=1.0):
     out, end = [], time.monotonic() + wait_s
     sock.settimeout(0.05)
@@ -197,7 +187,7 @@ def _recv_all(sock, mav, wait_s=1.0):
 
 def test_the_controller_that_asks_is_answered_on_its_own_port():
     cfg = load_run_config(overrides={"scenario": "builtin:short_hop"})
-    sim_port, ctl_port = _free_ports(2)
+    sim_port, ctl_port = free_ports(2)
     wire = dataclasses.replace(cfg.wire, sim_port=sim_port, controller_port=ctl_port,
                                can_channel=f"gcs-{uuid.uuid4().hex[:8]}")
     sim = Simulator(cfg, wire, "virtual")

@@ -34,7 +34,7 @@ class Endpoint:
                              else (wire.controller_port, wire.sim_port))
         self.on_fault = None           # (stream, kind) -> None: the flight log's events
         self.outputs: dict[str, FaultyOutput] = {}
-        self.udp = UdpLink(wire.host, listen, peer_port, (wire.gcs_port,) if is_sim else (),
+        self.udp = UdpLink(wire.host, listen, peer_port,
                            faults=lambda send: self._faulty(f"udp.{direction}", send))
         self.bus = open_joint_bus(wire, can_interface)
         self.can_out = self._faulty(f"can.{direction}", self.bus.send)

@@ -45,12 +45,10 @@ def open_joint_bus(wire: WireConfig, interface: str) -> can.BusABC:
 class UdpLink:
     """A bound UDP socket with one peer."""
 
-    def __init__(self, host: str, port: int, peer_port: int, extra_ports: tuple[int, ...] = (),
-                 faults=None):
-        """`faults(send)`, when given, wraps the sends to the peer (a FaultyOutput).
-        `extra_ports` (the simulator's `gcs_port`) are not sent to from here: the ground
-        station has a link of its own (GroundStationLink), which gets each message once,
-        never the lockstep re-sends."""
+    def __init__(self, host: str, port: int, peer_port: int, faults=None):
+        """`faults(send)`, when given, wraps the sends to the peer (a FaultyOutput). A
+        ground station has a link of its own (GroundStationLink), which gets each message
+        once, never the lockstep re-sends."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))
         self.sock.setblocking(False)
