@@ -1,5 +1,5 @@
 """Command line: `quadarm-sitl run | sim | controller | analyze | export | recover | bench |
-conformance`
+conformance | scenarios`
 (the commands themselves: quadarm_sitl.commands)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import argparse
 import os
 import sys
 
-from quadarm_sitl.commands import conformance
+from quadarm_sitl.commands import conformance, scenarios
 from quadarm_sitl.commands.common import EXIT_BROKEN_PIPE, _add_run_options
 from quadarm_sitl.commands.flight import cmd_controller, cmd_run, cmd_sim
 from quadarm_sitl.commands.logs import cmd_analyze, cmd_export, cmd_recover
@@ -81,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="bench this controller (docs/controllers.md) instead of the paper's")
     be.set_defaults(func=cmd_bench)
     conformance.add_parser(sub)
+    scenarios.add_parser(sub)
     return parser
 
 

@@ -7,6 +7,7 @@ that nobody asked for, so a misspelt field stops the run instead of being ignore
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from contextlib import contextmanager
@@ -75,8 +76,17 @@ class Table:
         if key in self._data:
             return self._data[key]
         if default is _REQUIRED:
-            raise ConfigError(f"{self._name(key)}: missing (required)")
+            raise ConfigError(f"{self._name(key)}: missing (required){self._misspelt(key)}")
         return default
+
+    def _misspelt(self, key: str) -> str:
+        """For a missing key: the table's keys nobody has asked for that look like it (a
+        typo'd `duraton_s` is named, not only the `duration_s` it hides)."""
+        unknown = [k for k in self._data if k not in self._used]
+        near = difflib.get_close_matches(key, unknown, n=3, cutoff=0.6)
+        if not near:
+            return ""
+        return f"; unknown field(s) {', '.join(self._name(k) for k in near)}: misspelt?"
 
     def table(self, key: str, default: dict | None | object = None) -> "Table":
         value = self._get(key, {} if default is None else default)

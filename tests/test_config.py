@@ -157,7 +157,7 @@ def test_vehicle_other_ranges(vehicle_data):
         (("body", "inertia_diag_kg_m2"), [1.0, -1.0, 1.0], r"vehicle\.body\.inertia_diag_kg_m2\[1\]"),
         (("rotors", "thrust_min_n"), 2e9, r"vehicle\.rotors\.thrust_min_n: must be below"),
         (("rotors", "arm_length_m"), True, r"vehicle\.rotors\.arm_length_m: must be a number"),
-        (("rotors", "motor_time_constant_s"), -0.1, r"vehicle\.rotors\.motor_time_constant_s"),
+        (("rotors", "motor_time_constant_up_s"), -0.1, r"vehicle\.rotors\.motor_time_constant_up_s"),
         (("arm", "joint_torque_limit_nm"), 0.0,
          r"vehicle\.arm\.joint_torque_limit_nm: 0\.0 out of range"),
         (("sensors", "position_noise_std_m"), -1e-3, r"vehicle\.sensors\.position_noise_std_m"),
@@ -309,7 +309,8 @@ def test_model_decisions_describe_the_run_flown(tmp_path):
     write(tmp_path / "wp.toml", SCENARIO.format(waypoints="[[3.0, 0.1, 0, 0, 0, 0, 0]]"))
     vehicle = load_toml(DEFAULT_VEHICLE_TOML)
     vehicle["arm"]["joint_torque_limit_nm"] = 0.1
-    vehicle["rotors"].update(motor_time_constant_s=0.02, thrust_min_n=0.0, thrust_max_n=12.0)
+    vehicle["rotors"].update(motor_time_constant_up_s=0.02, motor_time_constant_down_s=0.02,
+                             thrust_min_n=0.0, thrust_max_n=12.0)
     write(tmp_path / "vehicle.toml", "\n".join(
         [f"[{name}]\n" + "\n".join(f"{k} = {v!r}" for k, v in table.items())
          for name, table in vehicle.items()]) + "\n")
@@ -317,7 +318,7 @@ def test_model_decisions_describe_the_run_flown(tmp_path):
                                 'vehicle = "vehicle.toml"\nplant_rate_hz = 2000.0\n'))
     other = run.to_dict()["model_decisions"]
     assert other["task"] == ("wp: 1 waypoint(s) (EE offsets from its start pose), 2 s on a "
-                             "quintic time law from t = 1 s, then 7 s hover (10 s in all)")
+                             "min_jerk time law from t = 1 s, then 7 s hover (10 s in all)")
     assert other["joint_torque_limit"].startswith("+-0.1 N m")
     assert other["rotor_model"] == ("first-order motor lag, time constant 0.02 s, thrust per "
                                     "rotor in [0, 12] N")

@@ -164,7 +164,9 @@ def _instance_number(text: str) -> int:
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", help="run configuration TOML (default: the packaged run.toml)")
-    p.add_argument("--scenario", help="scenario TOML, or builtin:paper_helix | builtin:short_hop")
+    p.add_argument("--scenario", help="scenario TOML (docs/scenarios.md), or builtin:NAME "
+                                        "(`quadarm-sitl scenarios` lists them); default "
+                                        "builtin:paper_helix")
     p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
     p.add_argument("--gains", help="default | delay_tolerant | table2 (or a profile in the gains file)")
     p.add_argument("--seed", type=int, help="random seed of the sensor noise")

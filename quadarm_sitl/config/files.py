@@ -13,10 +13,13 @@ BUILTIN = {
     "vehicle": DEFAULT_VEHICLE_TOML,
     "gains": DATA / "gains.toml",
     "conditions": DATA / "conditions.toml",
-    "paper_helix": DATA / "scenarios" / "paper_helix.toml",
-    "short_hop": DATA / "scenarios" / "short_hop.toml",
     "run": DATA / "run.toml",
 }
+SCENARIOS = DATA / "scenarios"
+# The built-in scenarios: every file of data/scenarios, by its name without .toml.
+BUILTIN_SCENARIOS = sorted(f.name.removesuffix(".toml") for f in SCENARIOS.iterdir()
+                           if f.name.endswith(".toml"))
+BUILTIN.update({name: SCENARIOS / f"{name}.toml" for name in BUILTIN_SCENARIOS})
 
 
 def source_name(source) -> str:

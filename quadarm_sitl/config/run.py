@@ -47,6 +47,7 @@ class RunConfig:
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration, JSON-ready (the summary's `config`)."""
         d = asdict(self)
+        d["scenario"] = self.scenario.to_dict()
         d["faults"] = self.faults.to_dict()
         if self.wire.signing_key is not None:
             d["wire"]["signing_key"] = "set (not shown)"

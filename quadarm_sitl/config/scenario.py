@@ -1,38 +1,83 @@
-"""Scenarios (data/scenarios/*.toml): the initial state and the desired EE trajectory."""
+"""Scenarios (data/scenarios/*.toml, or a user's file): the initial state and the desired
+EE trajectory. docs/scenarios.md documents every key; the dataclasses here use the file's
+own names, and `Scenario.to_dict()` (the summary's `config.scenario`) echoes the file's
+keys with the defaults filled in."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
 from quadarm_sim.vehicle import N_JOINTS
 
 from .files import BUILTIN, source_name
 
+TRAJECTORY_TYPES = ("hover", "helix", "waypoints")
+# The time laws each type takes, its default first.
+TIME_LAWS = {"hover": (), "helix": ("quintic", "linear"),
+             "waypoints": ("min_jerk", "quintic", "linear")}
+# The trajectory keys each type has (beyond type and start_s): what to_dict() echoes.
+TRAJECTORY_KEYS = {
+    "hover": (),
+    "helix": ("time_law", "move_duration_s", "radius_m", "pitch_m_per_turn", "turns",
+              "ee_euler_change_rad", "axis_world", "start_direction_world"),
+    "waypoints": ("time_law", "waypoints"),
+}
+WAYPOINT_COLUMNS = "[t_s, dx_m, dy_m, dz_m, dyaw_rad, dpitch_rad, droll_rad]"
+
 
 @dataclass(frozen=True)
 class Trajectory:
     type: str
-    time_law: str
-    start_s: float
-    move_duration_s: float
+    start_s: float = 0.0
+    time_law: str = ""
+    move_duration_s: float = 0.0
+    # helix
     radius_m: float = 0.0
     pitch_m_per_turn: float = 0.0
     turns: float = 0.0
     ee_euler_change_rad: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    # waypoints: rows [t_s, dx, dy, dz, dyaw, dpitch, droll] relative to the EE start pose
+    axis_world: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    start_direction_world: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    # waypoints: rows WAYPOINT_COLUMNS, offsets from the EE start pose (world z-up, ZYX)
     waypoints: tuple[tuple[float, ...], ...] = ()
+
+    def to_dict(self) -> dict:
+        d = {"type": self.type, "start_s": self.start_s}
+        for key in TRAJECTORY_KEYS[self.type]:
+            value = getattr(self, key)
+            d[key] = [list(row) for row in value] if key == "waypoints" else (
+                list(value) if isinstance(value, tuple) else value)
+        return d
+
+
+@dataclass(frozen=True)
+class Initial:
+    p_world_m: tuple[float, float, float]
+    euler_zyx_rad: tuple[float, float, float]
+    q_joint_rad: tuple[float, ...]
 
 
 @dataclass(frozen=True)
 class Scenario:
     name: str
+    description: str
     duration_s: float
-    p0_world_m: tuple[float, float, float]
-    euler0_zyx_rad: tuple[float, float, float]
-    q0_joint_rad: tuple[float, ...]
+    initial: Initial
     trajectory: Trajectory
+
+    def to_dict(self) -> dict:
+        """The scenario by the file's keys (defaults filled in)."""
+        i = self.initial
+        return {"name": self.name, "description": self.description,
+                "duration_s": self.duration_s,
+                "initial": {"p_world_m": list(i.p_world_m),
+                            "euler_zyx_rad": list(i.euler_zyx_rad),
+                            "q_joint_rad": list(i.q_joint_rad)},
+                "trajectory": self.trajectory.to_dict()}
 
 
 def load_scenario(path=None) -> Scenario:
@@ -44,38 +89,72 @@ def load_scenario(path=None) -> Scenario:
 def _scenario_from_file(source) -> Scenario:
     root = Table(load_toml(source), "scenario")
     name = root.string("name")
+    description = root.string("description", "")
     duration = root.number("duration_s", lo=0.0, lo_open=True, hi=1e5)
     ini = root.table("initial")
-    p0 = ini.vector("p_world_m", 3)
-    e0 = ini.vector("euler_zyx_rad", 3, lo=-math.pi, hi=math.pi)
-    q0 = ini.vector("q_joint_rad", N_JOINTS, lo=-2 * math.pi, hi=2 * math.pi)
+    initial = Initial(
+        p_world_m=ini.vector("p_world_m", 3, lo=-1e4, hi=1e4),
+        euler_zyx_rad=ini.vector("euler_zyx_rad", 3, lo=-math.pi, hi=math.pi),
+        q_joint_rad=ini.vector("q_joint_rad", N_JOINTS, lo=-2 * math.pi, hi=2 * math.pi))
     ini.done()
     t = root.table("trajectory")
-    kind = t.string("type", choices=("helix", "waypoints"))
-    law = t.string("time_law", "quintic", choices=("quintic", "linear"))
+    kind = t.string("type", choices=TRAJECTORY_TYPES)
     start = t.number("start_s", 0.0, lo=0.0, hi=duration)
-    if kind == "helix":
-        traj = Trajectory(
-            type=kind, time_law=law, start_s=start,
-            move_duration_s=t.number("move_duration_s", lo=0.0, lo_open=True, hi=duration - start),
-            radius_m=t.number("radius_m", lo=0.0, hi=1e3),
-            pitch_m_per_turn=t.number("pitch_m_per_turn", lo=-1e3, hi=1e3),
-            turns=t.number("turns", lo=0.0, hi=1e3),
-            ee_euler_change_rad=t.vector("ee_euler_change_rad", 3, (0.0, 0.0, 0.0),
-                                         lo=-math.pi, hi=math.pi),
-        )
+    if kind == "hover":
+        traj = Trajectory(type=kind, start_s=start)
+    elif kind == "helix":
+        traj = _helix(t, start, duration)
     else:
-        rows = t._get("waypoints", None)
-        if not isinstance(rows, list) or len(rows) < 1:
-            raise ConfigError("scenario.trajectory.waypoints: must be a list of rows "
-                              "[t_s, dx, dy, dz, dyaw, dpitch, droll]")
-        wp = t.matrix("waypoints", len(rows), 7)
-        times = [start] + [r[0] for r in wp]
-        if any(b <= a for a, b in zip(times, times[1:])) or times[-1] > duration:
-            raise ConfigError("scenario.trajectory.waypoints: times must increase after start_s "
-                              f"and end by duration_s ({duration})")
-        traj = Trajectory(type=kind, time_law=law, start_s=start,
-                          move_duration_s=times[-1] - start, waypoints=wp)
+        traj = _waypoints(t, start, duration)
     t.done()
     root.done()
-    return Scenario(name, duration, p0, e0, q0, traj)
+    return Scenario(name, description, duration, initial, traj)
+
+
+def _time_law(t: Table, kind: str) -> str:
+    laws = TIME_LAWS[kind]
+    return t.string("time_law", laws[0], choices=laws)
+
+
+def _helix(t: Table, start: float, duration: float) -> Trajectory:
+    axis = _unit(t, "axis_world", (0.0, 0.0, 1.0))
+    direction = _unit(t, "start_direction_world", (1.0, 0.0, 0.0))
+    if abs(float(np.dot(axis, direction))) > 1e-6:
+        raise ConfigError(f"{t.path}.start_direction_world: {list(direction)} must be "
+                          f"perpendicular to {t.path}.axis_world {list(axis)}")
+    return Trajectory(
+        type="helix", start_s=start, time_law=_time_law(t, "helix"),
+        move_duration_s=t.number("move_duration_s", lo=0.0, lo_open=True, hi=duration - start),
+        radius_m=t.number("radius_m", lo=0.0, hi=1e3),
+        pitch_m_per_turn=t.number("pitch_m_per_turn", 0.0, lo=-1e3, hi=1e3),
+        turns=t.number("turns", lo=0.0, hi=1e3),
+        ee_euler_change_rad=t.vector("ee_euler_change_rad", 3, (0.0, 0.0, 0.0),
+                                     lo=-2 * math.pi, hi=2 * math.pi),
+        axis_world=axis, start_direction_world=direction)
+
+
+def _unit(t: Table, key: str, default) -> tuple[float, float, float]:
+    """A direction in the world frame, given as any non-zero vector; kept as a unit one."""
+    v = np.asarray(t.vector(key, 3, default, lo=-1e3, hi=1e3))
+    n = float(np.linalg.norm(v))
+    if n < 1e-9:
+        raise ConfigError(f"{t.path}.{key}: must be a non-zero vector, got {list(v)}")
+    return tuple(float(x) for x in v / n)
+
+
+def _waypoints(t: Table, start: float, duration: float) -> Trajectory:
+    law = _time_law(t, "waypoints")
+    rows = t._get("waypoints", None)
+    if not isinstance(rows, list) or len(rows) < 1:
+        raise ConfigError(f"{t.path}.waypoints: must be a list of rows {WAYPOINT_COLUMNS}")
+    wp = t.matrix("waypoints", len(rows), 7)
+    times = [start] + [r[0] for r in wp]
+    if any(b <= a for a, b in zip(times, times[1:])) or times[-1] > duration:
+        raise ConfigError(f"{t.path}.waypoints: times must increase after start_s ({start}) "
+                          f"and end by duration_s ({duration})")
+    for i, row in enumerate(wp):
+        if any(abs(v) > 1e3 for v in row[1:]):
+            raise ConfigError(f"{t.path}.waypoints.{i}: offsets must be within +-1000 "
+                              f"(m, rad), got {list(row[1:])}")
+    return Trajectory(type="waypoints", start_s=start, time_law=law,
+                      move_duration_s=times[-1] - start, waypoints=wp)

@@ -15,7 +15,7 @@ from quadarm_sitl.flight.trajectory import DesiredTrajectory
 def build_plant_and_sensors(cfg: RunConfig) -> tuple[Plant, SensorSuite]:
     plant = Plant(cfg.vehicle, cfg.plant_rate_hz)
     s = cfg.scenario
-    plant.reset(s.p0_world_m, s.euler0_zyx_rad, s.q0_joint_rad)
+    plant.reset(s.initial.p_world_m, s.initial.euler_zyx_rad, s.initial.q_joint_rad)
     sensors = SensorSuite(SensorConfig(
         pose_every=cfg.ticks_per(cfg.conditions.pose_rate_hz),
         joint_every=cfg.ticks_per(cfg.conditions.joint_rate_hz),
@@ -36,5 +36,5 @@ def reference_for(cfg: RunConfig) -> DesiredTrajectory:
     pose of the vehicle at the scenario's initial state (the same as the metrics')."""
     s = cfg.scenario
     plant = Plant(cfg.vehicle, cfg.plant_rate_hz)
-    plant.reset(s.p0_world_m, s.euler0_zyx_rad, s.q0_joint_rad)
+    plant.reset(s.initial.p_world_m, s.initial.euler_zyx_rad, s.initial.q_joint_rad)
     return desired_for_truth(cfg, plant)

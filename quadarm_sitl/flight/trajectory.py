@@ -1,11 +1,24 @@
-"""Desired end-effector trajectories x_e,d(t) = [p_e,d (world z-up), phi_e,d (ZYX)] and rates.
+"""Desired end-effector trajectories x_e,d(t) = [p_e,d (world z-up), phi_e,d (ZYX)] and
+their first two time derivatives, all from the same closed forms (no finite differences).
 
-Both kinds start at the EE's initial pose and move on a time law s(tau), tau in [0, 1]:
-- helix: circular helix about the world z axis, centre one radius behind the start along
-  world x, `turns` turns rising `pitch_m_per_turn` each; the EE Euler angles change by
-  `ee_euler_change_rad` on the same law (the paper's task);
-- waypoints: pose offsets from the start, each segment on its own time law.
-After the move the pose is held (hover).
+Every kind starts at the EE's initial pose (and holds it until `start_s`):
+- hover: the start pose, held;
+- helix: a circular helix about `axis_world` (the paper's task: world z), centre one
+  radius from the start against `start_direction_world`, `turns` turns rising
+  `pitch_m_per_turn` each along the axis, on a time law s(tau) over `move_duration_s`;
+  the EE Euler angles change by `ee_euler_change_rad` on the same law; a vertical circle
+  is a helix about a horizontal axis with zero pitch;
+- waypoints: pose offsets from the start at given times, through one of three laws:
+  `min_jerk` (the default): the minimum-jerk spline through the waypoints: a piecewise
+    quintic, C4 at every waypoint it passes, at rest (zero velocity and acceleration) at
+    the start, the end and every hold (a waypoint repeated: the pose held between the
+    two times). Per coordinate, of all C2 curves through the waypoints at their times
+    and at rest at the ends, it minimises the integral of the squared jerk (Flash and
+    Hogan 1985; the clamped quintic interpolating spline, de Boor, A Practical Guide to
+    Splines, 1978, ch. XIV). With a single waypoint it is the quintic law below;
+  `quintic`: each segment on its own quintic law (a stop at every waypoint);
+  `linear`: constant velocity on each segment (velocity steps at each waypoint).
+After the move the last pose is held.
 """
 
 from __future__ import annotations
@@ -13,63 +26,132 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.interpolate import BSpline, make_interp_spline
 
 from quadarm_sitl.config import Trajectory
 
+ZERO6 = np.zeros(6)
 
-def time_law(kind: str, tau: float) -> tuple[float, float]:
-    """s(tau) and ds/dtau; quintic: 10 tau^3 - 15 tau^4 + 6 tau^5 (zero rate and accel at ends)."""
+
+def time_law(kind: str, tau: float) -> tuple[float, float, float]:
+    """s(tau), ds/dtau and d2s/dtau2 on [0, 1]; quintic: 10 tau^3 - 15 tau^4 + 6 tau^5
+    (zero rate and acceleration at both ends)."""
     if tau <= 0.0:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0
     if tau >= 1.0:
-        return 1.0, 0.0
+        return 1.0, 0.0, 0.0
     if kind == "linear":
-        return tau, 1.0
+        return tau, 1.0, 0.0
     return (tau ** 3 * (10 - 15 * tau + 6 * tau * tau),
-            30 * tau * tau * (1 - tau) ** 2)
+            30 * tau * tau * (1 - tau) ** 2,
+            60 * tau * (1 - tau) * (1 - 2 * tau))
 
 
 class DesiredTrajectory:
+    """The reference of the controller contract: `reference(t_s) -> (x_e_d, x_e_d_dot)`;
+    `reference.acceleration(t_s)` gives x_e_d_ddot from the same polynomials."""
+
     def __init__(self, spec: Trajectory, ee_start_p_world_m, ee_start_euler_zyx_rad):
         self.spec = spec
-        self.p0 = np.asarray(ee_start_p_world_m, float)
-        self.e0 = np.asarray(ee_start_euler_zyx_rad, float)
+        self.x0 = np.concatenate([np.asarray(ee_start_p_world_m, float),
+                                  np.asarray(ee_start_euler_zyx_rad, float)])
+        self._evaluate = {"hover": self._hover, "helix": self._helix,
+                          "waypoints": self._waypoints}[spec.type]
+        self._pieces = (_min_jerk_pieces(spec) if spec.type == "waypoints"
+                        and spec.time_law == "min_jerk" else None)
 
     def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """x_e,d(t) (6) and its time derivative (6)."""
-        spec = self.spec
-        if spec.type == "helix":
-            return self._helix(t_s)
-        return self._waypoints(t_s)
-
-    def _helix(self, t_s: float):
-        """A circle of radius r about a vertical axis one radius behind the start (world
-        -x), rising `pitch_m_per_turn` a turn, on the time law s(t); the EE angles change
-        by `ee_euler_change_rad` on the same law."""
-        spec = self.spec
-        T = spec.move_duration_s
-        s, ds = time_law(spec.time_law, (t_s - spec.start_s) / T)
-        s_dot = ds / T
-        r, w = spec.radius_m, 2 * math.pi * spec.turns
-        rise = spec.pitch_m_per_turn * spec.turns
-        angle = w * s
-        circle = np.array([r * math.cos(angle) - r, r * math.sin(angle), rise * s])
-        circle_rate = np.array([-r * w * math.sin(angle), r * w * math.cos(angle), rise]) * s_dot
-        turn = np.asarray(spec.ee_euler_change_rad, float)
-        x = np.concatenate([self.p0 + circle, self.e0 + turn * s])
-        x_dot = np.concatenate([circle_rate, turn * s_dot])
+        x, x_dot, _ = self._evaluate(t_s)
         return x, x_dot
 
-    def _waypoints(self, t_s: float):
+    def acceleration(self, t_s: float) -> np.ndarray:
+        """The second time derivative of x_e,d(t) (6)."""
+        return self._evaluate(t_s)[2]
+
+    def _hover(self, t_s: float):
+        return self.x0.copy(), ZERO6.copy(), ZERO6.copy()
+
+    def _helix(self, t_s: float):
+        """p(s) = p0 + r (cos ws - 1) u + r sin ws (a x u) + rise s a, with a the axis, u the
+        start direction (from the axis to the start), w = 2 pi turns; angles e0 + turn s."""
         spec = self.spec
-        prev_t, prev = spec.start_s, np.zeros(6)
+        T = spec.move_duration_s
+        s, ds, dds = time_law(spec.time_law, (t_s - spec.start_s) / T)
+        s_dot, s_ddot = ds / T, dds / T ** 2
+        a = np.asarray(spec.axis_world)
+        u = np.asarray(spec.start_direction_world)
+        v = np.cross(a, u)
+        r, w = spec.radius_m, 2 * math.pi * spec.turns
+        rise = spec.pitch_m_per_turn * spec.turns
+        c, sn = math.cos(w * s), math.sin(w * s)
+        p = r * (c - 1) * u + r * sn * v + rise * s * a
+        dp_ds = r * w * (-sn * u + c * v) + rise * a
+        d2p_ds2 = -r * w * w * (c * u + sn * v)
+        turn = np.asarray(spec.ee_euler_change_rad, float)
+        x = self.x0 + np.concatenate([p, turn * s])
+        x_dot = np.concatenate([dp_ds, turn]) * s_dot
+        x_ddot = (np.concatenate([d2p_ds2, np.zeros(3)]) * s_dot ** 2
+                  + np.concatenate([dp_ds, turn]) * s_ddot)
+        return x, x_dot, x_ddot
+
+    def _waypoints(self, t_s: float):
+        if self._pieces is not None:
+            return self._min_jerk(t_s)
+        spec = self.spec
+        prev_t, prev = spec.start_s, ZERO6
         for row in spec.waypoints:
             t1, target = row[0], np.asarray(row[1:])
             if t_s < t1:
                 T = t1 - prev_t
-                s, ds = time_law(spec.time_law, (t_s - prev_t) / T)
-                off = prev + (target - prev) * s
-                rate = (target - prev) * ds / T
-                return np.concatenate([self.p0, self.e0]) + off, rate
+                s, ds, dds = time_law(spec.time_law, (t_s - prev_t) / T)
+                step = target - prev
+                return self.x0 + prev + step * s, step * ds / T, step * dds / T ** 2
             prev_t, prev = t1, target
-        return np.concatenate([self.p0, self.e0]) + prev, np.zeros(6)
+        return self.x0 + prev, ZERO6.copy(), ZERO6.copy()
+
+    def _min_jerk(self, t_s: float):
+        for t_first, t_last, piece in self._pieces:
+            if t_s < t_last:
+                if t_s <= t_first:        # before the piece (the start, or a hold)
+                    break
+                return (self.x0 + piece(t_s), piece(t_s, 1), piece(t_s, 2))
+        offset = _offset_at(self.spec, t_s)
+        return self.x0 + offset, ZERO6.copy(), ZERO6.copy()
+
+
+def _knots(spec: Trajectory) -> list[tuple[float, np.ndarray]]:
+    """(time, offset) of the start (offset zero) and every waypoint."""
+    return [(spec.start_s, ZERO6)] + [(row[0], np.asarray(row[1:], float))
+                                      for row in spec.waypoints]
+
+
+def _offset_at(spec: Trajectory, t_s: float) -> np.ndarray:
+    """The offset held at t_s outside the moving pieces: the last knot reached."""
+    held = ZERO6
+    for t, offset in _knots(spec):
+        if t <= t_s:
+            held = offset
+    return held
+
+
+def _min_jerk_pieces(spec: Trajectory) -> list[tuple[float, float, BSpline]]:
+    """The knots cut at every hold (two equal offsets in a row) into runs; each run with
+    two or more knots is one clamped quintic spline, at rest at both of its ends."""
+    runs, run = [], []
+    for t, offset in _knots(spec):
+        if run and np.array_equal(offset, run[-1][1]):
+            runs.append(run)
+            run = []
+        run.append((t, offset))
+    runs.append(run)
+    rest = [(1, ZERO6), (2, ZERO6)]
+    pieces = []
+    for run in runs:
+        if len(run) < 2:
+            continue
+        times = np.array([t for t, _ in run])
+        offsets = np.array([o for _, o in run])
+        spline = make_interp_spline(times, offsets, k=5, bc_type=(rest, rest))
+        pieces.append((times[0], times[-1], spline))
+    return pieces
