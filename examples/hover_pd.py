@@ -132,10 +132,8 @@ class HoverPD:
         level = np.array([yaw_d, 0.0, 0.0])
         lever = self._arm_frames(np.zeros(3), level, self.q_ref)[0][-1]
         p_d, v_d = x_d[:3] - lever, x_d_dot[:3]
-        # the reference's acceleration, by a central difference of its velocity (the
-        # reference is a function of time: the controller may ask it at any t)
-        a_d = (self.reference(t_s + self.dt)[1][:3]
-               - self.reference(max(0.0, t_s - self.dt))[1][:3]) / (2 * self.dt)
+        # the reference's acceleration, from the scenario's own polynomials
+        a_d = self.reference.acceleration(t_s)[:3]
         acc = a_d + self.POSITION_KP * (p_d - p) + self.POSITION_KD * (v_d - v)
         yaw, pitch, roll = euler
         f_z = self.mass * (self.g + acc[2]) / max(0.5, math.cos(pitch) * math.cos(roll))

@@ -9,7 +9,8 @@ A controller flown by quadarm-sitl, in process or over the wire, is any class th
     `rates`     the run's `Rates` (control, pose and joint rates, Hz; dt = 1 / control);
     `reference` the desired end-effector trajectory of the scenario: `reference(t_s)` gives
                 `(x_e_d, x_e_d_dot)`, each (6): [p_e (world z-up, m), ZYX Euler angles of
-                the EE frame (rad)] and their time derivatives;
+                the EE frame (rad)] and their time derivatives; `reference.acceleration(t_s)`
+                gives x_e_d_ddot (6), from the same polynomials (docs/scenarios.md);
 - steps once per control tick as `step(t_s, measurements) -> Commands`, with the frozen
   `Measurements` (the latest pose and joint samples and their stamps) and `Commands` (the
   four rotor thrusts, eq. 15 numbering, N; the five joint torques, N m) of
@@ -27,13 +28,18 @@ small one, and docs/controllers.md walks through writing one.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from .types import Commands, Measurements
 
-Reference = Callable[[float], tuple[np.ndarray, np.ndarray]]
+class Reference(Protocol):
+    """The desired EE trajectory a controller is given (see the module's docstring)."""
+
+    def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def acceleration(self, t_s: float) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)

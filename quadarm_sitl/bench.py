@@ -89,17 +89,21 @@ def pacing_loop(seconds: float) -> dict:
                                "max": float(periods.max())}}
 
 
-def tick_breakdown_us(n: int = 300, controller: str | None = None) -> dict:
-    """Cost of each part of one 4 ms tick, in microseconds (median of n)."""
+def tick_breakdown_us(n: int = 300, controller: str | None = None,
+                      vehicle: str | None = None) -> dict:
+    """Cost of each part of one 4 ms tick, in microseconds (median of n); `vehicle` as
+    --vehicle (default: the run file's)."""
     from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointState, JointTorque
     from quadarm_iface.mavlink_wire import MavlinkCodec
+    from quadarm_sitl.commands.common import vehicle_overrides
     from quadarm_sitl.config import load_run_config
     from quadarm_sitl.flight.controllers import build_controller
     from quadarm_sitl.flight.inputs import build_plant_and_sensors
     from quadarm_sitl.flightlog.recorder import FlightRecorder
 
-    cfg = load_run_config()
+    cfg = load_run_config(overrides=vehicle_overrides(vehicle, None))
     plant, sensors = build_plant_and_sensors(cfg)
+    hover_n = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2 / 4
     ctl = build_controller(cfg, controller)
     out = {}
 
@@ -114,7 +118,7 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None) -> dict:
     state = {"k": 0}
 
     def plant_step():
-        plant.step(np.full(4, 5.15), np.zeros(5), TICK_S)
+        plant.step(np.full(4, hover_n), np.zeros(5), TICK_S)
 
     def controller_step():
         truth = plant.truth()
@@ -174,11 +178,14 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None) -> dict:
     return out
 
 
-def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None = None) -> dict:
-    """`controller`: a --controller spec to bench instead of the paper's controller."""
+def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None = None,
+              vehicle: str | None = None) -> dict:
+    """`controller`: a --controller spec to bench instead of the paper's controller;
+    `vehicle`: a --vehicle (paper, pelican or a TOML path) instead of the run file's."""
     out_dir.mkdir(parents=True, exist_ok=True)
     scenario = ["--scenario", "builtin:short_hop"] if quick else []
     scenario += ["--controller", controller] if controller else []
+    scenario += ["--vehicle", vehicle] if vehicle else []
     rt_scenario = scenario
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-bench-"))
     runs = {"lockstep_log_on": [], "lockstep_log_off": [], "inproc": [], "realtime": []}
@@ -190,12 +197,14 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         runs["realtime"].append(_run([*rt_scenario, "--mode", "realtime", "--no-log"], tmp, f"rt{i}"))
         baselines["udp"].append(udp_ping_pong_ms(500 if quick else 3000))
         baselines["pacing"].append(pacing_loop(1.0 if quick else 30.0))
-        baselines["breakdown"].append(tick_breakdown_us(100 if quick else 500, controller))
+        baselines["breakdown"].append(tick_breakdown_us(100 if quick else 500, controller,
+                                                        vehicle))
     rtf = lambda key: stats([s["rtf"] for s in runs[key]])                      # noqa: E731
     rt = runs["realtime"]
     floor_rtf = [TICK_S * 1e6 / b["floor_total"] for b in baselines["breakdown"]]
     result = {
         "quick": quick, "repeats": repeats, "controller": controller or "paper",
+        "vehicle": vehicle or "paper",
         "lockstep_rtf_log_on": rtf("lockstep_log_on"),
         "lockstep_rtf_log_off": rtf("lockstep_log_off"),
         "inproc_rtf": rtf("inproc"),
@@ -237,6 +246,7 @@ def markdown(r: dict) -> str:
     f = lambda d, u="": f"{d['median']:.3g}{u} ({d['min']:.3g} .. {d['max']:.3g})"  # noqa: E731
     lines = [f"# quadarm-sitl bench ({'quick' if r['quick'] else 'full'}, {r['repeats']} repeats: "
              "median (min .. max))", "",
+             f"Vehicle {r.get('vehicle', 'paper')}, controller {r.get('controller', 'paper')}.", "",
              "| figure | value | baseline (same run) | ratio / target |", "| --- | --- | --- | --- |",
              f"| lockstep wire RTF, log on | {f(r['lockstep_rtf_log_on'], 'x')} | floor RTF {f(r['baseline_floor_rtf'], 'x')} | {r['ratios']['lockstep_rtf_log_on / floor_rtf']:.2f} of the floor; target >= 15x: {'met' if r['targets']['lockstep_rtf_log_on >= 15'] else 'NOT met'} |",
              f"| lockstep wire RTF, log off | {f(r['lockstep_rtf_log_off'], 'x')} | floor RTF | {r['ratios']['lockstep_rtf_log_off / floor_rtf']:.2f} of the floor |",

@@ -9,7 +9,7 @@ import os
 import sys
 
 from quadarm_sitl.commands import conformance, scenarios
-from quadarm_sitl.commands.common import EXIT_BROKEN_PIPE, _add_run_options
+from quadarm_sitl.commands.common import EXIT_BROKEN_PIPE, _add_run_options, add_vehicle_option
 from quadarm_sitl.commands.flight import cmd_controller, cmd_run, cmd_sim
 from quadarm_sitl.commands.logs import cmd_analyze, cmd_export, cmd_recover
 
@@ -18,7 +18,8 @@ def cmd_bench(args) -> int:
     from pathlib import Path
 
     from quadarm_sitl.bench import markdown, run_bench
-    result = run_bench(Path(args.out), args.quick, args.repeats, args.controller)
+    result = run_bench(Path(args.out), args.quick, args.repeats, args.controller,
+                       vehicle=args.vehicle)
     print(markdown(result))
     print(f"bench written to {args.out}/bench.json and bench.md")
     return 0
@@ -79,6 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--repeats", type=int, default=3, help="runs per figure (default 3)")
     be.add_argument("--controller", metavar="MODULE:CLASS",
                     help="bench this controller (docs/controllers.md) instead of the paper's")
+    add_vehicle_option(be)
     be.set_defaults(func=cmd_bench)
     conformance.add_parser(sub)
     scenarios.add_parser(sub)

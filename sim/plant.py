@@ -78,7 +78,7 @@ class Plant:
         tau = self._tau
         tau[6:] = np.clip(joint_torque_nm, -self.torque_limit_nm, self.torque_limit_nm)
         command_n = np.asarray(rotor_cmd_n, float)
-        lag = self.rotors.params.motor_time_constant_s > 0.0
+        lag = self.rotors.params.has_lag
         h = self.dt_s
         model = self.model
         for i in range(n):

@@ -1,7 +1,9 @@
-"""Rotors: allocation matrix N of eq. (15) and the rotor (motor) model.
+"""Rotors: allocation matrix N of eq. (15), the rotor (motor) model, saturation.
 
 Rotor numbering from eq. (15): 1 on +x_b, 2 on +y_b, 3 on -x_b, 4 on -y_b ("+" layout);
 rotors 1 and 3 give +c yaw torque per newton, 2 and 4 give -c.
+
+No Pinocchio here: the analysis imports `saturated` without the plant.
 """
 
 from __future__ import annotations
@@ -10,7 +12,10 @@ import math
 
 import numpy as np
 
-from .vehicle import RotorParams
+from .vehicle import NO_LIMIT_N, RotorParams
+
+# A command within this of a thrust limit counts as at the limit (saturated).
+SATURATION_TOLERANCE_N = 1e-6
 
 
 def allocation_matrix(arm_length_m: float, drag_to_thrust_m: float) -> np.ndarray:
@@ -22,8 +27,28 @@ def allocation_matrix(arm_length_m: float, drag_to_thrust_m: float) -> np.ndarra
                      [c, -c, c, -c]])
 
 
+def saturated(command_n, rotors: RotorParams) -> np.ndarray:
+    """Per rotor: whether the thrust command is at or beyond a limit (within
+    SATURATION_TOLERANCE_N). All False for a rotor without limits (`has_limits`); a
+    limit of magnitude NO_LIMIT_N or more is none."""
+    f = np.asarray(command_n, float)
+    out = np.zeros(f.shape, bool)
+    if not rotors.has_limits:
+        return out
+    lo, hi = rotors.thrust_min_n, rotors.thrust_max_n
+    if abs(lo) < NO_LIMIT_N:
+        out |= f <= lo + SATURATION_TOLERANCE_N
+    if abs(hi) < NO_LIMIT_N:
+        out |= f >= hi - SATURATION_TOLERANCE_N
+    return out
+
+
 class RotorModel:
-    """Thrust per rotor: ideal (f = f_cmd) or first-order lag, clipped to the limits."""
+    """Thrust per rotor: ideal (f = f_cmd) or a first-order lag towards the command,
+    clipped to the limits. The lag's time constant is `motor_time_constant_up_s` while the
+    (clipped) command is above the rotor's thrust, `motor_time_constant_down_s` otherwise;
+    each is discretised exactly over a step: f <- f_cmd + (f - f_cmd) exp(-dt / tau)
+    (tau = 0: f <- f_cmd)."""
 
     def __init__(self, params: RotorParams):
         self.params = params
@@ -36,14 +61,22 @@ class RotorModel:
 
     def advance(self, command_n: np.ndarray, dt_s: float) -> np.ndarray:
         """Hold `command_n` for dt_s; return the thrust to apply over that interval."""
-        target = np.clip(command_n, self.params.thrust_min_n, self.params.thrust_max_n)
-        tau = self.params.motor_time_constant_s
-        if tau <= 0.0:
+        p = self.params
+        target = np.clip(command_n, p.thrust_min_n, p.thrust_max_n)
+        if not p.has_lag:
             self.thrust_n = target
-        else:
-            self.thrust_n = target + (self.thrust_n - target) * math.exp(-dt_s / tau)
+            return self.thrust_n
+        decay = np.where(target > self.thrust_n,
+                         _decay(dt_s, p.motor_time_constant_up_s),
+                         _decay(dt_s, p.motor_time_constant_down_s))
+        self.thrust_n = target + (self.thrust_n - target) * decay
         return self.thrust_n
 
     def wrench(self, thrust_n: np.ndarray) -> np.ndarray:
         """eq. (15): [f_z; mu_b] = N f (f_z along z_b, mu_b the body torque)."""
         return self.N @ thrust_n
+
+
+def _decay(dt_s: float, tau_s: float) -> float:
+    """exp(-dt / tau) of the exact first-order step; 0 (the command at once) for tau = 0."""
+    return math.exp(-dt_s / tau_s) if tau_s > 0.0 else 0.0

@@ -1,7 +1,9 @@
 """Vehicle parameters: the Pelican body, its rotors, the 5-DOF arm and its sensors' noise.
 
-Loaded from `description/vehicle.toml` (the paper's values) or a user file, checked on
-load. Immutable after loading. Two rules tie the file to the rest of the configuration:
+Loaded from `description/vehicle.toml` (the paper's values), `description/pelican.toml`
+(a physical Pelican: the RotorS simulator's body and rotors, the paper's arm) or a user
+file, checked on load (docs/vehicles.md lists every key). Immutable after loading. Two
+rules tie the file to the rest of the configuration:
 - the joint torque limit is the vehicle's (the simulator saturates to it) and must fit in
   the joint bus's torque signals (`firmware_iface/joint_bus.dbc`), checked here;
 - the sensor rates are not the vehicle's: they are set per conditions (`pose_rate_hz`,
@@ -18,7 +20,9 @@ from pathlib import Path
 from .tomlcheck import ConfigError, Table, load_toml
 
 DEFAULT_VEHICLE_TOML = resources.files("quadarm_sim") / "description" / "vehicle.toml"
+PELICAN_VEHICLE_TOML = resources.files("quadarm_sim") / "description" / "pelican.toml"
 N_JOINTS = 5
+NO_LIMIT_N = 1.0e6      # a thrust limit of this magnitude or more means: no limit (the paper's 1e9)
 
 
 @dataclass(frozen=True)
@@ -34,12 +38,24 @@ class RotorParams:
     drag_coeff_n_m_s2: float     # gamma_d
     thrust_min_n: float
     thrust_max_n: float
-    motor_time_constant_s: float
+    motor_time_constant_up_s: float     # first-order lag while the thrust rises (0 = ideal)
+    motor_time_constant_down_s: float   # ... while it falls (0 = ideal)
 
     @property
     def drag_to_thrust_m(self) -> float:
         """c = gamma_d / gamma_t of eq. (15): yaw torque per newton of thrust."""
         return self.drag_coeff_n_m_s2 / self.thrust_coeff_n_s2
+
+    @property
+    def has_limits(self) -> bool:
+        """Whether a thrust limit binds: one of magnitude NO_LIMIT_N (1e6 N) or more is none
+        (the paper's rotor, +-1e9 N, has none)."""
+        return abs(self.thrust_min_n) < NO_LIMIT_N or abs(self.thrust_max_n) < NO_LIMIT_N
+
+    @property
+    def has_lag(self) -> bool:
+        """Whether the thrust lags the command (either time constant above 0)."""
+        return self.motor_time_constant_up_s > 0.0 or self.motor_time_constant_down_s > 0.0
 
 
 @dataclass(frozen=True)
@@ -94,6 +110,16 @@ def _check_torque_limit_fits_the_joint_bus(limit_nm: float) -> None:
             f"set at most {min(-lo, hi)!r}, or widen those signals")
 
 
+def _refuse_the_single_time_constant(r: Table) -> None:
+    """The one motor time constant became two (rising, falling thrust): a file that still
+    sets the old key is told which keys replace it, not that the key is unknown."""
+    if r.has("motor_time_constant_s"):
+        raise ConfigError(
+            "vehicle.rotors.motor_time_constant_s: replaced by motor_time_constant_up_s and "
+            "motor_time_constant_down_s (the first-order lag while the thrust rises and while "
+            "it falls, s; 0 = ideal): set both (to the old value for the old model)")
+
+
 def load_vehicle(path: str | Path | None = None) -> VehicleParams:
     return vehicle_from_dict(load_toml(DEFAULT_VEHICLE_TOML if path is None else path))
 
@@ -105,13 +131,15 @@ def vehicle_from_dict(data: dict) -> VehicleParams:
                       b.vector("inertia_diag_kg_m2", 3, lo=1e-9))
     b.done()
     r = root.table("rotors")
+    _refuse_the_single_time_constant(r)
     rotors = RotorParams(
         arm_length_m=r.number("arm_length_m", lo=0.0, lo_open=True, hi=10.0),
         thrust_coeff_n_s2=r.number("thrust_coeff_n_s2", lo=0.0, lo_open=True),
         drag_coeff_n_m_s2=r.number("drag_coeff_n_m_s2", lo=0.0, lo_open=True),
         thrust_min_n=r.number("thrust_min_n"),
         thrust_max_n=r.number("thrust_max_n"),
-        motor_time_constant_s=r.number("motor_time_constant_s", 0.0, lo=0.0, hi=1.0),
+        motor_time_constant_up_s=r.number("motor_time_constant_up_s", 0.0, lo=0.0, hi=1.0),
+        motor_time_constant_down_s=r.number("motor_time_constant_down_s", 0.0, lo=0.0, hi=1.0),
     )
     if rotors.thrust_min_n >= rotors.thrust_max_n:
         raise ConfigError("vehicle.rotors.thrust_min_n: must be below vehicle.rotors.thrust_max_n")

@@ -1,17 +1,23 @@
 """Post-flight plots and report from real flight logs: a short in-process flight, the same
 flight over the wire (two processes, MAVLink and the CAN joint bus), a diverged Table II
-run, and logs cut in half as a killed recorder would leave them."""
+run, logs cut in half as a killed recorder would leave them, and a flight of a vehicle
+with rotor limits (its saturation in the summary, Fig. 8 and the report)."""
 
+import json
 import re
 import subprocess
 import sys
 from pathlib import Path
 
 import matplotlib.image as mpimg
+import numpy as np
+from matplotlib.colors import to_rgb
 import pytest
 
 from netns import have_netns
-from quadarm_sitl.analysis.plots import write_plots
+from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML
+from quadarm_sitl.analysis import plots as plots_module
+from quadarm_sitl.analysis.plots import _saturated_spans, write_plots
 from quadarm_sitl.analysis.recompute import recompute_summary
 from quadarm_sitl.analysis.report import write_report
 from quadarm_sitl.flightlog import topics as T
@@ -152,3 +158,161 @@ def test_a_missing_topic_skips_its_figures_only(analysed, tmp_path):
     assert write_plots(empty, tmp_path / "empty") == []
     report = write_report(empty, {}, [], tmp_path / "empty")
     assert "cut short" in report.read_text()
+
+
+# -- a vehicle with rotor limits --------------------------------------------------------
+# [0, 10] N: the paper's vehicle on short_hop commands -4.2 to 14.8 N, so this vehicle
+# saturates at both limits, every rotor, and still flies the 4 s (at [0, 6] N it diverges
+# near 1.1 s: its hover needs ~5.2 N a rotor)
+F_MIN, F_MAX = 0.0, 10.0
+
+
+@pytest.fixture(scope="module")
+def limited(tmp_path_factory):
+    """A short_hop flight of the packaged vehicle with only its thrust limits changed,
+    through the CLI (`run --config`, then `analyze`): (log, analysis dir)."""
+    tmp = tmp_path_factory.mktemp("limited")
+    text = DEFAULT_VEHICLE_TOML.read_text()
+    for key, value in (("thrust_min_n", F_MIN), ("thrust_max_n", F_MAX)):
+        text, n = re.subn(rf"^{key}\s*=.*$", f"{key} = {value!r}", text, flags=re.M)
+        assert n == 1, key
+    (tmp / "vehicle.toml").write_text(text)
+    (tmp / "run.toml").write_text('vehicle = "vehicle.toml"\nscenario = "builtin:short_hop"\n')
+    log = tmp / "limited.mcap"
+    cli = [sys.executable, "-m", "quadarm_sitl.cli"]
+    proc = subprocess.run([*cli, "run", "--transport", "inproc", "--config",
+                           str(tmp / "run.toml"), "--quiet", "--log", str(log)],
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    out = tmp / "analysis"
+    proc = subprocess.run([*cli, "analyze", str(log), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return read_log(log), out
+
+
+def _expected_saturated_s(log) -> np.ndarray:
+    """Per rotor, the sum of the tick durations (to the next logged tick; the last one
+    1 / control rate) whose logged command is within 1e-6 N of a limit, or beyond."""
+    rows = log.topic(T.COMMANDS)
+    t = np.array([d["t_s"] for _t, d in rows])
+    f = np.array([d["rotor_thrust_n"] for _t, d in rows])
+    dt = np.diff(np.append(t, t[-1] + 1.0 / log.config["conditions"]["control_rate_hz"]))
+    sat = (f <= F_MIN + 1e-6) | (f >= F_MAX - 1e-6)
+    return (sat * dt[:, None]).sum(axis=0)
+
+
+def test_saturated_spans_follow_the_rule_and_its_tolerance():
+    t = np.arange(6) * 0.1
+    f = np.array([[5.0, F_MAX - 5e-7, -1.0, 5.0],         # rotor 2 within 1e-6 of the max
+                  [5.0, F_MAX - 2e-6, -1.0, 5.0],          # ... now just outside
+                  [F_MAX, 5.0, 5.0, 5.0],
+                  [F_MAX + 1.0, 5.0, F_MIN + 1e-7, np.nan],  # beyond; NaN is not saturated
+                  [5.0, 5.0, F_MIN + 1e-7, 5.0],
+                  [5.0, 5.0, 5.0, F_MAX]])                 # the last tick lasts dt
+    spans = _saturated_spans(t, f, F_MIN, F_MAX, dt=0.1)
+    expected = [[(0.2, 0.4)], [(0.0, 0.1)], [(0.0, 0.2), (0.3, 0.5)], [(0.5, 0.6)]]
+    assert len(spans) == 4
+    for got, want in zip(spans, expected):
+        assert np.allclose(got, want, atol=1e-12), (got, want)
+    none = _saturated_spans(t, f, -1e9, 1e9, dt=0.1)        # the paper's "limits": none
+    assert none == [[], [], [], []]
+    upper_only = _saturated_spans(t, f, -1e9, F_MAX, dt=0.1)
+    assert upper_only[2] == [] and np.allclose(upper_only[0], [(0.2, 0.4)])
+
+
+def test_saturation_of_a_vehicle_with_limits_is_recomputed_from_the_commands(limited):
+    log, out = limited
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["stable"] is True and summary["rotor_limits_n"] == [F_MIN, F_MAX]
+    expected = _expected_saturated_s(log)
+    assert np.all(expected > 0.0)                 # every rotor saturates: the test can fail
+    f = np.array([d["rotor_thrust_n"] for _t, d in log.topic(T.COMMANDS)])
+    assert (f <= F_MIN + 1e-6).any() and (f >= F_MAX - 1e-6).any()   # both limits
+    assert np.allclose(summary["rotor_saturated_s"], expected, rtol=0.0, atol=1e-9)
+    assert recompute_summary(log)["rotor_saturated_s"] == summary["rotor_saturated_s"]
+    own = log.run_summary
+    for k in ("rotor_limits_n", "rotor_saturated_s"):      # the run's own, when it has them
+        if k in own:
+            assert summary[k] == own[k], k
+    # the keys sit by the thrust range, in the summary and in the report's metrics
+    keys = list(summary)
+    i = keys.index("rotor_thrust_max_n")
+    assert keys[i + 1:i + 3] == ["rotor_limits_n", "rotor_saturated_s"]
+
+    text = (out / "report.md").read_text()
+    row = next(line for line in text.splitlines() if "time each rotor spent saturated" in line)
+    assert f"{F_MIN:g} to {F_MAX:g} N" in row
+    for v in summary["rotor_saturated_s"]:
+        assert f"{v:.3f}" in row
+    assert "`rotor_saturated_s`" in text and "`rotor_limits_n`" in text
+    assert "differs" not in text
+    _assert_valid_png(out / "fig8_rotor_thrusts.png")
+
+
+def _fig8(log, tmp_path, monkeypatch):
+    """Draw Fig. 8 of the log and return its axes (kept open for the test)."""
+    figs = []
+    monkeypatch.setattr(plots_module, "_finish", lambda fig, path: figs.append(fig) or path)
+    assert plots_module.fig8_rotor_thrusts(log, tmp_path) is not None
+    (ax,) = figs[0].axes
+    return ax
+
+
+def test_fig8_draws_the_limits_and_shades_the_saturated_spans(limited, tmp_path,
+                                                               monkeypatch):
+    log, out = limited
+    ax = _fig8(log, tmp_path, monkeypatch)
+    title = ax.get_title()
+    assert "negative thrust allowed" not in title and f"limits {F_MIN:g} to {F_MAX:g} N" in title
+    dashed = sorted(line.get_ydata()[0] for line in ax.get_lines()
+                    if line.get_linestyle() == "--")
+    assert dashed == [F_MIN, F_MAX]
+    # one shaded span per run of saturated ticks, in the rotor's colour; their lengths add
+    # up to the rotor's time saturated
+    summary = json.loads((out / "summary.json").read_text())
+    colors = [line.get_color() for line in ax.get_lines()[:4]]
+    spans = ax.patches
+    assert spans
+    for i in range(4):
+        mine = [p for p in spans if np.allclose(p.get_facecolor()[:3], to_rgb(colors[i]))]
+        assert mine, i
+        length = sum(p.get_bbox().width for p in mine)
+        assert length == pytest.approx(summary["rotor_saturated_s"][i], abs=1e-9)
+        assert all(p.get_alpha() == pytest.approx(0.15) for p in mine)
+    plots_module.plt.close("all")
+
+
+def test_the_papers_vehicle_has_no_limits_and_no_saturation(analysed, tmp_path,
+                                                             monkeypatch):
+    log, _plots, report = analysed("inproc")
+    summary = recompute_summary(log)
+    assert summary["rotor_limits_n"] is None and summary["rotor_saturated_s"] == [0.0] * 4
+    row = next(line for line in report.read_text().splitlines()
+               if "time each rotor spent saturated" in line)
+    assert "none (the paper's vehicle)" in row
+    ax = _fig8(log, tmp_path, monkeypatch)
+    assert "negative thrust allowed" in ax.get_title()
+    assert not ax.patches and not [line for line in ax.get_lines()
+                                   if line.get_linestyle() == "--"]
+    plots_module.plt.close("all")
+
+
+def test_a_summary_of_before_the_saturation_keys_is_still_compared(limited, tmp_path):
+    """A log whose own summary predates `rotor_limits_n` / `rotor_saturated_s`: the
+    recomputed summary has them, in their place; the report compares the rest."""
+    flown, _out = limited
+    own = dict(flown.run_summary or recompute_summary(flown))
+    for k in ("rotor_limits_n", "rotor_saturated_s"):
+        own.pop(k, None)
+    log = FlightLog(flown.path, flown.complete,
+                    {**flown.metadata, "summary": {"json": json.dumps(own)}}, flown.messages)
+    assert "rotor_saturated_s" not in (log.run_summary or {})
+    again = recompute_summary(log)
+    keys = list(again)
+    i = keys.index("rotor_thrust_max_n")
+    assert keys[i + 1:i + 3] == ["rotor_limits_n", "rotor_saturated_s"]
+    assert np.allclose(again["rotor_saturated_s"], _expected_saturated_s(log), atol=1e-9)
+    text = write_report(log, again, [], tmp_path).read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| `rotor_saturated_s`"))
+    assert row.rstrip().endswith("|  |")             # nothing to compare with: no "differs"

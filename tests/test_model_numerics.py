@@ -411,7 +411,8 @@ def test_rotor_model_wrench_and_lag(vehicle, rng):
     # Ideal rotor: thrust = command.
     np.testing.assert_array_equal(rm.advance(np.array([1.0, 2.0, 3.0, 4.0]), 1e-3), [1, 2, 3, 4])
     # First-order lag and the limits.
-    rotors = dataclasses.replace(vehicle.rotors, motor_time_constant_s=0.05,
+    rotors = dataclasses.replace(vehicle.rotors, motor_time_constant_up_s=0.05,
+                                 motor_time_constant_down_s=0.05,
                                  thrust_min_n=0.0, thrust_max_n=8.0)
     lag = RotorModel(rotors)
     lag.reset(np.zeros(4))

@@ -34,6 +34,8 @@ from quadarm_iface.frames import wrap_angle, zyx_from_rotation  # noqa: E402
 from quadarm_sitl.flightlog import topics as T  # noqa: E402
 from quadarm_sitl.flightlog.reader import FlightLog  # noqa: E402
 
+from .recompute import NO_LIMIT_N, rotor_limits, saturated  # noqa: E402
+
 DPI = 110
 ZYX_NAMES = (r"yaw $\psi_e$", r"pitch $\theta_e$", r"roll $\phi_e$")
 XYZ_NAMES = ("x", "y", "z")
@@ -236,19 +238,53 @@ def fig5_clik_errors(log: FlightLog, out: Path) -> Path | None:
     return _finish(fig, out / "fig5_clik_errors.png")
 
 
+def _saturated_spans(t: np.ndarray, f: np.ndarray, f_min: float, f_max: float,
+                     dt: float) -> list[list[tuple[float, float]]]:
+    """Per rotor, the time spans [(t_start, t_end), ...] its command is saturated
+    (`recompute.saturated`): runs of consecutive saturated ticks, each tick lasting until
+    the next one (the last one dt), so the spans' lengths add up to the time saturated."""
+    if not t.size:
+        return [[] for _ in range(f.shape[1] if f.ndim == 2 else 4)]
+    ends = np.append(t[1:], t[-1] + dt)
+    sat = saturated(f, f_min, f_max)
+    spans = []
+    for i in range(sat.shape[1]):
+        edges = np.diff(np.concatenate([[0], sat[:, i].astype(np.int8), [0]]))
+        starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+        spans.append([(float(t[a]), float(ends[b])) for a, b in zip(starts, stops)])
+    return spans
+
+
 def fig8_rotor_thrusts(log: FlightLog, out: Path) -> Path | None:
     _tn, t, f = _series(log, T.COMMANDS, "rotor_thrust_n", 4)
     if not t.size:
         return None
+    limits = rotor_limits(log.config)
     fig, ax = plt.subplots(figsize=(8.0, 4.5))
     for i in range(4):
-        ax.plot(t, f[:, i], lw=0.8, label=f"rotor {i + 1}")
+        ax.plot(t, f[:, i], lw=0.8, color=_COLORS[i], label=f"rotor {i + 1}")
     ax.axhline(0.0, color="black", lw=0.6)
+    if limits is None:
+        what = "negative thrust allowed"
+    else:
+        f_min, f_max = limits
+        for value, name in ((f_min, "min"), (f_max, "max")):
+            if abs(value) < NO_LIMIT_N:
+                ax.axhline(value, color="dimgray", ls="--", lw=1.0,
+                           label=fr"$f_{{\mathrm{{{name}}}}}$ = {value:g} N")
+        for i, spans in enumerate(_saturated_spans(t, f, f_min, f_max, _tick_dt(log))):
+            for j, (a, b) in enumerate(spans):
+                ax.axvspan(a, b, color=_COLORS[i], alpha=0.15, lw=0,
+                           label=f"rotor {i + 1} saturated" if j == 0 else None)
+        what = (f"limits {f_min:g} to {f_max:g} N, saturated spans shaded"
+                if abs(f_min) < NO_LIMIT_N and abs(f_max) < NO_LIMIT_N else
+                f"limit {f_min if abs(f_min) < NO_LIMIT_N else f_max:g} N, "
+                "saturated spans shaded")
     _mark_divergence(ax, _diverged_at(log))
     ax.set_ylabel("rotor thrust [N]")
     _time_axes(ax, t)
     ax.legend(loc="best", fontsize=8, ncol=2)
-    ax.set_title("Fig. 8: rotor thrusts (applied commands; negative thrust allowed)\n"
+    ax.set_title(f"Fig. 8: rotor thrusts (applied commands; {what})\n"
                  + _title(log), fontsize=10)
     return _finish(fig, out / "fig8_rotor_thrusts.png")
 

@@ -7,7 +7,11 @@ Every key of the run's own summary (its `--summary` JSON, which is also the log'
   `FlightMetrics` as the run, fed from the logged ground truth, desired EE pose, applied
   commands and controller internals (in the wire run these are the values the telemetry
   carried, which is also what the run's own summary used), so the numbers are the run's
-  exactly; and `failsafe` (its `/wire/events` record);
+  exactly; `failsafe` (its `/wire/events` record); and the rotor saturation
+  (`rotor_limits_n`, the flown vehicle's thrust limits [min, max] from the logged config,
+  None for a vehicle without limits; `rotor_saturated_s`, per rotor the sum of the tick
+  durations whose applied command is at or beyond a limit, `saturated` below, over the
+  ticks flown: the tick a divergence ends the run at is not);
 - read from the `run` metadata, written when the run started (`FROM_RUN_METADATA`):
   `config` and, for wire runs, `mode`;
 - carried from the `summary` metadata (`CARRIED`), because no record holds them:
@@ -24,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadarm_sim.rotors import SATURATION_TOLERANCE_N       # numpy only, no Pinocchio
+from quadarm_sim.vehicle import NO_LIMIT_N
 from quadarm_sitl.config import Divergence
 from quadarm_sitl.flight.metrics import FlightMetrics
 from quadarm_sitl.flightlog import topics as T
@@ -32,7 +38,9 @@ from quadarm_sitl.flightlog.reader import FlightLog
 METRIC_KEYS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
                "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
                "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
+               "rotor_limits_n", "rotor_saturated_s",
                "joint_torque_max_nm", "diverged_at_s", "divergence_reason")
+SATURATION_KEYS = ("rotor_limits_n", "rotor_saturated_s")   # not in logs of before them
 RECOMPUTED = (*METRIC_KEYS, "failsafe")
 FROM_RUN_METADATA = ("config", "mode")
 CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
@@ -41,6 +49,31 @@ CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
 INPROC_KEYS = (METRIC_KEYS[:2] + ("wall_time_s", "rtf") + METRIC_KEYS[2:]
                + ("config", "failsafe", "interrupted"))
 WIRE_KEYS = INPROC_KEYS[:-2] + ("mode", "wire", "failsafe", "interrupted", "faults")
+
+
+def rotor_limits(config: dict) -> tuple[float, float] | None:
+    """The flown vehicle's rotor thrust limits (min, max) [N] from a run's resolved config;
+    None when it has none (`RotorParams.has_limits`: both of magnitude NO_LIMIT_N or more,
+    as the paper's +-1e9 N) or the config lacks them."""
+    try:
+        rotors = config["vehicle"]["rotors"]
+        lo, hi = float(rotors["thrust_min_n"]), float(rotors["thrust_max_n"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return (lo, hi) if abs(lo) < NO_LIMIT_N or abs(hi) < NO_LIMIT_N else None
+
+
+def saturated(command_n, f_min: float, f_max: float) -> np.ndarray:
+    """Per rotor, whether the command is at or beyond a limit within SATURATION_TOLERANCE_N
+    (the simulator's rule, `quadarm_sim.rotors.saturated`, from the two limit numbers the
+    log holds): a limit of magnitude NO_LIMIT_N or more is none; NaN is not saturated."""
+    f = np.asarray(command_n, dtype=float)
+    out = np.zeros(f.shape, dtype=bool)
+    if abs(f_min) < NO_LIMIT_N:
+        out |= f <= f_min + SATURATION_TOLERANCE_N
+    if abs(f_max) < NO_LIMIT_N:
+        out |= f >= f_max - SATURATION_TOLERANCE_N
+    return out
 
 
 class LogUnreadable(ValueError):
@@ -67,6 +100,8 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
     desired = {t: np.array(d["x_e_d"]) for t, d in log.topic(T.DESIRED_EE)}
     commands = dict(zip((t for t, _d in log.topic(T.COMMANDS)), log.commands()))
     clik = {t: np.array(d["clik_error"]) for t, d in log.topic(T.INTERNALS)}
+    limits = rotor_limits(cfg)
+    saturated_s = np.zeros(4)          # the ticks' durations added one by one, as the run
     sim_time = 0.0
     for (t_ns, _d), truth in zip(log.topic(T.TRUTH), log.truths()):
         if t_ns not in commands or t_ns not in desired:
@@ -75,12 +110,16 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
         if not metrics.record(truth, desired[t_ns], clik.get(t_ns), commands[t_ns]):
             sim_time = t
             break
+        if limits is not None:         # the command flew for the tick (not the diverged one)
+            saturated_s = saturated_s + dt * saturated(commands[t_ns].rotor_thrust_n, *limits)
         sim_time = t + dt
     failsafe = failsafe_record(log)
     if failsafe is not None and metrics.diverged_at_s is None:
         metrics.diverged_at_s = failsafe["engaged_at_s"]
         metrics.divergence_reason = "failsafe: " + failsafe["reason"]
-    return metrics, {"sim_time_s": sim_time, "failsafe": failsafe}
+    return metrics, {"sim_time_s": sim_time, "failsafe": failsafe,
+                     "rotor_limits_n": list(limits) if limits is not None else None,
+                     "rotor_saturated_s": [float(v) for v in saturated_s]}
 
 
 def recompute_summary(log: FlightLog) -> dict:
@@ -91,12 +130,17 @@ def recompute_summary(log: FlightLog) -> dict:
     carried = run or {}
     ours = {k: v for k, v in metrics.summary(extra["sim_time_s"], 0.0, log.config).items()
             if k not in CARRIED}
-    ours["failsafe"] = extra["failsafe"]
+    for k in ("failsafe", *SATURATION_KEYS):
+        ours[k] = extra[k]
     if wire:
         mode = log.run_info.get("mode")
         if mode is not None:        # a log of before the `run` metadata had it: carried
             ours["mode"] = mode
     keys = list(run) if run is not None else list(WIRE_KEYS if wire else INPROC_KEYS)
+    for k in SATURATION_KEYS:          # a summary of before them: in the place they have now
+        if k not in keys:
+            keys.insert(keys.index("rotor_thrust_max_n") + 1 + SATURATION_KEYS.index(k)
+                        if "rotor_thrust_max_n" in keys else len(keys), k)
     summary = {k: ours[k] if k in ours else carried.get(k) for k in keys}
     if not log.complete:
         summary["log_complete"] = False

@@ -21,7 +21,7 @@ import numpy as np
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 from quadarm_sitl.flight.metrics import FINAL_WINDOW_S
-from .recompute import METRIC_KEYS, carried_keys
+from .recompute import METRIC_KEYS, NO_LIMIT_N, carried_keys, rotor_limits
 
 
 CAPTIONS = {
@@ -110,6 +110,29 @@ def _thrust_percentiles(log: FlightLog) -> tuple[float, float] | None:
     if not f.size:
         return None
     return float(np.percentile(f, 1)), float(np.percentile(f, 99))
+
+
+def _saturation(log: FlightLog, summary: dict) -> str:
+    """The vehicle's rotor limits and, per rotor, the time its command was at or beyond one
+    (the summary's `rotor_saturated_s`, recomputed from the logged commands)."""
+    limits = rotor_limits(log.config)
+    if limits is None:
+        return "none (the paper's vehicle)" if log.config.get("vehicle") else "n/a"
+    lo, hi = (v if abs(v) < NO_LIMIT_N else None for v in limits)
+    text = (f"{lo:g} to {hi:g} N" if lo is not None and hi is not None
+            else f"min {lo:g} N (no max)" if lo is not None else f"max {hi:g} N (no min)")
+    sat = summary.get("rotor_saturated_s")
+    try:
+        sat = [float(v) for v in sat]
+    except (TypeError, ValueError):
+        return text + "; saturated: n/a"
+    if len(sat) != 4 or not all(map(math.isfinite, sat)):
+        return text + "; saturated: n/a"
+    flown = _finite(summary.get("sim_time_s"))
+    share = (f" ({', '.join(f'{100 * v / flown:.0f} %' for v in sat)} of {flown:.2f} s)"
+             if flown else "")
+    return (text + "; saturated rotors 1-4: " + ", ".join(f"{v:.3f}" for v in sat) + " s"
+            + share)
 
 
 def _inertia_norm_gap(log: FlightLog) -> tuple[float, float] | None:
@@ -225,6 +248,8 @@ def _paper_table(log: FlightLog, summary: dict) -> list[str]:
     if pct:
         thrust += f" (1-99 %: {pct[0]:.1f} to {pct[1]:.1f} N)"
     rows.append(["8", "rotor thrusts, min to max", "roughly -30 to 40 N", thrust, ""])
+    rows.append(["8", "rotor thrust limits; time each rotor spent saturated",
+                 "none (negative thrust allowed)", _saturation(log, summary), ""])
     if tau:
         rows.append(["9", "joint torque max abs, joints 1-3", "~1e-2 N m",
                      ", ".join(f"{v:.1e}" for v in tau[:3]) + " N m",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 from dataclasses import asdict
+from pathlib import Path
 
 from quadarm_sim.tomlcheck import ConfigError
 
@@ -26,10 +27,32 @@ def _progress(total_s: float, enabled: bool):
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
 
 
+# --vehicle NAME: the vehicle file and the gain profile that goes with it when --gains is
+# not given (None: the run file's). Anything else --vehicle takes is a vehicle TOML path.
+VEHICLES = {
+    "paper": ("builtin:vehicle", None),
+    "pelican": ("builtin:pelican", "pelican"),   # profile `pelican` of the gains file
+}
+
+
+def vehicle_overrides(vehicle: str | None, gains: str | None) -> dict:
+    """The run-file keys --vehicle sets: `vehicle`, and `gains` from VEHICLES unless
+    --gains was given. A path is made absolute (the command line's paths are the
+    caller's, not the run file's folder's)."""
+    if vehicle is None:
+        return {"gains": gains}
+    if vehicle in VEHICLES:
+        ref, profile = VEHICLES[vehicle]
+        return {"vehicle": ref, "gains": gains if gains is not None else profile}
+    ref = vehicle if vehicle.startswith("builtin:") else str(Path(vehicle).absolute())
+    return {"vehicle": ref, "gains": gains}
+
+
 def _load(args):
     try:
         cfg = load_run_config(args.config, overrides={
-            "gains": args.gains, "conditions": args.conditions, "seed": args.seed,
+            **vehicle_overrides(getattr(args, "vehicle", None), args.gains),
+            "conditions": args.conditions, "seed": args.seed,
             "scenario": args.scenario, "faults": parse_fault_options(args.fault)})
         check_instance(cfg.wire, args.instance or 0)
         return cfg
@@ -68,7 +91,7 @@ def fault_keys(faults: Faults) -> list[str]:
 
 def _common_argv(args) -> list[str]:
     out = []
-    for flag in ("config", "scenario", "conditions", "gains", "seed", "instance",
+    for flag in ("config", "vehicle", "scenario", "conditions", "gains", "seed", "instance",
                  "can_interface", "mode", "controller"):
         value = getattr(args, flag, None)
         if value is not None:
@@ -169,6 +192,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                                         "builtin:paper_helix")
     p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
     p.add_argument("--gains", help="default | delay_tolerant | table2 (or a profile in the gains file)")
+    add_vehicle_option(p)
     p.add_argument("--seed", type=int, help="random seed of the sensor noise")
     p.add_argument("--instance", type=_instance_number,
                    help="shift ports and CAN channel/group by N (0, 1, 2, ...)")
@@ -188,6 +212,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                         "(deterministic); realtime: paced by the wall clock")
     if p.prog.split()[-1] in ("run", "sim"):
         _add_gcs_options(p)
+
+
+def add_vehicle_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--vehicle", metavar="paper|pelican|PATH",
+                   help="the vehicle: paper (the paper's, builtin:vehicle), pelican (a "
+                        "physical Pelican, builtin:pelican; gains `pelican` unless --gains) "
+                        "or a vehicle TOML (docs/vehicles.md); default: the run file's")
 
 
 GCS_DEFAULT_PORT = 14550

@@ -18,15 +18,22 @@ def _vec(values) -> str:
     return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
 
 
+def _axis(axis) -> str:
+    names = {(1.0, 0.0, 0.0): "x", (0.0, 1.0, 0.0): "y", (0.0, 0.0, 1.0): "z"}
+    return names.get(tuple(axis), f"axis {_vec(axis)}")
+
+
 def _task(s: Scenario) -> str:
     t = s.trajectory
+    if t.type == "hover":
+        return f"{s.name}: hold the EE start pose for {s.duration_s:g} s"
     hover_s = s.duration_s - t.start_s - t.move_duration_s
     timing = (f"{t.move_duration_s:g} s on a {t.time_law} time law from t = {t.start_s:g} s, "
               f"then {hover_s:g} s hover ({s.duration_s:g} s in all)")
     if t.type == "helix":
-        return (f"{s.name}: helix about world z, {t.turns:g} turns, pitch "
-                f"{t.pitch_m_per_turn:.6g} m/turn, radius {t.radius_m:g} m, EE ZYX angles "
-                f"changing by {_vec(t.ee_euler_change_rad)} rad, {timing}")
+        return (f"{s.name}: helix about world {_axis(t.axis_world)}, {t.turns:g} turns, "
+                f"pitch {t.pitch_m_per_turn:.6g} m/turn, radius {t.radius_m:g} m, EE ZYX "
+                f"angles changing by {_vec(t.ee_euler_change_rad)} rad, {timing}")
     return (f"{s.name}: {len(t.waypoints)} waypoint(s) (EE offsets from its start pose), "
             f"{timing}")
 
@@ -35,7 +42,7 @@ def model_decisions(run: RunConfig) -> dict[str, str]:
     """What the model of this run decides where the paper leaves points open."""
     v, c = run.vehicle, run.conditions
     arm, rotors = v.arm, v.rotors
-    lag = rotors.motor_time_constant_s
+    up, down = rotors.motor_time_constant_up_s, rotors.motor_time_constant_down_s
     return {
         "arm_mount": (f"arm base (DH frame 0) at {_vec(arm.base_offset_body_m)} m from the "
                       f"vehicle CoM in the body frame, rotated by roll, pitch, yaw "
@@ -50,8 +57,10 @@ def model_decisions(run: RunConfig) -> dict[str, str]:
         "inertia_scaling": (f"M and C xi_dot scaled by {c.inertia_scale:g}, gravity "
                             + ("scaled too" if c.scale_gravity else "exact")),
         "task": _task(run.scenario),
-        "rotor_model": (("ideal thrust (f = f_cmd)" if lag <= 0.0
-                         else f"first-order motor lag, time constant {lag:g} s")
+        "rotor_model": (("ideal thrust (f = f_cmd)" if not rotors.has_lag
+                         else f"first-order motor lag, time constant {up:g} s" if up == down
+                         else f"first-order motor lag, time constant {up:g} s rising, "
+                              f"{down:g} s falling")
                         + f", thrust per rotor in [{rotors.thrust_min_n:g}, "
                           f"{rotors.thrust_max_n:g}] N"),
         "joint_torque_limit": (f"+-{arm.joint_torque_limit_nm:g} N m per joint (the "

@@ -6,11 +6,12 @@ from importlib import resources
 from pathlib import Path
 
 from quadarm_sim.tomlcheck import ConfigError
-from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML
+from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, PELICAN_VEHICLE_TOML
 
 DATA = resources.files("quadarm_sitl") / "data"
 BUILTIN = {
-    "vehicle": DEFAULT_VEHICLE_TOML,
+    "vehicle": DEFAULT_VEHICLE_TOML,          # the paper's vehicle (docs/vehicles.md)
+    "pelican": PELICAN_VEHICLE_TOML,          # a physical Pelican (RotorS body and rotors)
     "gains": DATA / "gains.toml",
     "conditions": DATA / "conditions.toml",
     "run": DATA / "run.toml",

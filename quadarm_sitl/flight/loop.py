@@ -123,8 +123,8 @@ class TickLoop:
         self.on_tick = on_tick
         self.plant, self.sensors = build_plant_and_sensors(cfg)
         self.desired = desired_for_truth(cfg, self.plant)
-        self.metrics = FlightMetrics(cfg.divergence)
         self.dt = 1.0 / cfg.conditions.control_rate_hz
+        self.metrics = FlightMetrics(cfg.divergence, rotors=cfg.vehicle.rotors, tick_s=self.dt)
         self.sensor_faults = SensorFaults(cfg, self.on_fault)
         self.tick = -1                 # the tick being flown (log time of the wire's events)
         self.failsafe: Failsafe | None = None

@@ -3,6 +3,12 @@
 EE errors are ground truth against the scenario's desired trajectory: position error is
 ||p_e,d - p_e||, orientation error is the norm of the difference of the ZYX angles
 (paper Fig. 7b). "final" values are means over the last `final_window_s` of the run.
+
+Rotor saturation: given the vehicle's rotors (`rotors`, and the control tick `tick_s`),
+`rotor_saturated_s` is, per rotor, the time during which the command that reaches the
+plant was at or beyond a thrust limit (`quadarm_sim.rotors.saturated`), one tick for
+each such command; `rotor_limits_n` is [thrust_min_n, thrust_max_n], null for a rotor
+without limits (the paper's). Without `rotors` the summary has neither key.
 """
 
 from __future__ import annotations
@@ -14,12 +20,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from quadarm_iface.frames import wrap_angle, zyx_from_rotation
+from quadarm_sim.rotors import saturated
 from quadarm_iface.types import Commands
 
 from quadarm_sitl.config import Divergence
 
 if TYPE_CHECKING:              # the analysis reads logs with these metrics: no Pinocchio there
     from quadarm_sim.plant import PlantTruth
+    from quadarm_sim.vehicle import RotorParams
 
 FINAL_WINDOW_S = 5.0
 
@@ -27,6 +35,8 @@ FINAL_WINDOW_S = 5.0
 @dataclass
 class FlightMetrics:
     divergence: Divergence
+    rotors: RotorParams | None = None      # the vehicle's: for rotor_saturated_s
+    tick_s: float = 0.0                    # the control tick: time per saturated command
     t_s: list = field(default_factory=list)
     ee_pos_err_m: list = field(default_factory=list)
     ee_rot_err_rad: list = field(default_factory=list)
@@ -35,6 +45,7 @@ class FlightMetrics:
     rotor_min_n: float = math.inf
     rotor_max_n: float = -math.inf
     joint_torque_max_nm: np.ndarray = field(default_factory=lambda: np.zeros(5))
+    rotor_saturated_s: np.ndarray = field(default_factory=lambda: np.zeros(4))
     ee_trace: list = field(default_factory=list)   # [t, p_e (3), phi_e (3)] per tick
     vehicle_trace: list = field(default_factory=list)  # [t, p_b (3), phi_b (3)] per tick
     diverged_at_s: float | None = None
@@ -65,6 +76,8 @@ class FlightMetrics:
         if reason:
             self.diverged_at_s, self.divergence_reason = truth.t_s, reason
             return False
+        if self.rotors is not None:            # the command flies for this tick
+            self.rotor_saturated_s += self.tick_s * saturated(f, self.rotors)
         return True
 
     def _divergence(self, truth: PlantTruth, pos_err: float, rot_err: float,
@@ -100,6 +113,13 @@ class FlightMetrics:
         window = t >= t[-1] - FINAL_WINDOW_S + 1e-9
         return float(np.mean(np.asarray(values)[window]))
 
+    def _rotor_saturation(self) -> dict:
+        if self.rotors is None:
+            return {}
+        r = self.rotors
+        return {"rotor_limits_n": [r.thrust_min_n, r.thrust_max_n] if r.has_limits else None,
+                "rotor_saturated_s": [float(v) for v in self.rotor_saturated_s]}
+
     def summary(self, sim_time_s: float, wall_time_s: float, config: dict) -> dict:
         stable = self.diverged_at_s is None
         mx = lambda v: float(np.max(v)) if v else math.nan       # noqa: E731
@@ -116,6 +136,7 @@ class FlightMetrics:
             "ik_rot_err_max_rad": mx(self.ik_rot_err_rad),
             "rotor_thrust_min_n": self.rotor_min_n,
             "rotor_thrust_max_n": self.rotor_max_n,
+            **self._rotor_saturation(),
             "joint_torque_max_nm": [float(v) for v in self.joint_torque_max_nm],
             "diverged_at_s": self.diverged_at_s,
             "divergence_reason": self.divergence_reason,

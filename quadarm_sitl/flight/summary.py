@@ -86,9 +86,25 @@ def format_summary(s: dict) -> str:
         f"  EE orientation error max {s['ee_rot_err_max_rad'] * 1e3:7.1f} mrad "
         f"{window} {s['ee_rot_err_final_rad'] * 1e3:6.2f} mrad",
         _clik_line(s),
-        f"  rotor thrust         {s['rotor_thrust_min_n']:.1f} .. {s['rotor_thrust_max_n']:.1f} N",
+        _rotor_line(s),
         f"  joint torque max     [{tau}] N m",
     ] + lines)
+
+
+def _rotor_line(s: dict) -> str:
+    """The commanded thrust range; with the vehicle's limits and the time each rotor's
+    command spent at one, when the vehicle has limits."""
+    lo, hi = _n(s["rotor_thrust_min_n"]), _n(s["rotor_thrust_max_n"])
+    line = f"  rotor thrust         {lo} .. {hi} N"
+    limits, sat = s.get("rotor_limits_n"), s.get("rotor_saturated_s")
+    if limits is None:
+        return line
+    times = "n/a" if sat is None else ", ".join(f"{v:.2f}" for v in sat)
+    return f"{line} (limits {_n(limits[0])} .. {_n(limits[1])} N; saturated {times} s)"
+
+
+def _n(value) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
 
 
 def _clik_line(s: dict) -> str:
