@@ -57,7 +57,10 @@ class Plant:
                                  np.asarray(q_joint_rad, float)])
         self.v = np.zeros(self.model.nv)
         self.t_s = 0.0
-        self.rotors.reset(np.zeros(4) if rotor_thrust_n is None else rotor_thrust_n)
+        # The flight starts at rest in hover: the rotors already give the weight's share
+        # (with a motor lag, rotors starting from 0 N would drop the vehicle first).
+        hover_n = self.params.total_mass_kg * self.params.gravity_m_s2 / 4.0
+        self.rotors.reset(np.full(4, hover_n) if rotor_thrust_n is None else rotor_thrust_n)
 
     def _accel(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         return pin.aba(self.model, self.data, q, v, self._tau)

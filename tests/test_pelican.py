@@ -265,12 +265,12 @@ def test_paper_vehicle_short_hop_reports_no_saturation():
 def test_pelican_short_hop_through_the_cli(tmp_path):
     summary, log = tmp_path / "s.json", tmp_path / "p.mcap"
     proc = subprocess.run([*CLI, "run", "--transport", "inproc", "--vehicle", "pelican",
-                           "--gains", "default", "--scenario", "builtin:short_hop", "--quiet",
+                           "--scenario", "builtin:short_hop", "--quiet",
                            "--log", str(log), "--summary", str(summary)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     s = json.loads(summary.read_text())
-    assert s["stable"] and s["config"]["gains_name"] == "default"
+    assert s["stable"] and s["config"]["gains_name"] == "pelican"     # the vehicle's profile
     assert s["config"]["vehicle"]["body"]["mass_kg"] == 1.0
     assert s["rotor_limits_n"] == [0.0, pytest.approx(F_MAX, abs=0.01)]
     sat = s["rotor_saturated_s"]
@@ -302,6 +302,50 @@ def test_saturated_time_is_the_ticks_of_saturated_commands(tmp_path, paper):
     line = next(x for x in format_summary(s).splitlines() if "rotor thrust" in x)
     assert "(limits 0.0 .. 10.0 N; saturated " in line
     assert ", ".join(f"{v:.2f}" for v in s["rotor_saturated_s"]) in line
+
+
+# -- the pelican profile in flight ---------------------------------------------------------
+
+def _fly_pelican(scenario: str, seed: int = 1, vehicle: str = "builtin:pelican") -> dict:
+    return run_inproc(load_run_config(overrides={
+        "vehicle": vehicle, "gains": "pelican", "scenario": scenario, "seed": seed}))
+
+
+@pytest.mark.parametrize("scenario", ["paper_helix", "hover", "vertical_circle",
+                                      "figure_eight", "reach_and_hold"])
+def test_the_pelican_profile_flies_every_builtin_scenario(scenario):
+    """Seed 1 here; seeds 1-5 of each are in docs/gains.md (tools/scenario_table.py)."""
+    s = _fly_pelican(f"builtin:{scenario}")
+    assert s["stable"], s["divergence_reason"]
+    assert s["ee_pos_err_max_m"] <= 0.08 and s["ee_rot_err_max_rad"] <= 0.07
+    assert 0.0 <= s["rotor_thrust_min_n"] and s["rotor_thrust_max_n"] <= F_MAX
+
+
+def test_the_rotor_lag_lead_is_what_the_pelican_profile_adds(pelican):
+    """Without the lead (rotor_lag_lead = false, all else the pelican profile) the paper
+    task's peak EE error grows by more than a third (measured: 66 mm with, 103 mm for
+    `default` without): the lead is doing the work docs/gains.md says it does."""
+    cfg = load_run_config(overrides={"vehicle": "builtin:pelican", "gains": "pelican"})
+    led = run_inproc(cfg)
+    unled = run_inproc(dataclasses.replace(
+        cfg, gains=dataclasses.replace(cfg.gains, rotor_lag_lead=False)))
+    assert led["stable"] and unled["stable"]
+    assert unled["ee_pos_err_max_m"] > 1.2 * led["ee_pos_err_max_m"]
+
+
+def test_a_pelican_with_weak_rotors_flies_saturated_within_its_limits(tmp_path):
+    """Rotors of 3.0 N (hover needs 2.70 N): the paper task saturates them for tenths of
+    a second, the allocation keeps every command within [0, 3.0] N, and the flight holds."""
+    text = PELICAN_VEHICLE_TOML.read_text()
+    weak = tmp_path / "weak.toml"
+    weak.write_text(text.replace(next(line for line in text.splitlines()
+                                      if line.startswith("thrust_max_n")),
+                                 "thrust_max_n = 3.0"))
+    s = _fly_pelican("builtin:paper_helix", vehicle=str(weak))
+    assert s["stable"] and s["rotor_limits_n"] == [0.0, 3.0]
+    assert 0.0 <= s["rotor_thrust_min_n"] and s["rotor_thrust_max_n"] <= 3.0 + TOL
+    assert min(s["rotor_saturated_s"]) > 0.05                 # every rotor saturates
+    assert s["ee_pos_err_max_m"] <= 0.1
 
 
 # -- --vehicle ---------------------------------------------------------------------------
@@ -341,4 +385,15 @@ def test_pelican_model_decisions_name_the_lag_and_limits():
     cfg = load_run_config(overrides=vehicle_overrides("pelican", "default"))
     text = cfg.to_dict()["model_decisions"]["rotor_model"]
     assert text == ("first-order motor lag, time constant 0.0125 s rising, 0.025 s falling, "
-                    "thrust per rotor in [0, 7.01296] N")
+                    "thrust per rotor in [0, 7.01296] N, at the hover share of the weight at "
+                    "t = 0")
+
+
+def test_a_flight_starts_at_rest_in_hover_with_the_rotors_at_the_weights_share(pelican):
+    """With a motor lag, rotors starting from 0 N would first drop the vehicle (measured:
+    a 50 mm EE transient on `hover` before this rule; 13 mm after)."""
+    from quadarm_sim.plant import Plant
+    plant = Plant(pelican)
+    plant.reset([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0] * 5)
+    share = pelican.total_mass_kg * pelican.gravity_m_s2 / 4.0
+    np.testing.assert_allclose(plant.truth().rotor_thrust_n, np.full(4, share), rtol=1e-15)

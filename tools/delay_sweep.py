@@ -6,7 +6,7 @@ The commands of tick k act at tick k + d (a delay line of d control ticks, 4 ms 
 time the controller answers each tick with the data it carries, so a delay on the way out
 and one on the way back add up. Paper conditions; the run stops at the divergence limits.
 
-Usage: python tools/delay_sweep.py [--gains default] [--seeds 1 2 3] [--delays 0 5 10 15 18]
+Usage: python tools/delay_sweep.py [--vehicle paper|pelican] [--gains default] [--seeds 1 2 3] [--delays 0 5 10 15 18]
            [--set pitch_kp=15 ...]
 """
 
@@ -17,6 +17,7 @@ import dataclasses
 import numpy as np
 
 from quadarm_iface.types import Commands
+from quadarm_sitl.commands.common import vehicle_overrides
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.flight.controllers import build_controller
 from quadarm_sitl.flight.inproc import run_inproc
@@ -51,14 +52,16 @@ def fly_with_delay(cfg, delay_ticks: int) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--gains", default="default")
+    ap.add_argument("--gains", default=None,
+                    help="the profile (default: the vehicle's, `default` for the paper's)")
+    ap.add_argument("--vehicle", default="paper", help="paper | pelican | a vehicle TOML")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     ap.add_argument("--delays", type=int, nargs="+", default=[0, 5, 10, 15, 18],
                     help="added loop delay in control ticks (4 ms at 250 Hz)")
     ap.add_argument("--set", nargs="*", default=[], metavar="GAIN=VALUE",
                     help="override gains of the profile, e.g. pitch_kp=15")
     args = ap.parse_args()
-    cfg = load_run_config(overrides={"gains": args.gains})
+    cfg = load_run_config(overrides=vehicle_overrides(args.vehicle, args.gains))
     over = {k: float(v) for k, v in (item.split("=", 1) for item in args.set)}
     cfg = dataclasses.replace(cfg, gains=dataclasses.replace(cfg.gains, **over))
     tick_ms = 1e3 / cfg.conditions.control_rate_hz

@@ -16,7 +16,12 @@ L = (k_V D + k_P) / s^2 + (k_V F + k_P)(Kp,V D + Kp,P) / s^4, D = s / (tau_v s +
 F = s / (tau s + 1) (0 without feedforward). The margin is the smallest T that puts a root
 on the imaginary axis. The flown margin is smaller (25 Hz hold, noise, the arm): compare
 the profiles by it, and fly them (docs/gains.md) for the figure that counts.
-Usage: python tools/hover_poles.py [gains.toml]
+With a motor lag 1 / (tau_m s + 1) on the torque (the Pelican's rotors: tau_m 12.5 ms up,
+25 ms down; the slower one is taken) the loop is L / (tau_m s + 1) and the polynomial
+gains the factor (tau_m s + 1) on its s^4 (tau s + 1) term; a profile with
+rotor_lag_lead = true leads the lag away (tau_m s + 1 in front of it), so its loop is the
+lag-free one, less the one tick of the backward difference the lead takes.
+Usage: python tools/hover_poles.py [gains.toml] [--motor-lag-s 0.025]
 """
 
 import sys
@@ -28,22 +33,27 @@ from quadarm_sim.tomlcheck import load_toml
 
 
 def poles(kp_att: float, kv_att: float, kp_pos: float, kv_pos: float,
-          ff_tau: float = 0.0) -> np.ndarray:
+          ff_tau: float = 0.0, lag_s: float = 0.0) -> np.ndarray:
+    """Roots of s^4 (tau s + 1)(tau_m s + 1) + (k_V s + k_P) s^2 (tau s + 1)
+    + (k_V s [ff] + k_P (tau s + 1)) (Kp,V s + Kp,P); without feedforward tau = 0 and the
+    k_V s [ff] term is 0 (the polynomials of the module docstring)."""
     P = np.polynomial.polynomial
-    if ff_tau <= 0:
-        return np.roots([1.0, kv_att, kp_att, kp_att * kv_pos, kp_att * kp_pos])
-    lhs = P.polymul(P.polymul([0, 0, 1], [1, ff_tau]), [kp_att, kv_att, 1])
-    rhs = P.polymul([kp_att, kv_att + kp_att * ff_tau], [kp_pos, kv_pos])
-    return np.roots(P.polyadd(lhs, rhs)[::-1])
+    ff = [1.0, ff_tau] if ff_tau > 0 else [1.0]
+    lhs = P.polymul(P.polymul([0, 0, 0, 0, 1], ff), [1.0, lag_s])
+    lhs = P.polyadd(lhs, P.polymul(P.polymul([0, 0, kp_att, kv_att], [1.0]), ff))
+    outer = ([kp_att, kv_att + kp_att * ff_tau] if ff_tau > 0 else [kp_att])
+    rhs = P.polymul(outer, [kp_pos, kv_pos])
+    return np.roots(P.polyadd(lhs, rhs)[::-1])       # np.roots drops leading zeros
 
 
 def delay_margin_s(kp_att: float, kv_att: float, kp_pos: float, kv_pos: float,
-                   ff_tau: float, vel_tau: float) -> float:
+                   ff_tau: float, vel_tau: float, lag_s: float = 0.0) -> float:
     w = np.logspace(-2, 3, 200_000)
     s = 1j * w
     D = s / (vel_tau * s + 1)
     F = s / (ff_tau * s + 1) if ff_tau > 0 else 0.0 * s
     L = (kv_att * D + kp_att) / s**2 + (kv_att * F + kp_att) * (kv_pos * D + kp_pos) / s**4
+    L = L / (lag_s * s + 1)
     crossings = np.nonzero(np.diff(np.sign(np.abs(L) - 1.0)))[0]
     if crossings.size == 0:
         return float("inf")
@@ -51,17 +61,25 @@ def delay_margin_s(kp_att: float, kv_att: float, kp_pos: float, kv_pos: float,
 
 
 def main() -> None:
-    profiles = load_toml(sys.argv[1] if len(sys.argv) > 1 else BUILTIN["gains"])
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    lag_s = 0.0
+    if "--motor-lag-s" in sys.argv:
+        lag_s = float(sys.argv[sys.argv.index("--motor-lag-s") + 1])
+        args = [a for a in args if a != str(sys.argv[sys.argv.index("--motor-lag-s") + 1])]
+    profiles = load_toml(args[0] if args else BUILTIN["gains"])
+    if lag_s:
+        print(f"with a motor lag of {lag_s * 1e3:g} ms (led away where rotor_lag_lead = true)")
     for name, g in profiles.items():
+        lag = 0.0 if g.get("rotor_lag_lead") else lag_s
         for axis in ("pitch", "roll"):
             r = poles(g[f"{axis}_kp"], g[f"{axis}_kv"], g["position_kp"], g["position_kv"],
-                      g["attitude_feedforward_tau_s"])
+                      g["attitude_feedforward_tau_s"], lag)
             verdict = "UNSTABLE" if np.any(r.real > 0) else "stable"
             roots = ", ".join(f"{z.real:+.2f}{z.imag:+.2f}j" for z in r)
             margin = "" if verdict == "UNSTABLE" else "  delay margin %.0f ms" % (1e3 * (
                 delay_margin_s(g[f"{axis}_kp"], g[f"{axis}_kv"], g["position_kp"],
                                g["position_kv"], g["attitude_feedforward_tau_s"],
-                               g["velocity_filter_tau_s"])))
+                               g["velocity_filter_tau_s"], lag)))
             print(f"{name:14s} {axis:5s}: {verdict:8s} poles {roots}{margin}")
 
 

@@ -62,7 +62,8 @@ def model_decisions(run: RunConfig) -> dict[str, str]:
                          else f"first-order motor lag, time constant {up:g} s rising, "
                               f"{down:g} s falling")
                         + f", thrust per rotor in [{rotors.thrust_min_n:g}, "
-                          f"{rotors.thrust_max_n:g}] N"),
+                          f"{rotors.thrust_max_n:g}] N, at the hover share of the weight "
+                          "at t = 0"),
         "joint_torque_limit": (f"+-{arm.joint_torque_limit_nm:g} N m per joint (the "
                                "simulator saturates to it; within the joint bus's range)"),
         "plant_integrator": (f"RK4 on the free-flyer Lie group (pinocchio.integrate), fixed "

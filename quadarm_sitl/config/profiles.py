@@ -29,6 +29,7 @@ class Gains:
     attitude_feedforward_tau_s: float
     arm_kp: float
     arm_kv: float
+    rotor_lag_lead: bool
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,7 @@ def gains_from_table(t: Table) -> Gains:
         roll_kp=k("roll_kp"), roll_kv=k("roll_kv"),
         attitude_feedforward_tau_s=tau("attitude_feedforward_tau_s"),
         arm_kp=k("arm_kp"), arm_kv=k("arm_kv"),
+        rotor_lag_lead=t.boolean("rotor_lag_lead"),
     )
     t.done()
     return g

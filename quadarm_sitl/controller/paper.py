@@ -28,6 +28,7 @@ from .attitude import body_torque, tilt_accel, torque_demand
 from .clik import Clik
 from .dynamics import NominalModel, mass_matrix_norms
 from .filters import DirtyDerivative, LowPass
+from .rotor_lag import RotorLagLead
 from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
 
 
@@ -78,6 +79,8 @@ class PaperController:
         self.reference_accel = _filter_or_none(gains.reference_accel_tau_s, self.dt, 9)
         self.tilt_rate_ff = _filter_or_none(gains.attitude_feedforward_tau_s, self.dt, 2)
         self.allocation = RotorAllocation(vehicle.rotors)
+        self.rotor_lag_lead = (RotorLagLead(vehicle.rotors, self.dt)
+                               if gains.rotor_lag_lead and vehicle.rotors.has_lag else None)
         self.trajectory = reference
         self.last: ControllerInternals | None = None    # what the last step computed
         self._started = False
@@ -146,6 +149,9 @@ class PaperController:
         mu_b = body_torque(u_mu, xi[3:6])                                         # (31)
         tau = joint_torque(M, h, alpha_p, alpha_phib, alpha_q)                    # (33)
         f = self.allocation(f_z, mu_b)                                            # (32)
+        if self.rotor_lag_lead:            # the led setpoints, back within the limits
+            w = self.allocation.N @ self.rotor_lag_lead(f)                        # (15)
+            f = self.allocation(w[0], w[1:])                                      # (32)
 
         M_norm, M0_norm = mass_matrix_norms(M)                                    # Fig. 10
         self.last = ControllerInternals(
