@@ -1,5 +1,5 @@
 """Command line: `quadarm-sitl run | sim | controller | analyze | export | recover | bench |
-conformance | scenarios`
+conformance | scenarios | sweep | tune`
 (the commands themselves: quadarm_sitl.commands)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import argparse
 import os
 import sys
 
-from quadarm_sitl.commands import conformance, scenarios
+from quadarm_sitl.commands import conformance, scenarios, sweeps
 from quadarm_sitl.commands.common import EXIT_BROKEN_PIPE, _add_run_options, add_vehicle_option
 from quadarm_sitl.commands.flight import cmd_controller, cmd_run, cmd_sim
 from quadarm_sitl.commands.logs import cmd_analyze, cmd_export, cmd_recover
@@ -84,6 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     be.set_defaults(func=cmd_bench)
     conformance.add_parser(sub)
     scenarios.add_parser(sub)
+    sweeps.add_parsers(sub)
     return parser
 
 

@@ -12,6 +12,7 @@ from quadarm_sim.tomlcheck import ConfigError
 
 from quadarm_sitl.config import check_instance, load_run_config
 from quadarm_sitl.config.faults import Faults, parse_fault_options
+from quadarm_sitl.config.files import VEHICLES
 from quadarm_sitl.flight.summary import format_summary, write_summary
 
 EXIT_DIVERGED = 1
@@ -27,12 +28,6 @@ def _progress(total_s: float, enabled: bool):
                 bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
 
 
-# --vehicle NAME: the vehicle file and the gain profile that goes with it when --gains is
-# not given (None: the run file's). Anything else --vehicle takes is a vehicle TOML path.
-VEHICLES = {
-    "paper": ("builtin:vehicle", None),
-    "pelican": ("builtin:pelican", "pelican"),   # profile `pelican` of the gains file
-}
 
 
 def vehicle_overrides(vehicle: str | None, gains: str | None) -> dict:
@@ -53,12 +48,21 @@ def _load(args):
         cfg = load_run_config(args.config, overrides={
             **vehicle_overrides(getattr(args, "vehicle", None), args.gains),
             "conditions": args.conditions, "seed": args.seed,
-            "scenario": args.scenario, "faults": parse_fault_options(args.fault)})
+            "scenario": args.scenario, "faults": parse_fault_options(args.fault),
+            "gains_file": _absolute(getattr(args, "gains_file", None))})
         check_instance(cfg.wire, args.instance or 0)
         return cfg
     except ConfigError as exc:
         _config_error(exc)
         return None
+
+
+def _absolute(path: str | None) -> str | None:
+    """A file named on the command line is the caller's: relative to the current folder,
+    not to the run file's."""
+    if path is None or path.startswith("builtin:"):
+        return path
+    return str(Path(path).absolute())
 
 
 def _config_error(message) -> None:
@@ -91,8 +95,8 @@ def fault_keys(faults: Faults) -> list[str]:
 
 def _common_argv(args) -> list[str]:
     out = []
-    for flag in ("config", "vehicle", "scenario", "conditions", "gains", "seed", "instance",
-                 "can_interface", "mode", "controller"):
+    for flag in ("config", "vehicle", "scenario", "conditions", "gains", "gains_file", "seed",
+                 "instance", "can_interface", "mode", "controller"):
         value = getattr(args, flag, None)
         if value is not None:
             out += [f"--{flag.replace('_', '-')}", str(value)]
@@ -193,6 +197,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
     p.add_argument("--gains", help="default | delay_tolerant | table2 (or a profile in the gains file)")
     add_vehicle_option(p)
+    p.add_argument("--gains-file", metavar="PATH",
+                   help="the gains file --gains names a profile of (default: the packaged "
+                        "gains.toml; e.g. the file `quadarm-sitl tune` writes)")
     p.add_argument("--seed", type=int, help="random seed of the sensor noise")
     p.add_argument("--instance", type=_instance_number,
                    help="shift ports and CAN channel/group by N (0, 1, 2, ...)")

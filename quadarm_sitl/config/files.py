@@ -16,6 +16,12 @@ BUILTIN = {
     "conditions": DATA / "conditions.toml",
     "run": DATA / "run.toml",
 }
+# --vehicle NAME (and a sweep's vehicle): the vehicle file and the gain profile that goes
+# with it when no gains are given (None: the run file's). Anything else is a TOML path.
+VEHICLES = {
+    "paper": ("builtin:vehicle", None),
+    "pelican": ("builtin:pelican", "pelican"),   # profile `pelican` of the gains file
+}
 SCENARIOS = DATA / "scenarios"
 # The built-in scenarios: every file of data/scenarios, by its name without .toml.
 BUILTIN_SCENARIOS = sorted(f.name.removesuffix(".toml") for f in SCENARIOS.iterdir()

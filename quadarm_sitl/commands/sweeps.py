@@ -1,0 +1,78 @@
+"""`quadarm-sitl sweep SWEEP.toml --out DIR` and `quadarm-sitl tune TUNE.toml --out DIR`:
+many flights on Ray (quadarm_sitl.sweeps; docs/sweeps.md)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from quadarm_sim.tomlcheck import ConfigError
+
+from quadarm_sitl.commands.common import EXIT_CONFIG, EXIT_INTERRUPTED, _config_error
+
+
+def add_parsers(sub) -> None:
+    p = sub.add_parser("sweep", help="fly the flights of a sweep file on Ray, a table and a "
+                                     "report at the end (docs/sweeps.md)")
+    p.add_argument("sweep", help="the sweep file (TOML)")
+    p.add_argument("--out", required=True, help="results folder; a rerun into it skips the "
+                                                "flights that have finished")
+    _add_engine_options(p)
+    p.set_defaults(func=cmd_sweep)
+    t = sub.add_parser("tune", help="search gains with Optuna, trials flown on Ray "
+                                    "(docs/sweeps.md)")
+    t.add_argument("tune", help="the tune file (TOML)")
+    t.add_argument("--out", required=True, help="results folder (the study is resumed from "
+                                                "its study.db)")
+    _add_engine_options(t)
+    t.set_defaults(func=cmd_tune)
+
+
+def _add_engine_options(p) -> None:
+    p.add_argument("--address", help="a Ray cluster to run on (e.g. 192.168.1.10:6379, as "
+                                     "`ray start --head` prints); default: a local Ray "
+                                     "instance with this machine's CPUs")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def cmd_sweep(args) -> int:
+    from quadarm_sitl.sweeps.engine import run_flights
+    from quadarm_sitl.sweeps.report import write_report
+    from quadarm_sitl.sweeps.results import rows, write_tables
+    from quadarm_sitl.sweeps.spec import load_sweep
+    try:
+        sweep = load_sweep(args.sweep)
+    except ConfigError as exc:
+        _config_error(exc)
+        return EXIT_CONFIG
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    flights = sweep.flights()
+    print(f"quadarm-sitl sweep {sweep.name}: {len(flights)} flights ({sweep.transport}"
+          f"{', ' + sweep.mode if sweep.transport == 'wire' else ''}) into {out}",
+          file=sys.stderr)
+    interrupted = False
+    try:
+        summaries = run_flights(flights, out, args.address, progress=not args.quiet)
+    except KeyboardInterrupt:
+        interrupted = True
+        from quadarm_sitl.sweeps.engine import finished
+        summaries = {f.id: s for f in flights if (s := finished(out, f)) is not None}
+    table = rows(flights, summaries)
+    parquet, csv_path = write_tables(table, out)
+    report = write_report(sweep, table, out)
+    stable = sum(1 for r in table if r.get("stable"))
+    failed = sum(1 for r in table if r.get("error"))
+    print(f"{len(table)} of {len(flights)} flights: {stable} stable, "
+          f"{len(table) - stable - failed} diverged, {failed} failed")
+    print(f"  table: {parquet}, {csv_path}\n  report: {report}")
+    if interrupted:
+        print(f"  interrupted: rerun the same command to fly the other "
+              f"{len(flights) - len(table)}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+def cmd_tune(args) -> int:
+    from quadarm_sitl.sweeps.tune import run_tune
+    return run_tune(args)

@@ -1,0 +1,289 @@
+"""Sweep files (docs/sweeps.md): a base run and the axes swept over it, made into flights.
+
+A flight is a folder of files that `quadarm-sitl run --config run.toml` flies on its own:
+`run.toml` (the base run with the flight's values; its gains profile `flight` in
+`gains.toml` beside it) and, when the base names a file of its own, `scenario.toml` /
+`vehicle.toml` copied in. The engine ships those texts to wherever the flight runs, so a
+cluster node needs the package, not the sweep's files. The flight's id is a hash of its
+files and its transport: the same sweep file gives the same flights (resumable).
+
+Axes (table [axes]; dotted keys or nested tables): a list is a grid axis, every value
+flown; `{range = [a, b]}` is the grid of the integers a..b; `{uniform = [lo, hi]}`,
+`{loguniform = [lo, hi]}`, `{randint = [a, b]}` and `{choice = [...]}` are random axes,
+drawn `samples` times from the sweep's own seed. The flights are the grid's product times
+the draws. Keys: `seed`, `scenario`, `vehicle`, `conditions`, `gains` (a profile name),
+`plant_rate_hz`, `gains.NAME` (one gain of the profile, or a group: `attitude.kp` sets
+pitch_kp and roll_kp), `faults.KEY` (a `--fault` key), `divergence.KEY`, `wire.KEY`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
+
+from quadarm_sitl.config import Gains, gains_from_table, load_gains, resolve
+from quadarm_sitl.config.files import VEHICLES
+
+TRANSPORTS = ("inproc", "wire")
+MODES = ("lockstep", "realtime")
+RANDOM = ("uniform", "loguniform", "randint", "choice")
+GRID = ("range",)
+# Gain groups: one swept value set on each gain of the group.
+GAIN_GROUPS = {
+    "attitude.kp": ("pitch_kp", "roll_kp"), "attitude.kv": ("pitch_kv", "roll_kv"),
+    "position.kp": ("position_kp",), "position.kv": ("position_kv",),
+    "yaw.kp": ("yaw_kp",), "yaw.kv": ("yaw_kv",),
+    "arm.kp": ("arm_kp",), "arm.kv": ("arm_kv",), "clik.k": ("clik_gain",),
+}
+RUN_KEYS = ("seed", "scenario", "vehicle", "conditions", "gains", "plant_rate_hz")
+RUN_TABLES = ("faults", "divergence", "wire")
+FLIGHT_PROFILE = "flight"
+
+
+@dataclass(frozen=True)
+class Axis:
+    key: str
+    kind: str                     # "list", "range" or one of RANDOM
+    spec: Any
+
+    def grid_values(self) -> list:
+        if self.kind == "list":
+            return list(self.spec)
+        lo, hi = self.spec
+        return list(range(lo, hi + 1))
+
+    def draw(self, rng: np.random.Generator):
+        if self.kind == "uniform":
+            return float(rng.uniform(*self.spec))
+        if self.kind == "loguniform":
+            lo, hi = self.spec
+            return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+        if self.kind == "randint":
+            return int(rng.integers(self.spec[0], self.spec[1] + 1))
+        return self.spec[int(rng.integers(len(self.spec)))]
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One flight of a sweep: its swept values, its files, how it is flown."""
+    values: dict
+    files: dict                   # name -> TOML text; run.toml names the others
+    transport: str
+    mode: str
+    log: bool
+    id: str = field(default="")
+
+    @staticmethod
+    def make(values: dict, files: dict, transport: str, mode: str, log: bool) -> "Flight":
+        blob = json.dumps({"files": files, "transport": transport, "mode": mode},
+                          sort_keys=True)
+        fid = hashlib.sha1(blob.encode()).hexdigest()[:12]
+        return Flight(values, files, transport, mode, log, fid)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    name: str
+    transport: str
+    mode: str
+    log: bool
+    samples: int
+    sample_seed: int
+    base: dict                    # the run file's table, resolved (see _base)
+    axes: tuple[Axis, ...]
+    source: str
+
+    def flights(self) -> list[Flight]:
+        grid = [a for a in self.axes if a.kind in ("list", "range")]
+        draws = [a for a in self.axes if a.kind in RANDOM]
+        rng = np.random.default_rng(self.sample_seed)
+        drawn = [{a.key: a.draw(rng) for a in draws} for _ in range(self.samples if draws
+                                                                     else 1)]
+        out = []
+        for point in itertools.product(*(a.grid_values() for a in grid)):
+            for sample in drawn:
+                values = {**dict(zip((a.key for a in grid), point)), **sample}
+                out.append(flight_for(self, values))
+        return out
+
+
+def load_sweep(path) -> Sweep:
+    with errors_name_source(str(path)):
+        return _sweep_from_file(Path(path))
+
+
+def _sweep_from_file(path: Path) -> Sweep:
+    root = Table(load_toml(path), "sweep")
+    s = root.table("sweep")
+    name = s.string("name", path.stem)
+    transport = s.string("transport", "inproc", choices=TRANSPORTS)
+    mode = s.string("mode", "lockstep", choices=MODES)
+    log = s.boolean("log", False)
+    samples = s.integer("samples", 1, lo=1, hi=100000)
+    sample_seed = s.integer("sample_seed", 0, lo=0, hi=2**32 - 1)
+    s.done()
+    base = _base(root.table("base"), path.parent)
+    axes = tuple(_axes(root._get("axes", {}), "sweep.axes"))
+    root.done()
+    sweep = Sweep(name, transport, mode, log, samples, sample_seed, base, axes, str(path))
+    _check_flights(sweep)
+    return sweep
+
+
+def _base(t: Table, folder: Path) -> dict:
+    """The base run: a run file's keys (vehicle also by name: paper, pelican), with the
+    files it names read in, so that every flight carries them."""
+    data = dict(t._data)
+    for key in list(data):
+        t._used.add(key)
+    unknown = sorted(set(data) - set(RUN_KEYS) - set(RUN_TABLES) - {"gains_file"})
+    if unknown:
+        raise ConfigError(f"sweep.base: unknown field(s) {', '.join('sweep.base.' + k for k in unknown)}"
+                          f" (a run file's keys: {', '.join(RUN_KEYS + RUN_TABLES)}, gains_file)")
+    data.setdefault("scenario", "builtin:paper_helix")
+    data.setdefault("vehicle", "paper")
+    data.setdefault("gains_file", "builtin:gains")
+    for key in ("scenario", "vehicle", "gains_file"):
+        if not isinstance(data[key], str):
+            raise ConfigError(f"sweep.base.{key}: must be a string, got {data[key]!r}")
+    if data["vehicle"] in VEHICLES:
+        ref, profile = VEHICLES[data["vehicle"]]
+        data["vehicle"] = ref
+        data.setdefault("gains", profile or "default")
+    data.setdefault("gains", "default")
+    data["folder"] = str(folder)
+    return data
+
+
+def _axes(node, where: str):
+    if not isinstance(node, dict):
+        raise ConfigError(f"{where}: must be a table of axes")
+    for key, value in node.items():
+        name = f"{where}.{key}"
+        axis_key = name.removeprefix("sweep.axes.")
+        if isinstance(value, list):
+            if not value:
+                raise ConfigError(f"{name}: an empty list flies nothing")
+            yield Axis(axis_key, "list", tuple(value))
+        elif isinstance(value, dict) and len(value) == 1 and next(iter(value)) in RANDOM + GRID:
+            kind, spec = next(iter(value.items()))
+            yield Axis(axis_key, kind, _axis_spec(name, kind, spec))
+        elif isinstance(value, dict) and (axis_key not in RUN_KEYS or axis_key == "gains"):
+            yield from _axes(value, name)
+        else:
+            raise ConfigError(f"{name}: must be a list of values or a table with one of "
+                              f"{', '.join(GRID + RANDOM)}, got {value!r}")
+
+
+def _axis_spec(name: str, kind: str, spec):
+    if kind == "choice":
+        if not isinstance(spec, list) or not spec:
+            raise ConfigError(f"{name}.choice: must be a non-empty list")
+        return tuple(spec)
+    ok = isinstance(spec, list) and len(spec) == 2 and all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in spec)
+    if kind in ("range", "randint"):
+        ok = ok and all(isinstance(v, int) for v in spec)
+    if not ok or spec[0] > spec[1] or (kind == "loguniform" and spec[0] <= 0):
+        what = "two integers [a, b], a <= b" if kind in ("range", "randint") else \
+            "two numbers [lo, hi], lo <= hi" + (", lo > 0" if kind == "loguniform" else "")
+        raise ConfigError(f"{name}.{kind}: must be {what}, got {spec!r}")
+    return tuple(spec)
+
+
+# -- a flight's files ----------------------------------------------------------------------
+def flight_for(sweep: Sweep, values: dict) -> Flight:
+    """The flight of the sweep's base with `values` (axis key -> value)."""
+    run = {k: v for k, v in sweep.base.items() if k != "folder"}
+    gain_values = {}
+    for key, value in values.items():
+        if key.startswith("gains."):
+            gain_values[key.removeprefix("gains.")] = value
+        elif key == "vehicle" and value in VEHICLES:
+            run["vehicle"] = VEHICLES[value][0]
+        else:
+            _set(run, key, value)
+    files = {}
+    folder = Path(sweep.base["folder"])
+    for key, name in (("scenario", "scenario.toml"), ("vehicle", "vehicle.toml")):
+        ref = run[key]
+        if not ref.startswith("builtin:"):
+            path = Path(ref) if Path(ref).is_absolute() else folder / ref
+            try:
+                files[name] = path.read_text()
+            except OSError as exc:
+                raise ConfigError(f"sweep: {key} {ref!r}: cannot be read ({exc.strerror})") from None
+            run[key] = name
+    gains = _gains(run, folder, gain_values)
+    run["gains_file"], run["gains"] = "gains.toml", FLIGHT_PROFILE
+    if sweep.transport == "wire":
+        run.setdefault("wire", {})
+        run["wire"] = {**run["wire"], "cpu_affinity": "off"}    # pairs side by side
+    files["gains.toml"] = tomli_w.dumps({FLIGHT_PROFILE: dataclasses.asdict(gains)})
+    files["run.toml"] = tomli_w.dumps(run)
+    return Flight.make(values, files, sweep.transport, sweep.mode, sweep.log)
+
+
+def _set(run: dict, key: str, value) -> None:
+    parts = key.split(".")
+    if parts[0] not in RUN_KEYS + RUN_TABLES or (parts[0] in RUN_KEYS and len(parts) > 1) \
+            or (parts[0] in RUN_TABLES and len(parts) == 1):
+        raise ConfigError(f"sweep.axes.{key}: not a swept key (seed, scenario, vehicle, "
+                          "conditions, gains, plant_rate_hz, gains.NAME, faults.KEY, "
+                          "divergence.KEY, wire.KEY)")
+    node = run
+    for p in parts[:-1]:
+        node[p] = dict(node.get(p, {}))
+        node = node[p]
+    node[parts[-1]] = value
+
+
+def _gains(run: dict, folder: Path, values: dict) -> Gains:
+    """The base profile with the swept gain values, checked as a gains file's profile."""
+    source = resolve(run["gains_file"], folder)
+    base = dataclasses.asdict(load_gains(run["gains"], source))
+    for key, value in values.items():
+        for name in GAIN_GROUPS.get(key, (key,)):
+            if name not in base:
+                raise ConfigError(f"sweep.axes.gains.{key}: not a gain (gains: "
+                                  f"{', '.join(base)}; groups: {', '.join(GAIN_GROUPS)})")
+            base[name] = value
+    with errors_name_source("sweep.axes"):
+        return gains_from_table(Table(base, "gains"))
+
+
+def _check_flights(sweep: Sweep) -> None:
+    """Build every flight's run configuration once here, so that a bad value stops the
+    sweep before it starts, with the axis named."""
+    import tempfile
+
+    from quadarm_sitl.config import load_run_config
+    flights = sweep.flights()
+    if not flights:
+        raise ConfigError("sweep: no flights (an axis with no values?)")
+    with tempfile.TemporaryDirectory() as tmp:
+        for flight in flights:
+            folder = write_flight_files(flight, Path(tmp) / flight.id).parent
+            try:
+                load_run_config(folder / "run.toml")
+            except ConfigError as exc:
+                raise ConfigError(f"sweep.axes: the flight {flight.values}: {exc}") from None
+
+
+def write_flight_files(flight: Flight, folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, text in flight.files.items():
+        (folder / name).write_text(text)
+    return folder / "run.toml"
+

@@ -1,0 +1,309 @@
+"""`quadarm-sitl tune TUNE.toml --out DIR`: a search over gains with Optuna, each trial
+flown as sweep flights (one per seed) on the same Ray engine, several trials at once.
+
+The tune file (docs/sweeps.md): [tune] (the search: trials, parallel trials, sampler,
+pruner, seeds, fresh seeds, the profile name to write), [base] (the run, as a sweep's:
+its `gains` profile is where the search starts and what it is compared with), [params]
+(the gains searched: a gain or a group of spec.GAIN_GROUPS, each `{uniform = [lo, hi]}`,
+`{loguniform = [lo, hi]}` or `{randint = [a, b]}`), [objective] (metric = scale pairs).
+
+A trial's score is the worst, over its seeds and the objective's metrics, of metric /
+scale (1.0: every metric at its scale on every seed); a flight that diverges or fails
+scores DIVERGED_SCORE, so that stability is a hard constraint. The pruner sees the worst
+so far after each seed. The study lives in DIR/study.db (SQLite, Optuna's own storage): a
+rerun resumes it (trials a killed run left running are marked failed). At the end the
+best trial's gains are written as DIR/<profile>.toml (a gains file with one profile,
+for `--gains-file`, `--gains`), the best and the base profiles are flown on the fresh
+seeds, and DIR/report.md tells the story.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import tomli_w
+
+from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
+
+from .spec import GAIN_GROUPS, Sweep, _base, flight_for
+
+DIVERGED_SCORE = 100.0
+SAMPLERS = ("tpe", "random", "cmaes")
+PRUNERS = ("median", "none")
+PARAM_KINDS = ("uniform", "loguniform", "randint")
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str                  # a gain of the profile, or a group (attitude.kp)
+    kind: str
+    lo: float
+    hi: float
+
+
+@dataclass(frozen=True)
+class Tune:
+    name: str
+    trials: int
+    parallel: int
+    sampler: str
+    sampler_seed: int
+    pruner: str
+    seeds: tuple[int, ...]
+    fresh_seeds: tuple[int, ...]
+    profile: str
+    objective: dict            # metric -> scale
+    params: tuple[Param, ...]
+    sweep: Sweep               # the base run (no axes): what every trial's flights fly
+
+    def flights(self, gains: dict, seeds) -> list:
+        return [flight_for(self.sweep, {"seed": s, **{f"gains.{k}": v
+                                                      for k, v in gains.items()}})
+                for s in seeds]
+
+
+def load_tune(path) -> Tune:
+    with errors_name_source(str(path)):
+        return _tune_from_file(Path(path))
+
+
+def _tune_from_file(path: Path) -> Tune:
+    root = Table(load_toml(path), "tune")
+    t = root.table("tune")
+    name = t.string("name", path.stem)
+    trials = t.integer("trials", 50, lo=1, hi=100000)
+    parallel = t.integer("parallel", 2, lo=1, hi=1000)
+    sampler = t.string("sampler", "tpe", choices=SAMPLERS)
+    sampler_seed = t.integer("sampler_seed", 0, lo=0, hi=2**32 - 1)
+    pruner = t.string("pruner", "median", choices=PRUNERS)
+    seeds = _seeds(t, "seeds", [1, 2, 3, 4, 5])
+    fresh = _seeds(t, "fresh_seeds", [101, 102, 103, 104, 105])
+    if set(seeds) & set(fresh):
+        raise ConfigError(f"tune.tune.fresh_seeds: {sorted(set(seeds) & set(fresh))} are "
+                          "also tuning seeds: fresh seeds must be new to the search")
+    profile = t.string("profile", "tuned")
+    transport = t.string("transport", "inproc", choices=("inproc", "wire"))
+    mode = t.string("mode", "lockstep", choices=("lockstep", "realtime"))
+    t.done()
+    base = _base(root.table("base"), path.parent)
+    o = root.table("objective")
+    objective = {k: o.number(k, lo=0.0, lo_open=True) for k in o.keys()}
+    if not objective:
+        raise ConfigError("tune.objective: name at least one summary metric and its scale, "
+                          "e.g. ee_pos_err_max_m = 0.04")
+    o.done()
+    params = tuple(_params(root.table("params")))
+    root.done()
+    sweep = Sweep(name, transport, mode, False, 1, 0, base, (), str(path))
+    tune = Tune(name, trials, parallel, sampler, sampler_seed, pruner, seeds, fresh, profile,
+                objective, params, sweep)
+    with errors_name_source("tune.params"):
+        tune.flights({p.name: p.lo for p in params}, seeds[:1])     # every name is a gain
+    return tune
+
+
+def _seeds(t: Table, key: str, default) -> tuple[int, ...]:
+    value = t._get(key, default)
+    if not isinstance(value, list) or not value or not all(
+            isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**32 for v in value):
+        raise ConfigError(f"{t.path}.{key}: must be a non-empty list of seeds (integers), "
+                          f"got {value!r}")
+    return tuple(value)
+
+
+def _params(t: Table):
+    if not t.keys():
+        raise ConfigError("tune.params: name at least one gain to search, e.g. "
+                          "position_kp = {uniform = [1.0, 8.0]}")
+    for key in _leaves(t._data):
+        node = t._data
+        for part in key.split("."):
+            node = node[part]
+        t._used.add(key.split(".")[0])
+        if not (isinstance(node, dict) and len(node) == 1 and next(iter(node)) in PARAM_KINDS):
+            raise ConfigError(f"tune.params.{key}: must be one of "
+                              f"{', '.join('{' + k + ' = [lo, hi]}' for k in PARAM_KINDS)}")
+        kind, spec = next(iter(node.items()))
+        if not (isinstance(spec, list) and len(spec) == 2
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in spec)
+                and spec[0] < spec[1] and (kind != "loguniform" or spec[0] > 0)):
+            raise ConfigError(f"tune.params.{key}.{kind}: must be [lo, hi], lo < hi"
+                              f"{', lo > 0' if kind == 'loguniform' else ''}; got {spec!r}")
+        yield Param(key, kind, spec[0], spec[1])
+
+
+def _leaves(node: dict, prefix: str = ""):
+    for key, value in node.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and not (len(value) == 1 and next(iter(value)) in PARAM_KINDS):
+            yield from _leaves(value, f"{name}.")
+        else:
+            yield name
+
+
+# -- the search ----------------------------------------------------------------------------
+def score(summaries: list[dict], objective: dict) -> float:
+    """The worst of metric / scale over the flights; DIVERGED_SCORE for an unstable one."""
+    worst = 0.0
+    for s in summaries:
+        if not s.get("stable"):
+            return DIVERGED_SCORE
+        for metric, scale in objective.items():
+            value = s.get(metric)
+            if value is None or not math.isfinite(value):
+                return DIVERGED_SCORE
+            worst = max(worst, value / scale)
+    return worst
+
+
+def _suggest(trial, p: Param):
+    if p.kind == "randint":
+        return trial.suggest_int(p.name, int(p.lo), int(p.hi))
+    return trial.suggest_float(p.name, p.lo, p.hi, log=p.kind == "loguniform")
+
+
+def _study(tune: Tune, out: Path):
+    import optuna
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = {"tpe": lambda: optuna.samplers.TPESampler(seed=tune.sampler_seed),
+               "random": lambda: optuna.samplers.RandomSampler(seed=tune.sampler_seed),
+               "cmaes": lambda: optuna.samplers.CmaEsSampler(seed=tune.sampler_seed)}
+    pruner = (optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=1)
+              if tune.pruner == "median" else optuna.pruners.NopPruner())
+    study = optuna.create_study(storage=f"sqlite:///{out / 'study.db'}", study_name=tune.name,
+                                direction="minimize", load_if_exists=True,
+                                sampler=sampler[tune.sampler](), pruner=pruner)
+    for t in study.get_trials(deepcopy=False,
+                              states=(optuna.trial.TrialState.RUNNING,)):
+        study.tell(t.number, state=optuna.trial.TrialState.FAIL)    # a killed run's
+    return study
+
+
+def search(tune: Tune, out: Path, progress: bool = True):
+    """Run the trials the study still lacks, `parallel` at once, on Ray (already started)."""
+    import optuna
+    import ray
+    from tqdm import tqdm
+
+    from .engine import fly, keep
+
+    study = _study(tune, out)
+    finished_states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
+    done = len(study.get_trials(deepcopy=False, states=finished_states))
+    remaining = max(0, tune.trials - done)
+    remote_fly = ray.remote(num_cpus=1, max_retries=0)(fly)
+    running: dict = {}        # ref -> (trial, flight)
+    per_trial: dict = {}      # trial number -> summaries so far
+    with tqdm(total=tune.trials, initial=done, unit="trial", disable=not progress) as bar:
+        try:
+            while remaining or running:
+                while remaining and len(per_trial) < tune.parallel:
+                    trial = study.ask()
+                    gains = {p.name: _suggest(trial, p) for p in tune.params}
+                    per_trial[trial.number] = []
+                    for flight in tune.flights(gains, tune.seeds):
+                        running[remote_fly.remote(flight)] = (trial, flight)
+                    remaining -= 1
+                ready, _ = ray.wait(list(running), num_returns=1)
+                trial, flight = running.pop(ready[0])
+                if trial.number not in per_trial:           # pruned meanwhile
+                    continue
+                summary, _log = ray.get(ready[0])
+                keep(out, flight, summary, None)
+                got = per_trial[trial.number]
+                got.append(summary)
+                trial.report(score(got, tune.objective), step=len(got))
+                if len(got) == len(tune.seeds) or trial.should_prune():
+                    _finish(study, trial, got, tune, running)
+                    del per_trial[trial.number]
+                    bar.update(1)
+        finally:
+            for ref, (trial, _f) in running.items():
+                ray.cancel(ref, force=True)
+            for number in per_trial:                        # interrupted: not a result
+                study.tell(number, state=optuna.trial.TrialState.FAIL)
+    return study
+
+
+def _finish(study, trial, got: list[dict], tune: Tune, running: dict) -> None:
+    import optuna
+    import ray
+    value = score(got, tune.objective)
+    trial.set_user_attr("seeds_flown", len(got))
+    trial.set_user_attr("stable", all(s.get("stable") for s in got))
+    for name in ("ee_pos_err_max_m", "ee_rot_err_max_rad", "ee_pos_err_final_m",
+                 "ee_rot_err_final_rad"):
+        values = [s.get(name) for s in got if s.get(name) is not None]
+        if values:
+            trial.set_user_attr(f"worst_{name}", max(values))
+    if len(got) < len(tune.seeds):
+        for ref in [r for r, (t, _f) in running.items() if t.number == trial.number]:
+            ray.cancel(ref, force=True)
+            running.pop(ref)
+        study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+    else:
+        study.tell(trial, value)
+
+
+def best_gains(tune: Tune, study) -> dict:
+    """The base profile with the best trial's values (groups spread to their gains)."""
+    from quadarm_sitl.config import load_gains, resolve
+    base = tune.sweep.base
+    gains = dataclasses.asdict(load_gains(base["gains"], resolve(base["gains_file"],
+                                                                 Path(base["folder"]))))
+    for key, value in study.best_params.items():
+        for name in GAIN_GROUPS.get(key, (key,)):
+            gains[name] = value
+    return gains
+
+
+def write_gains_file(tune: Tune, gains: dict, out: Path) -> Path:
+    path = out / f"{tune.profile}.toml"
+    header = (f"# Gains found by `quadarm-sitl tune {Path(tune.sweep.source).name}`: profile "
+              f"`{tune.profile}`; fly it with --gains-file {path.name} --gains {tune.profile}\n")
+    path.write_text(header + tomli_w.dumps({tune.profile: gains}))
+    return path
+
+
+def run_tune(args) -> int:
+    from quadarm_sitl.commands.common import EXIT_CONFIG, EXIT_INTERRUPTED, _config_error
+
+    from .engine import run_flights, start_ray
+    from .tune_report import write_tune_report
+    try:
+        tune = load_tune(args.tune)
+    except ConfigError as exc:
+        _config_error(exc)
+        return EXIT_CONFIG
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"quadarm-sitl tune {tune.name}: {tune.trials} trials of {len(tune.seeds)} flights, "
+          f"{tune.parallel} at once, into {out}", file=sys.stderr)
+    stop = start_ray(args.address)
+    try:
+        study = search(tune, out, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print("  interrupted: the study is kept in study.db; rerun to go on", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    finally:
+        stop()
+    complete = [t for t in study.trials if t.value is not None]
+    if not complete:
+        print("no trial completed", file=sys.stderr)
+        return 1
+    gains = best_gains(tune, study)
+    gains_path = write_gains_file(tune, gains, out)
+    fresh_best = tune.flights({k: v for k, v in study.best_params.items()}, tune.fresh_seeds)
+    fresh_base = tune.flights({}, tune.fresh_seeds)
+    summaries = run_flights(fresh_best + fresh_base, out, args.address,
+                            progress=not args.quiet)
+    report = write_tune_report(tune, study, gains, gains_path,
+                               [summaries[f.id] for f in fresh_best],
+                               [summaries[f.id] for f in fresh_base], out)
+    print(f"best trial {study.best_trial.number}: score {study.best_value:.3f}; "
+          f"gains {gains_path}; report {report}")
+    return 0

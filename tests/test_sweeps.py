@@ -1,0 +1,221 @@
+"""Sweeps and tuning on a local Ray instance: sweep files and their errors, flights that
+fly alone as they flew in the sweep, resuming, Ctrl-C, failed flights as rows, and a small
+Optuna search end to end. (The two-node cluster: tests/test_sweeps_cluster.py.)"""
+
+import csv
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from quadarm_sim.tomlcheck import ConfigError
+from quadarm_sitl.config import load_gains
+from quadarm_sitl.sweeps.engine import run_flights
+from quadarm_sitl.sweeps.spec import Flight, load_sweep
+
+CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
+WALL_CLOCK_KEYS = ("wall_time_s", "rtf")        # the only keys a rerun may change
+
+SWEEP = """
+[sweep]
+name = "t"
+transport = "inproc"
+samples = 2
+sample_seed = 7
+
+[base]
+scenario = "builtin:short_hop"
+
+[axes]
+seed = {range = [1, 2]}
+gains.attitude.kp = {uniform = [25.0, 35.0]}
+"""
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_grid_times_draws_and_the_same_file_gives_the_same_flights(tmp_path):
+    path = write(tmp_path / "s.toml", SWEEP)
+    a, b = load_sweep(path).flights(), load_sweep(path).flights()
+    assert len(a) == 2 * 2                                   # 2 seeds x 2 draws
+    assert [f.id for f in a] == [f.id for f in b]
+    kps = {f.values["gains.attitude.kp"] for f in a}
+    assert len(kps) == 2 and all(25.0 <= k <= 35.0 for k in kps)
+    gains = a[0].files["gains.toml"]
+    kp = a[0].values["gains.attitude.kp"]
+    assert f"pitch_kp = {kp}" in gains and f"roll_kp = {kp}" in gains   # the group
+
+
+@pytest.mark.parametrize("change, pattern", [
+    (("[sweep]", "[sweep]\ntransprt = 'wire'"), r"s\.toml: .*unknown field.*sweep\.sweep\.transprt"),
+    (("seed = {range = [1, 2]}", "seed = {range = [2, 1]}"), r"sweep\.axes\.seed\.range: must be two integers"),
+    (("seed = {range = [1, 2]}", "seed = {gauss = [0, 1]}"), r"sweep\.axes\.seed: must be a list"),
+    (("gains.attitude.kp", "gains.attitude.kq"), r"sweep\.axes\.gains\.attitude\.kq: not a gain"),
+    (("gains.attitude.kp = {uniform = [25.0, 35.0]}", "gains.position_kp = [-1.0]"),
+     r"gains\.position_kp: -1\.0 out of range"),
+    (("seed = {range = [1, 2]}", "faults.udp.los = [0.1]"), r"faults"),
+    (("[base]", "[base]\nscenaro = 'x'"), r"sweep\.base\.scenaro"),
+])
+def test_bad_sweep_files_name_the_field(tmp_path, change, pattern):
+    path = write(tmp_path / "s.toml", SWEEP.replace(*change))
+    with pytest.raises(ConfigError, match=pattern):
+        load_sweep(path)
+
+
+def test_the_cli_stops_a_bad_sweep_with_one_line(tmp_path):
+    path = write(tmp_path / "s.toml", SWEEP.replace("seed = {range", "sed = {range"))
+    proc = subprocess.run([*CLI, "sweep", str(path), "--out", str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "configuration error" in proc.stderr and "sweep.axes.sed" in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory):
+    """4 short flights swept through the CLI on a local Ray instance."""
+    tmp = tmp_path_factory.mktemp("sweep")
+    path = write(tmp / "s.toml", SWEEP)
+    out = tmp / "out"
+    proc = subprocess.run([*CLI, "sweep", str(path), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return path, out, proc
+
+
+def test_the_sweep_writes_a_row_per_flight_and_each_flies_alone_the_same(swept, tmp_path):
+    path, out, proc = swept
+    flights = load_sweep(path).flights()
+    with (out / "results.csv").open() as f:
+        table = list(csv.DictReader(f))
+    assert sorted(r["flight"] for r in table) == sorted(f.id for f in flights)
+    assert (out / "results.parquet").read_bytes()[:4] == b"PAR1"
+    assert "4 of 4 flights: 4 stable" in proc.stdout
+    flight = flights[1]
+    swept_summary = json.loads((out / "flights" / flight.id / "summary.json").read_text())
+    alone = tmp_path / "alone.json"
+    run = subprocess.run([*CLI, "run", "--config", str(out / "flights" / flight.id / "run.toml"),
+                          "--transport", "inproc", "--quiet", "--no-log", "--summary", str(alone)],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout + run.stderr
+    alone_summary = json.loads(alone.read_text())
+    for key in set(swept_summary) | set(alone_summary):
+        if key not in WALL_CLOCK_KEYS:
+            assert swept_summary[key] == alone_summary[key], key
+
+
+def test_a_rerun_skips_the_finished_flights(swept):
+    path, out, _ = swept
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "flights").glob("*/summary.json")}
+    proc = subprocess.run([*CLI, "sweep", str(path), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    assert "4 of 4 flights" in proc.stdout
+    assert "Started a local Ray instance" not in proc.stderr      # nothing to fly: no Ray
+
+
+def test_a_failed_flight_and_a_diverged_one_are_rows(tmp_path):
+    good = load_sweep(write(tmp_path / "s.toml", SWEEP)).flights()[0]
+    broken = Flight.make({"case": "broken"}, {"run.toml": "seed = 'one'\n"}, "inproc",
+                         "lockstep", False)
+    table2 = Flight.make({"case": "table2"}, {**good.files, "run.toml": good.files["run.toml"]
+                                              .replace('gains_file = "gains.toml"',
+                                                       'gains_file = "builtin:gains"')
+                                              .replace('gains = "flight"', 'gains = "table2"')
+                                              .replace("builtin:short_hop", "builtin:paper_helix")},
+                         "inproc", "lockstep", False)
+    out = tmp_path / "out"
+    results = run_flights([broken, table2], out, progress=False)
+    assert results[broken.id]["stable"] is False
+    assert "run.seed: must be an integer" in results[broken.id]["error"]
+    assert results[table2.id]["stable"] is False and "error" not in results[table2.id]
+    assert "EE position error" in results[table2.id]["divergence_reason"]
+    assert (out / "flights" / broken.id / "summary.json").exists()
+
+
+def test_ctrl_c_keeps_the_finished_flights_and_a_rerun_flies_the_rest(tmp_path):
+    path = write(tmp_path / "s.toml", SWEEP.replace("samples = 2", "samples = 4"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*CLI, "sweep", str(path), "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not list((out / "flights").glob("*/summary.json")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    kept = list((out / "flights").glob("*/summary.json"))
+    if proc.returncode == 0:              # every flight had finished before the signal
+        pytest.skip("the sweep finished before Ctrl-C reached it")
+    assert proc.returncode == 130, stdout + stderr
+    with (out / "results.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == len(kept) >= 1
+    again = subprocess.run([*CLI, "sweep", str(path), "--out", str(out), "--quiet"],
+                           capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and "8 of 8 flights" in again.stdout
+
+
+TUNE = """
+[tune]
+name = "t"
+trials = 3
+parallel = 2
+seeds = [1]
+fresh_seeds = [9]
+
+[base]
+scenario = "builtin:short_hop"
+
+[objective]
+ee_pos_err_max_m = 0.04
+
+[params]
+position_kp = {uniform = [2.0, 4.0]}
+attitude.kp = {uniform = [25.0, 40.0]}
+"""
+
+
+def test_tune_writes_a_gains_file_a_study_and_a_report_and_resumes(tmp_path):
+    import optuna
+    path = write(tmp_path / "t.toml", TUNE)
+    out = tmp_path / "out"
+    proc = subprocess.run([*CLI, "tune", str(path), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    study = optuna.load_study(study_name="t", storage=f"sqlite:///{out / 'study.db'}")
+    assert len(study.trials) == 3
+    gains = load_gains("tuned", out / "tuned.toml")            # as --gains-file takes it
+    assert gains.position_kp == pytest.approx(study.best_params["position_kp"])
+    assert gains.pitch_kp == gains.roll_kp == pytest.approx(study.best_params["attitude.kp"])
+    report = (out / "report.md").read_text()
+    assert "Fresh seeds: 9" in report and (out / "history.png").exists()
+    run = subprocess.run([*CLI, "run", "--transport", "inproc", "--scenario", "builtin:short_hop",
+                          "--gains-file", str(out / "tuned.toml"), "--gains", "tuned",
+                          "--no-log", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0 and "gains tuned" in run.stdout
+    write(path, TUNE.replace("trials = 3", "trials = 4"))
+    again = subprocess.run([*CLI, "tune", str(path), "--out", str(out), "--quiet"],
+                           capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout + again.stderr
+    study = optuna.load_study(study_name="t", storage=f"sqlite:///{out / 'study.db'}")
+    assert len(study.trials) == 4                               # resumed: one more
+
+
+def test_tune_fresh_seeds_must_be_new(tmp_path):
+    from quadarm_sitl.sweeps.tune import load_tune
+    path = write(tmp_path / "t.toml", TUNE.replace("fresh_seeds = [9]", "fresh_seeds = [1]"))
+    with pytest.raises(ConfigError, match=r"fresh_seeds: \[1\] are also tuning seeds"):
+        load_tune(path)
