@@ -8,6 +8,9 @@ error distributions, each peak error against each swept axis, and the stability 
 over the first two swept axes. Rows may lack metrics (a failed flight) or hold None/NaN;
 an empty table (Ctrl-C before any flight) gives a report saying so. A figure that fails is
 skipped with a warning, so that a report after hours of flights is never lost to a plot.
+
+About 380 lines: three Markdown sections and three figures, one function each, over a
+few helpers that read a row (status, value) and lay out a swept axis (_positions, _scale).
 """
 
 from __future__ import annotations
@@ -123,7 +126,7 @@ def _ids(rows: list[dict], n: int = 3) -> str:
 
 
 # -- the Markdown sections ----------------------------------------------------------------
-def header(sweep: Sweep, table: list[dict], out: Path) -> list[str]:
+def header(sweep: Sweep, table: list[dict]) -> list[str]:
     groups = {s: [r for r in table if status(r) == s] for s in ("stable", "diverged", "failed")}
     how = sweep.transport + (f", {sweep.mode}" if sweep.transport == "wire" else "")
     axes = ", ".join(f"`{a.key}` ({a.kind})" for a in sweep.axes) or "none"
@@ -135,7 +138,7 @@ def header(sweep: Sweep, table: list[dict], out: Path) -> list[str]:
              f"- stable: {len(groups['stable'])}",
              f"- diverged: {len(groups['diverged'])}",
              f"- failed: {len(groups['failed'])}",
-             f"- the table: [results.csv](results.csv), [results.parquet](results.parquet)",
+             "- the table: [results.csv](results.csv), [results.parquet](results.parquet)",
              ""]
     if not table:
         lines += ["No flights in the table: the sweep was stopped before any flight "
@@ -338,7 +341,7 @@ def figures(sweep: Sweep, table: list[dict], out: Path) -> list[tuple[Path, str,
                      f"Each dot is a stable flight at its `{key}` value; red x at the top "
                      "are the diverged flights (grey triangles: failed). A trend shows how "
                      f"`{key}` drives the error; red marks show where it stops flying."))
-    if len(swept) >= 3:
+    if len(swept) >= 2:
         todo.append((fig_stability, (swept[0], swept[1]),
                      f"Stability region over `{swept[0][0]}` and `{swept[1][0]}`",
                      "Each point is one combination of the two axes: a coloured dot if a "
@@ -360,7 +363,7 @@ def write_report(sweep: Sweep, table: list[dict], out: Path) -> Path:
     """Write out/report.md and its figures beside it; return the report's path."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    lines = header(sweep, table, out)
+    lines = header(sweep, table)
     if table:
         lines += metrics_table(table, out)
         drawn = figures(sweep, table, out)

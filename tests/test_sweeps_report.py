@@ -1,0 +1,194 @@
+"""The sweep report (quadarm_sitl.sweeps.report): a real small sweep flown by the CLI on a
+local Ray instance, its report checked against the table it wrote (results.csv); and
+write_report on tables with no flights, failed flights and missing numbers."""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+from urllib.parse import unquote
+
+import pytest
+
+from quadarm_sitl.sweeps.report import write_report
+from quadarm_sitl.sweeps.spec import load_sweep
+
+from conftest import live_descendants
+
+CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
+PNG = b"\x89PNG\r\n\x1a\n"
+# short_hop with a tight divergence bound: attitude kp 3 drifts past 0.1 m (diverged),
+# kp 30 keeps the EE within ~50 mm (stable); three seeds each
+SWEEP = """\
+[sweep]
+name = "report-test"
+transport = "inproc"
+
+[base]
+scenario = "builtin:short_hop"
+
+[base.divergence]
+ee_pos_err_m = 0.1
+
+[axes]
+seed = {range = [1, 3]}
+gains.attitude.kp = [3.0, 30.0]
+"""
+N_FLIGHTS = 6
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    """(out folder, report text, CSV rows) of the sweep above, flown by the CLI."""
+    root = tmp_path_factory.mktemp("sweep")
+    (root / "sweep.toml").write_text(SWEEP)
+    out = root / "out"
+    before = set(live_descendants())
+    proc = subprocess.run([*CLI, "sweep", str(root / "sweep.toml"), "--out", str(out),
+                           "--quiet"], capture_output=True, text=True, timeout=300,
+                          cwd=root)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    deadline = time.monotonic() + 10       # Ray's own processes end with the command
+    while set(live_descendants()) - before and time.monotonic() < deadline:
+        time.sleep(0.2)
+    with (out / "results.csv").open(newline="") as f:
+        table = list(csv.DictReader(f))
+    return out, (out / "report.md").read_text(), table
+
+
+def _status(row: dict) -> str:
+    if row.get("error"):
+        return "failed"
+    return "stable" if row["stable"] == "True" else "diverged"
+
+
+def _count(report: str, what: str) -> int:
+    m = re.search(rf"^- {what}: (\d+)$", report, re.M)
+    assert m, f"no '{what}' count in the report:\n{report}"
+    return int(m.group(1))
+
+
+def _figures(report: str) -> list[str]:
+    return [unquote(link) for link in re.findall(r"!\[[^\]]*\]\(([^)\s]+)\)", report)]
+
+
+def test_report_counts_match_the_table(flown):
+    _out, report, table = flown
+    assert "# Sweep report: report-test" in report
+    assert re.search(rf"flights in the table: {len(table)} of {N_FLIGHTS}$", report, re.M)
+    assert len(table) == N_FLIGHTS
+    statuses = [_status(r) for r in table]
+    for what in ("stable", "diverged", "failed"):
+        assert _count(report, what) == statuses.count(what), what
+    # the sweep is meant to hold both, or the checks below say little
+    assert statuses.count("stable") >= 1 and statuses.count("diverged") >= 1, statuses
+
+
+def test_divergence_reasons_are_counted(flown):
+    _out, report, table = flown
+    section = report.split("## Divergence reasons", 1)[1].split("\n## ", 1)[0]
+    counts = [int(n) for n in re.findall(r"^- (\d+) x ", section, re.M)]
+    assert sum(counts) == sum(_status(r) == "diverged" for r in table)
+    # the measured value is dropped, so that alike reasons group into one line
+    assert "EE position error > 0.1 m" in section
+
+
+def test_every_linked_figure_is_a_png(flown):
+    out, report, _table = flown
+    names = _figures(report)
+    assert names, report
+    for name in names:
+        assert not Path(name).is_absolute()
+        path = out / name
+        assert path.is_file(), name
+        assert path.read_bytes()[:8] == PNG, name
+    # one histogram figure, one per swept axis, and the stability region (two axes swept)
+    assert "sweep_error_hist.png" in names
+    assert "sweep_axis_seed.png" in names
+    assert "sweep_axis_gains.attitude.kp.png" in names
+    assert "sweep_stability.png" in names
+    assert report.count("How to read:") == len(names)
+
+
+def test_worst_flight_is_the_largest_peak_error_of_the_stable_ones(flown):
+    _out, report, table = flown
+    stable = [r for r in table if _status(r) == "stable"]
+    worst = max(stable, key=lambda r: float(r["ee_pos_err_max_m"]))
+    line = next(ln for ln in report.splitlines() if ln.startswith("| EE position error, peak"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[-1] == f"`{worst['flight']}`"
+    peak_mm = max(float(r["ee_pos_err_max_m"]) for r in stable) * 1e3
+    assert math.isclose(float(cells[5]), peak_mm, rel_tol=5e-3)     # the max column
+    # the diverged flights (larger errors) are not in the statistics
+    assert max(float(r["ee_pos_err_max_m"]) for r in table) * 1e3 > peak_mm
+    # and it can be re-flown from the folder the report names
+    assert (_out / "flights" / worst["flight"] / "run.toml").is_file()
+
+
+# -- write_report alone ---------------------------------------------------------------------
+@pytest.fixture
+def sweep(tmp_path):
+    path = tmp_path / "unit.toml"
+    path.write_text('[sweep]\nname = "unit"\n[base]\nscenario = "builtin:short_hop"\n'
+                    '[axes]\nseed = [1, 2]\nconditions = ["paper", "ideal"]\n')
+    return load_sweep(path)
+
+
+def test_empty_table(sweep, tmp_path):
+    path = write_report(sweep, [], tmp_path / "out")
+    report = path.read_text()
+    assert path == tmp_path / "out" / "report.md"
+    assert re.search(r"flights in the table: 0 of 4$", report, re.M)
+    for what in ("stable", "diverged", "failed"):
+        assert _count(report, what) == 0
+    assert "No flights in the table" in report
+    assert _figures(report) == []
+
+
+def test_failed_and_missing_values(sweep, tmp_path):
+    fail = {"stable": False, "error": "RuntimeError: boom",
+            "divergence_reason": "the flight failed: RuntimeError: boom"}
+    table = [
+        {"flight": "aaa", "seed": 1, "conditions": "paper", **fail},
+        {"flight": "bbb", "seed": 2, "conditions": "paper", "stable": True,
+         "ee_pos_err_max_m": 0.02, "ee_rot_err_max_rad": None,
+         "ee_pos_err_final_m": float("nan"), "ee_rot_err_final_rad": 0.01,
+         "rotor_thrust_min_n": 1.0, "rotor_thrust_max_n": 9.0,
+         "rotor_saturated_s": [0.0, 0.1, 0.0, 0.0]},
+        {"flight": "ccc", "seed": 1, "conditions": "ideal", "stable": False,
+         "ee_pos_err_max_m": 0.6, "divergence_reason": "EE position error 0.612 m > 0.5 m",
+         "diverged_at_s": 1.2},
+        {"flight": "ddd", "seed": 2, "conditions": "ideal", "stable": False,
+         "ee_pos_err_max_m": float("nan"),
+         "divergence_reason": "EE position error 0.501 m > 0.5 m"},
+    ]
+    out = tmp_path / "out"
+    report = write_report(sweep, table, out).read_text()
+    assert re.search(r"flights in the table: 4 of 4$", report, re.M)
+    assert (_count(report, "stable"), _count(report, "diverged"), _count(report, "failed")) \
+        == (1, 2, 1)
+    assert "- 2 x EE position error > 0.5 m" in report
+    assert "- 1 x RuntimeError: boom (e.g. `aaa`)" in report
+    line = next(ln for ln in report.splitlines() if ln.startswith("| EE position error, peak"))
+    assert "`bbb`" in line and "| 20 |" in line
+    assert not any(ln.startswith("| EE orientation error, peak") for ln in report.splitlines())
+    names = _figures(report)
+    assert {"sweep_error_hist.png", "sweep_axis_seed.png", "sweep_axis_conditions.png",
+            "sweep_stability.png"} <= set(names)
+    for name in names:
+        assert (out / name).read_bytes()[:8] == PNG
+
+
+def test_no_stable_flight(sweep, tmp_path):
+    table = [{"flight": "x1", "seed": 1, "conditions": "paper", "stable": False,
+              "error": "Ray: WorkerCrashedError", "divergence_reason": "failed"}]
+    report = write_report(sweep, table, tmp_path).read_text()
+    assert "No stable flights" in report
+    assert _count(report, "failed") == 1
+    # one value per axis: no axis figure, no stability region
+    assert _figures(report) == ["sweep_error_hist.png"]
