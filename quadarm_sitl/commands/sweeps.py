@@ -8,7 +8,8 @@ from pathlib import Path
 
 from quadarm_sim.tomlcheck import ConfigError
 
-from quadarm_sitl.commands.common import EXIT_CONFIG, EXIT_INTERRUPTED, _config_error
+from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_INTERRUPTED, _config_error,
+                                          _sigterm_interrupts)
 
 
 def add_parsers(sub) -> None:
@@ -51,6 +52,7 @@ def cmd_sweep(args) -> int:
     print(f"quadarm-sitl sweep {sweep.name}: {len(flights)} flights ({sweep.transport}"
           f"{', ' + sweep.mode if sweep.transport == 'wire' else ''}) into {out}",
           file=sys.stderr)
+    _sigterm_interrupts()
     interrupted = False
     try:
         summaries = run_flights(flights, out, args.address, progress=not args.quiet)
@@ -75,4 +77,5 @@ def cmd_sweep(args) -> int:
 
 def cmd_tune(args) -> int:
     from quadarm_sitl.sweeps.tune import run_tune
+    _sigterm_interrupts()
     return run_tune(args)

@@ -26,6 +26,7 @@ from quadarm_sitl.flight.summary import write_summary
 from .spec import Flight, write_flight_files
 
 SUMMARY = "summary.json"
+WAIT_S = 0.5          # ray.wait in slices: Ctrl-C and SIGTERM are seen between them
 LOG = "flight.mcap"
 
 
@@ -136,7 +137,9 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
         with tqdm(total=len(flights), initial=len(results), unit="flight",
                   disable=not progress) as bar:
             while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_S)
+                if not done:
+                    continue
                 flight = pending.pop(done[0])
                 try:
                     summary, log = ray.get(done[0])

@@ -53,6 +53,7 @@ class Tune:
     sampler: str
     sampler_seed: int
     pruner: str
+    start_from_base: bool
     seeds: tuple[int, ...]
     fresh_seeds: tuple[int, ...]
     profile: str
@@ -86,6 +87,7 @@ def _tune_from_file(path: Path) -> Tune:
         raise ConfigError(f"tune.tune.fresh_seeds: {sorted(set(seeds) & set(fresh))} are "
                           "also tuning seeds: fresh seeds must be new to the search")
     profile = t.string("profile", "tuned")
+    start_from_base = t.boolean("start_from_base", True)
     transport = t.string("transport", "inproc", choices=("inproc", "wire"))
     mode = t.string("mode", "lockstep", choices=("lockstep", "realtime"))
     t.done()
@@ -99,8 +101,8 @@ def _tune_from_file(path: Path) -> Tune:
     params = tuple(_params(root.table("params")))
     root.done()
     sweep = Sweep(name, transport, mode, False, 1, 0, base, (), str(path))
-    tune = Tune(name, trials, parallel, sampler, sampler_seed, pruner, seeds, fresh, profile,
-                objective, params, sweep)
+    tune = Tune(name, trials, parallel, sampler, sampler_seed, pruner, start_from_base, seeds,
+                fresh, profile, objective, params, sweep)
     with errors_name_source("tune.params"):
         tune.flights({p.name: p.lo for p in params}, seeds[:1])     # every name is a gain
     return tune
@@ -180,7 +182,28 @@ def _study(tune: Tune, out: Path):
     for t in study.get_trials(deepcopy=False,
                               states=(optuna.trial.TrialState.RUNNING,)):
         study.tell(t.number, state=optuna.trial.TrialState.FAIL)    # a killed run's
+    if tune.start_from_base and not study.trials:
+        study.enqueue_trial(base_values(tune))       # trial 0: the base profile itself
     return study
+
+
+def base_profile(tune: Tune) -> dict:
+    """The base run's gains profile, gain name -> value."""
+    from quadarm_sitl.config import load_gains, resolve
+    base = tune.sweep.base
+    return dataclasses.asdict(load_gains(base["gains"], resolve(base["gains_file"],
+                                                                Path(base["folder"]))))
+
+
+def base_values(tune: Tune) -> dict:
+    """The base profile's value of each searched parameter (a group: its first gain),
+    clipped into the parameter's range."""
+    gains = base_profile(tune)
+    out = {}
+    for p in tune.params:
+        value = min(max(gains[GAIN_GROUPS.get(p.name, (p.name,))[0]], p.lo), p.hi)
+        out[p.name] = int(value) if p.kind == "randint" else value
+    return out
 
 
 def search(tune: Tune, out: Path, progress: bool = True):
@@ -189,7 +212,7 @@ def search(tune: Tune, out: Path, progress: bool = True):
     import ray
     from tqdm import tqdm
 
-    from .engine import fly, keep
+    from .engine import WAIT_S, fly, keep
 
     study = _study(tune, out)
     finished_states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
@@ -208,7 +231,9 @@ def search(tune: Tune, out: Path, progress: bool = True):
                     for flight in tune.flights(gains, tune.seeds):
                         running[remote_fly.remote(flight)] = (trial, flight)
                     remaining -= 1
-                ready, _ = ray.wait(list(running), num_returns=1)
+                ready, _ = ray.wait(list(running), num_returns=1, timeout=WAIT_S)
+                if not ready:
+                    continue
                 trial, flight = running.pop(ready[0])
                 if trial.number not in per_trial:           # pruned meanwhile
                     continue
@@ -251,10 +276,7 @@ def _finish(study, trial, got: list[dict], tune: Tune, running: dict) -> None:
 
 def best_gains(tune: Tune, study) -> dict:
     """The base profile with the best trial's values (groups spread to their gains)."""
-    from quadarm_sitl.config import load_gains, resolve
-    base = tune.sweep.base
-    gains = dataclasses.asdict(load_gains(base["gains"], resolve(base["gains_file"],
-                                                                 Path(base["folder"]))))
+    gains = base_profile(tune)
     for key, value in study.best_params.items():
         for name in GAIN_GROUPS.get(key, (key,)):
             gains[name] = value
