@@ -7,7 +7,10 @@ Every figure is measured `repeats` times in this one run and reported as
 - real time: tick period and deadline misses against a bare 250 Hz pacing loop, and
   sensor-to-actuation latency against a bare UDP ping-pong between two processes;
 - the cost per 4 ms tick, broken down: plant, controller, MAVLink and CAN encode/decode,
-  socket I/O, logging.
+  socket I/O, logging;
+- the sweep speed-up: the wall time of 8 in-process flights flown by `quadarm-sitl sweep`
+  (a local Ray instance, its start included) over the wall time of the same 8 flights
+  flown one after another by `quadarm-sitl run`.
 A benchmark is a tool: nothing here asserts a wall time.
 """
 
@@ -178,6 +181,50 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
     return out
 
 
+# -- many flights at once ------------------------------------------------------------
+SWEEP_FLIGHTS = 8
+
+
+def sweep_speedup(folder: Path, quick: bool, vehicle: str | None = None) -> dict:
+    """One measurement: 8 in-process flights (seeds 1..8 of the paper task, short_hop when
+    `quick`) by `quadarm-sitl sweep SWEEP.toml --out DIR` (a local Ray instance, started
+    and stopped by the command: all of it is timed), then the same 8 flights
+    (DIR/flights/<id>/run.toml) by `quadarm-sitl run --transport inproc --config ...`, one
+    after another. The flights use the paper controller (a sweep has no --controller)."""
+    import tomli_w
+
+    from quadarm_sitl.config.files import VEHICLES
+    folder.mkdir(parents=True, exist_ok=True)
+    base = {"scenario": "builtin:short_hop" if quick else "builtin:paper_helix"}
+    if vehicle:
+        base["vehicle"] = vehicle if vehicle in VEHICLES else str(Path(vehicle).resolve())
+    sweep_file = folder / "sweep.toml"
+    sweep_file.write_text(tomli_w.dumps({"sweep": {"name": "bench"}, "base": base,
+                                         "axes": {"seed": {"range": [1, SWEEP_FLIGHTS]}}}))
+    out = folder / "out"
+    t0 = time.perf_counter()
+    proc = subprocess.run([*CLI, "sweep", str(sweep_file), "--out", str(out), "--quiet"],
+                          capture_output=True, text=True, timeout=3600)
+    sweep_s = time.perf_counter() - t0
+    flights = sorted(p.parent for p in (out / "flights").glob("*/summary.json")) \
+        if out.exists() else []
+    if proc.returncode != 0 or len(flights) != SWEEP_FLIGHTS:
+        raise RuntimeError(f"bench sweep failed ({len(flights)} flights): "
+                           f"{proc.stderr[-2000:]}")
+    failed = [f.name for f in flights if json.loads((f / "summary.json").read_text()).get("error")]
+    if failed:
+        raise RuntimeError(f"bench sweep: flights {failed} failed (see {out})")
+    t0 = time.perf_counter()
+    for f in flights:
+        one = subprocess.run([*CLI, "run", "--transport", "inproc", "--config",
+                              str(f / "run.toml"), "--no-log", "--quiet"],
+                             capture_output=True, text=True, timeout=3600)
+        if one.returncode not in (0, 1):                 # 1: diverged, still a flight
+            raise RuntimeError(f"bench run {f / 'run.toml'} failed: {one.stderr[-2000:]}")
+    serial_s = time.perf_counter() - t0
+    return {"sweep_s": sweep_s, "serial_s": serial_s, "ratio": sweep_s / serial_s}
+
+
 def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None = None,
               vehicle: str | None = None) -> dict:
     """`controller`: a --controller spec to bench instead of the paper's controller;
@@ -190,6 +237,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-bench-"))
     runs = {"lockstep_log_on": [], "lockstep_log_off": [], "inproc": [], "realtime": []}
     baselines = {"udp": [], "pacing": [], "breakdown": []}
+    sweeps = []
     for i in range(repeats):
         runs["lockstep_log_on"].append(_run([*scenario, "--log", str(tmp / f"l{i}.mcap")], tmp, f"on{i}"))
         runs["lockstep_log_off"].append(_run([*scenario, "--no-log"], tmp, f"off{i}"))
@@ -199,6 +247,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         baselines["pacing"].append(pacing_loop(1.0 if quick else 30.0))
         baselines["breakdown"].append(tick_breakdown_us(100 if quick else 500, controller,
                                                         vehicle))
+        sweeps.append(sweep_speedup(tmp / f"sweep{i}", quick, vehicle))
     rtf = lambda key: stats([s["rtf"] for s in runs[key]])                      # noqa: E731
     rt = runs["realtime"]
     floor_rtf = [TICK_S * 1e6 / b["floor_total"] for b in baselines["breakdown"]]
@@ -222,6 +271,10 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         "baseline_floor_rtf": stats(floor_rtf),
         "breakdown_us_per_tick": {k: stats([b[k] for b in baselines["breakdown"]])
                                   for k in baselines["breakdown"][0]},
+        "sweep_speedup": stats([w["ratio"] for w in sweeps]),
+        "sweep_wall_s": stats([w["sweep_s"] for w in sweeps]),
+        "serial_wall_s": stats([w["serial_s"] for w in sweeps]),
+        "sweep_flights": SWEEP_FLIGHTS,
     }
     med = lambda d: d["median"]                                                # noqa: E731
     result["ratios"] = {
@@ -236,6 +289,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         "inproc_rtf >= 25": med(result["inproc_rtf"]) >= 25,
         "realtime misses <= pacing + 0.5 pp": result["ratios"]["realtime_miss_pct - pacing_miss_pct"] <= 0.5,
         "latency_p50 <= 0.5 ms": med(result["latency_p50_ms"]) <= 0.5,
+        "sweep_speedup <= 0.6": med(result["sweep_speedup"]) <= 0.6,
     }
     (out_dir / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
     (out_dir / "bench.md").write_text(markdown(result))
@@ -255,6 +309,7 @@ def markdown(r: dict) -> str:
              f"| real-time tick period p50 / p99 / max | {f(r['realtime_tick_period_ms']['p50'], ' ms')} / {f(r['realtime_tick_period_ms']['p99'], ' ms')} / {f(r['realtime_tick_period_ms']['max'], ' ms')} | {f(r['baseline_pacing_period_ms']['p50'], ' ms')} / {f(r['baseline_pacing_period_ms']['p99'], ' ms')} / {f(r['baseline_pacing_period_ms']['max'], ' ms')} | |",
              f"| sensor-to-actuation latency p50 | {f(r['latency_p50_ms'], ' ms')} | UDP ping-pong p50 {f(r['baseline_udp_rtt_ms']['p50'], ' ms')} | {r['ratios']['latency_p50 / udp_rtt_p50']:.1f}x; target <= 0.5 ms: {'met' if r['targets']['latency_p50 <= 0.5 ms'] else 'NOT met'} |",
              f"| sensor-to-actuation latency p99 | {f(r['latency_p99_ms'], ' ms')} | UDP ping-pong p99 {f(r['baseline_udp_rtt_ms']['p99'], ' ms')} | |",
+             f"| sweep of {r['sweep_flights']} in-process flights (`quadarm-sitl sweep`, Ray start included), wall time | {f(r['sweep_wall_s'], ' s')} | one after another (`quadarm-sitl run`) {f(r['serial_wall_s'], ' s')} | speed-up ratio {f(r['sweep_speedup'])}; target <= 0.6: {'met' if r['targets']['sweep_speedup <= 0.6'] else 'NOT met'} |",
              "", "Cost per 4 ms tick (us, median over repeats of per-call medians):", "",
              "| part | us |", "| --- | --- |"]
     lines += [f"| {k} | {f(v)} |" for k, v in r["breakdown_us_per_tick"].items()]

@@ -5,7 +5,8 @@ import subprocess
 import sys
 
 KEYS = ("lockstep_rtf_log_on", "lockstep_rtf_log_off", "inproc_rtf", "realtime_deadline_miss_pct",
-        "baseline_pacing_miss_pct", "latency_p50_ms", "latency_p99_ms")
+        "baseline_pacing_miss_pct", "latency_p50_ms", "latency_p99_ms", "sweep_speedup",
+        "sweep_wall_s", "serial_wall_s")
 
 
 def test_quick_bench_writes_json_and_table(tmp_path):
@@ -22,3 +23,5 @@ def test_quick_bench_writes_json_and_table(tmp_path):
         assert result["breakdown_us_per_tick"][part]["median"] > 0
     assert result["baseline_floor_rtf"]["median"] > 0 and "ratios" in result
     assert "| lockstep wire RTF, log on |" in (tmp_path / "bench.md").read_text()
+    assert "sweep_speedup <= 0.6" in result["targets"]
+    assert "| sweep of 8 in-process flights" in (tmp_path / "bench.md").read_text()

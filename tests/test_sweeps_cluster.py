@@ -1,0 +1,406 @@
+"""A real two-node Ray cluster on this machine: `quadarm-sitl sweep --address` flies its
+flights there, and every flight flown again alone (`quadarm-sitl run --config
+DIR/flights/<id>/run.toml`) gives the same summary, bit for bit, but for the figures that
+measure the wall clock.
+
+The cluster lives in a private network namespace of its own (`unshare -rn`, loopback
+only): Ray rewrites `--node-ip-address 127.0.0.1` into the machine's outward address and
+its gRPC servers listen on every interface, so the namespace is what keeps the cluster on
+loopback, and what keeps it apart from any other Ray instance on this machine. The head
+is `ray start --head --block` in that namespace, the second node `ray start --address
+--block` entered into it (nsenter); each is a session and process group of its own, and
+the teardown ends those and checks that nothing of them is left. The sweep's driver runs
+in the namespace too; the flights flown alone run outside it (a wire flight makes a
+namespace of its own, as `quadarm-sitl run` always does).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from netns import have_netns
+from quadarm_sitl.sweeps.results import flatten
+from quadarm_sitl.sweeps.spec import load_sweep
+from quadarm_sitl.wire.pair import NETNS_ENV, NETNS_SETUP
+
+RAY = shutil.which("ray") or str(Path(sys.executable).with_name("ray"))
+CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
+
+pytestmark = [
+    pytest.mark.skipif(not Path(RAY).exists(), reason="the `ray` command is not installed"),
+    pytest.mark.skipif(shutil.which("nsenter") is None, reason="nsenter (util-linux) is missing"),
+    pytest.mark.skipif(not have_netns(), reason="cannot make a private network namespace "
+                                                "here (unshare -rn, ip)"),
+]
+
+CLUSTER_START_S = 90.0          # both nodes alive within this, or the test fails
+STOP_GRACE_S = 30.0             # SIGTERM, then this long, then SIGKILL
+GONE_WITHIN_S = 10.0            # after the SIGKILL
+
+# Summary keys that measure the wall clock, never compared (found by diffing two
+# standalone flights of the same run file: these differ, nothing else does).
+WALL_CLOCK = {
+    "wall_time_s": "the flight's wall time",
+    "rtf": "sim time / wall time",
+}
+WIRE_WALL_CLOCK = {
+    "wire.lockstep.reply_latency_ms.p50": "wall time from a tick's data to its answer",
+    "wire.lockstep.reply_latency_ms.p90": "wall time from a tick's data to its answer",
+    "wire.lockstep.reply_latency_ms.p99": "wall time from a tick's data to its answer",
+    "wire.lockstep.reply_latency_ms.max": "wall time from a tick's data to its answer",
+    "wire.controller.rates_hz.pose": "messages per second of wall time",
+    "wire.controller.rates_hz.joint_state": "messages per second of wall time",
+    # a tick's data is sent again after lockstep_timeout_s (50 ms) of wall time without
+    # an answer: how often that happens depends on how busy the machine is
+    "wire.lockstep.stalls": "ticks re-sent after a wall-clock time-out",
+    "wire.lockstep.resends": "re-sends after a wall-clock time-out",
+    "faults.observed.lockstep.stalls": "wire.lockstep.stalls, in the faults report",
+    "faults.observed.lockstep.resends": "wire.lockstep.resends, in the faults report",
+}
+# A re-sent tick's datagrams and frames are counted again by both ends (in the wire's
+# streams and in the faults report's injected / observed streams): those counters are
+# compared only when neither flight re-sent a tick. The flight itself, its ticks, misses
+# and failsafe ticks, is compared always: lockstep does not move on before the answer
+# is in. (A re-send is rare on an idle machine, and was seen on this busy one.)
+RESENT_TRAFFIC = re.compile(r"wire\.(mavlink_[a-z_]+|can_joint_[a-z]+)\."
+                            r"|faults\.(injected|observed)\.(udp|can)\.")
+
+SHORT_HOP = """\
+[sweep]
+name = "{name}"
+transport = "{transport}"
+
+[base]
+scenario = "builtin:short_hop"
+
+[axes]
+seed = [1, 2]
+"""
+
+
+# -- processes, by session -----------------------------------------------------------------
+def _proc_stat(pid: int) -> tuple[str, int, int] | None:
+    """(state, process group, session) of a process, None if it is gone."""
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2:].split()
+    return fields[0], int(fields[2]), int(fields[3])
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(
+            errors="replace").strip()
+    except OSError:
+        return ""
+
+
+def session_members(sids: set[int]) -> dict[int, tuple[int, int]]:
+    """Live (not zombie) processes of the sessions `sids`: pid -> (process group,
+    session). A Ray node's processes are all in the session of its `ray start`; its
+    workers are process groups of their own in that session."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            st = _proc_stat(int(entry.name))
+            if st is not None and st[2] in sids and st[0] != "Z":
+                out[int(entry.name)] = (st[1], st[2])
+    return out
+
+
+def _free_tcp_ports(n: int) -> list[int]:
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+# -- the cluster ---------------------------------------------------------------------------
+@dataclass
+class Cluster:
+    address: str
+    nsenter: list[str]                    # runs a command inside the cluster's namespace
+    nodes: dict[str, subprocess.Popen]    # "head", "node2": each a session of its own
+    temp_dir: Path
+    logs: dict[str, Path] = field(default_factory=dict)
+    ips: list[str] = field(default_factory=list)     # the alive nodes' addresses
+
+    def sessions(self) -> dict[int, str]:
+        return {p.pid: name for name, p in self.nodes.items()}
+
+    def run(self, cmd: list[str], timeout: float, **kw) -> subprocess.CompletedProcess:
+        return subprocess.run([*self.nsenter, *cmd], capture_output=True, text=True,
+                              timeout=timeout, env=_env(), **kw)
+
+    def log_tails(self) -> str:
+        return "\n".join(f"--- {name} ---\n{path.read_text(errors='replace')[-3000:]}"
+                         for name, path in self.logs.items() if path.exists())
+
+
+def _env() -> dict:
+    env = dict(os.environ)
+    env.pop(NETNS_ENV, None)                   # a wire flight makes a namespace of its own
+    env["RAY_USAGE_STATS_ENABLED"] = "0"
+    # `ray start --block` drains its node for 30 s on SIGTERM by default; off: the node
+    # stops at once
+    env["RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S"] = "0"
+    return env
+
+
+def _node_args(temp_dir: Path, worker_ports: tuple[int, int]) -> list[str]:
+    """One node's ports, each its own: two nodes share one network namespace here."""
+    (node_manager, object_manager, agent_listen, agent_grpc, runtime_env,
+     metrics) = _free_tcp_ports(6)
+    return ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--block",
+            "--disable-usage-stats", "--temp-dir", str(temp_dir),
+            "--object-store-memory", str(200 * 1024 ** 2),
+            "--min-worker-port", str(worker_ports[0]),
+            "--max-worker-port", str(worker_ports[1]),
+            "--node-manager-port", str(node_manager),
+            "--object-manager-port", str(object_manager),
+            "--dashboard-agent-listen-port", str(agent_listen),
+            "--dashboard-agent-grpc-port", str(agent_grpc),
+            "--runtime-env-agent-port", str(runtime_env),
+            "--metrics-export-port", str(metrics)]
+    # (no --ray-client-server-port: the Ray client is not installed, and without it the
+    # head starts no client server)
+
+
+def _alive_nodes(cluster: Cluster) -> tuple[int, list[str], str]:
+    probe = ("import json, ray\n"
+             f"ray.init(address={cluster.address!r}, log_to_driver=False)\n"
+             "print(json.dumps([n['NodeManagerAddress'] for n in ray.nodes() if n['Alive']]))\n")
+    try:
+        r = cluster.run([sys.executable, "-c", probe], timeout=60)
+    except subprocess.TimeoutExpired:
+        return 0, [], "the probe timed out"
+    if r.returncode != 0:
+        return 0, [], r.stderr[-1000:]
+    ips = json.loads(r.stdout.strip().splitlines()[-1])
+    return len(ips), ips, ""
+
+
+def start_cluster(temp_dir: Path) -> Cluster:
+    gcs_port = _free_tcp_ports(1)[0]
+    env = _env()
+    logs = {name: temp_dir / f"{name}.log" for name in ("head", "node2")}
+    head_cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, RAY, "start", "--head",
+                "--port", str(gcs_port), "--include-dashboard", "false",
+                *_node_args(temp_dir, (20000, 20031))]
+    with logs["head"].open("w") as log:
+        head = subprocess.Popen(head_cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True, stdin=subprocess.DEVNULL)
+    nsenter = ["nsenter", "--target", str(head.pid), "--user", "--net",
+               "--preserve-credentials"]
+    cluster = Cluster(f"127.0.0.1:{gcs_port}", nsenter, {"head": head}, temp_dir, logs)
+    # the namespace exists once unshare has exec'd: then the second node can enter it
+    deadline = time.monotonic() + 10
+    while os.readlink(f"/proc/{head.pid}/ns/net") == os.readlink("/proc/self/ns/net"):
+        if head.poll() is not None or time.monotonic() > deadline:
+            raise RuntimeError(f"the head did not start:\n{cluster.log_tails()}")
+        time.sleep(0.05)
+    node2_cmd = [*nsenter, RAY, "start", "--address", cluster.address,
+                 *_node_args(temp_dir, (20100, 20131))]
+    with logs["node2"].open("w") as log:
+        cluster.nodes["node2"] = subprocess.Popen(
+            node2_cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+            start_new_session=True, stdin=subprocess.DEVNULL)
+    return cluster
+
+
+def wait_for_two_nodes(cluster: Cluster) -> list[str]:
+    deadline = time.monotonic() + CLUSTER_START_S
+    last = ""
+    while time.monotonic() < deadline:
+        for name, p in cluster.nodes.items():
+            if p.poll() is not None:
+                pytest.fail(f"`ray start` of the {name} exited with {p.returncode}:\n"
+                            f"{cluster.log_tails()}", pytrace=False)
+        n, ips, last = _alive_nodes(cluster)
+        if n >= 2:
+            return ips
+        time.sleep(1.0)
+    pytest.fail(f"the two-node cluster was not up within {CLUSTER_START_S:.0f} s "
+                f"(last probe: {last or 'fewer than two nodes alive'}):\n"
+                f"{cluster.log_tails()}", pytrace=False)
+
+
+def stop_cluster(cluster: Cluster) -> None:
+    """SIGTERM to each node's process group (the second node first), then SIGKILL to every
+    process group still alive in the nodes' sessions; fails if anything of them is left."""
+    sids = set(cluster.sessions())
+    for name in ("node2", "head"):
+        p = cluster.nodes.get(name)
+        if p is not None and p.poll() is None:
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + STOP_GRACE_S
+    for p in cluster.nodes.values():
+        try:
+            p.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            pass
+    while session_members(sids) and time.monotonic() < deadline:   # raylets' workers
+        time.sleep(0.1)
+    left = session_members(sids)
+    for pgid in {pgid for pgid, _sid in left.values()}:
+        try:
+            os.killpg(pgid, signal.SIGKILL)    # a group of one of the two sessions only
+        except ProcessLookupError:
+            pass
+    for p in cluster.nodes.values():
+        try:
+            p.wait(GONE_WITHIN_S)
+        except subprocess.TimeoutExpired:
+            pass
+    deadline = time.monotonic() + GONE_WITHIN_S
+    while (still := session_members(sids)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not still, ("processes of the cluster left after SIGKILL: "
+                       f"{[(pid, _cmdline(pid)) for pid in still]}")
+    assert all(p.returncode is not None for p in cluster.nodes.values())
+
+
+@pytest.fixture
+def cluster():
+    temp_dir = Path(tempfile.mkdtemp(prefix="rq", dir="/tmp"))   # Ray's socket paths: short
+    c = None
+    try:
+        c = start_cluster(temp_dir)
+        c.ips = wait_for_two_nodes(c)
+        yield c
+    finally:
+        try:
+            if c is not None:
+                stop_cluster(c)
+        finally:
+            shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+# -- where the flights ran -----------------------------------------------------------------
+class FlightWatch(threading.Thread):
+    """Watches the nodes' sessions while a sweep runs: which node ran a Ray task `fly`
+    (its worker's title is `ray::fly`), and for a wire flight which node ran the flight of
+    which id (its `quadarm-sitl run` names the flight's folder, quadarm-flight-<id>-...)."""
+
+    ID = re.compile(r"quadarm-flight-([0-9a-f]{12})-")
+
+    def __init__(self, sessions: dict[int, str]):
+        super().__init__(daemon=True)
+        self.sessions = sessions
+        self.nodes_flying: set[str] = set()
+        self.flight_node: dict[str, set[str]] = {}
+        self._done = threading.Event()
+
+    def run(self) -> None:
+        while not self._done.is_set():
+            for pid, (_pgid, sid) in session_members(set(self.sessions)).items():
+                cmd = _cmdline(pid)
+                node = self.sessions[sid]
+                if cmd.startswith("ray::fly"):
+                    self.nodes_flying.add(node)
+                if "quadarm_sitl.cli run" in cmd and (m := self.ID.search(cmd)):
+                    self.flight_node.setdefault(m.group(1), set()).add(node)
+            self._done.wait(0.05)
+
+    def stop(self) -> None:
+        self._done.set()
+        self.join(5)
+
+
+# -- the comparison ------------------------------------------------------------------------
+def differences(swept: dict, alone: dict, transport: str) -> list[str]:
+    a, b = flatten(swept), flatten(alone)
+    skip = set(WALL_CLOCK)
+    if transport == "wire":
+        skip |= set(WIRE_WALL_CLOCK)
+    resent = any(s.get("wire", {}).get("lockstep", {}).get("resends", 0) for s in (swept, alone))
+    out = []
+    if set(a) != set(b):
+        out.append(f"keys only in the sweep's: {sorted(set(a) - set(b))}, "
+                   f"only in the flight alone: {sorted(set(b) - set(a))}")
+    for key in sorted(set(a) & set(b)):
+        if key in skip or (resent and RESENT_TRAFFIC.match(key)):
+            continue
+        if json.dumps(a[key]) != json.dumps(b[key]):          # repr: bit for bit
+            out.append(f"{key}: sweep {a[key]!r}, alone {b[key]!r}")
+    return out
+
+
+def fly_alone(run_toml: Path, transport: str, summary: Path) -> dict:
+    proc = subprocess.run([*CLI, "run", "--config", str(run_toml), "--transport", transport,
+                           "--quiet", "--no-log", "--summary", str(summary)],
+                          capture_output=True, text=True, timeout=900, env=_env())
+    assert summary.exists(), f"{run_toml} alone: exit {proc.returncode}\n{proc.stderr[-2000:]}"
+    s = json.loads(summary.read_text())
+    assert proc.returncode == (0 if s["stable"] else 1), proc.stderr[-2000:]
+    return s
+
+
+def test_a_sweep_on_a_two_node_cluster_flies_as_each_flight_alone(cluster, tmp_path):
+    assert cluster.ips == ["127.0.0.1", "127.0.0.1"], cluster.ips
+    problems = []
+    for transport in ("inproc", "wire"):
+        sweep_file = tmp_path / f"hop_{transport}.toml"
+        sweep_file.write_text(SHORT_HOP.format(name=f"hop_{transport}", transport=transport))
+        out = tmp_path / f"out_{transport}"
+        watch = FlightWatch(cluster.sessions())
+        watch.start()
+        try:
+            proc = cluster.run([*CLI, "sweep", str(sweep_file), "--out", str(out),
+                                "--address", cluster.address, "--quiet"], timeout=900)
+        finally:
+            watch.stop()
+        assert proc.returncode == 0, (f"sweep ({transport}): exit {proc.returncode}\n"
+                                      f"{proc.stdout}\n{proc.stderr[-3000:]}\n"
+                                      f"{cluster.log_tails()}")
+        assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in proc.stdout, proc.stdout
+        for name in ("results.parquet", "results.csv", "report.md"):
+            assert (out / name).exists(), name
+        expected = {f.id: f.values for f in load_sweep(sweep_file).flights()}
+        folders = sorted((out / "flights").iterdir())
+        assert {f.name for f in folders} == set(expected)
+        summaries = {}
+        for folder in folders:
+            assert json.loads((folder / "values.json").read_text()) == expected[folder.name]
+            swept = json.loads((folder / "summary.json").read_text())
+            assert not swept.get("error"), swept
+            summaries[folder.name] = swept
+            alone = fly_alone(folder / "run.toml", transport, tmp_path / f"{folder.name}.json")
+            problems += [f"{transport} flight {folder.name} {expected[folder.name]}: {d}"
+                         for d in differences(swept, alone, transport)]
+        a, b = summaries.values()
+        assert a["ee_pos_err_max_m"] != b["ee_pos_err_max_m"], "the seeds made no difference"
+        # with one CPU a node and two flights at once, the second goes to the other node
+        assert watch.nodes_flying == {"head", "node2"}, \
+            f"{transport}: flights seen running on {sorted(watch.nodes_flying)} only"
+        if transport == "wire":
+            assert set(watch.flight_node) == set(expected), watch.flight_node
+            assert set().union(*watch.flight_node.values()) == {"head", "node2"}, \
+                watch.flight_node
+    assert not problems, "the sweep's summaries differ from the flights alone:\n" + \
+        "\n".join(problems)
