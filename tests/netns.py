@@ -25,6 +25,12 @@ def have_netns() -> bool:
     return probe.returncode == 0
 
 
+def in_netns(cmd: list[str]) -> list[str]:
+    """`cmd` in a private network namespace of its own: what a local Ray instance opens
+    (it listens on every interface and names the machine's outward address) stays there."""
+    return ["unshare", "-rn", "sh", "-c", NETNS_SETUP, *cmd]
+
+
 def run_job(job: str, *args: str, timeout: float = 300, jobs: str = JOBS.name) -> dict:
     """Run `job` of tests/<jobs> (netns_jobs.py, or fuzz_jobs.py) in a namespace of its own."""
     env = dict(os.environ, **{NETNS_ENV: "1"})

@@ -11,13 +11,14 @@ import time
 from pathlib import Path
 
 import pytest
+from netns import in_netns
 
 from quadarm_sim.tomlcheck import ConfigError
 from quadarm_sitl.config import load_gains
-from quadarm_sitl.sweeps.engine import run_flights
-from quadarm_sitl.sweeps.spec import Flight, load_sweep
+from quadarm_sitl.sweeps.spec import load_sweep
 
-CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
+# Ray's local instance in a private network namespace: nothing it opens leaves the test.
+CLI = in_netns([sys.executable, "-m", "quadarm_sitl.cli"])
 WALL_CLOCK_KEYS = ("wall_time_s", "rtf")        # the only keys a rerun may change
 
 SWEEP = """
@@ -121,23 +122,41 @@ def test_a_rerun_skips_the_finished_flights(swept):
     assert "Started a local Ray instance" not in proc.stderr      # nothing to fly: no Ray
 
 
-def test_a_failed_flight_and_a_diverged_one_are_rows(tmp_path):
-    good = load_sweep(write(tmp_path / "s.toml", SWEEP)).flights()[0]
-    broken = Flight.make({"case": "broken"}, {"run.toml": "seed = 'one'\n"}, "inproc",
-                         "lockstep", False)
-    table2 = Flight.make({"case": "table2"}, {**good.files, "run.toml": good.files["run.toml"]
-                                              .replace('gains_file = "gains.toml"',
-                                                       'gains_file = "builtin:gains"')
-                                              .replace('gains = "flight"', 'gains = "table2"')
-                                              .replace("builtin:short_hop", "builtin:paper_helix")},
-                         "inproc", "lockstep", False)
-    out = tmp_path / "out"
-    results = run_flights([broken, table2], out, progress=False)
-    assert results[broken.id]["stable"] is False
-    assert "run.seed: must be an integer" in results[broken.id]["error"]
-    assert results[table2.id]["stable"] is False and "error" not in results[table2.id]
-    assert "EE position error" in results[table2.id]["divergence_reason"]
-    assert (out / "flights" / broken.id / "summary.json").exists()
+def _sweep_rows(tmp_path: Path, name: str, text: str) -> list[dict]:
+    path = write(tmp_path / f"{name}.toml", text)
+    proc = subprocess.run([*CLI, "sweep", str(path), "--out", str(tmp_path / name), "--quiet"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr       # a sweep never crashes
+    return [json.loads((tmp_path / name / "flights" / f.id / "summary.json").read_text())
+            for f in load_sweep(path).flights()]
+
+
+def test_a_diverged_flight_and_a_failed_one_are_rows_not_a_crashed_sweep(tmp_path):
+    """Table II diverges on the paper task (a result); a wire flight on a joint bus this
+    machine does not have (socketcan) fails (an error, retried on a rerun)."""
+    (diverged,) = _sweep_rows(tmp_path, "diverged", """
+[base]
+scenario = "builtin:paper_helix"
+[axes]
+gains = ["table2"]
+""")
+    assert diverged["stable"] is False and "error" not in diverged
+    assert "EE position error" in diverged["divergence_reason"]
+    (failed,) = _sweep_rows(tmp_path, "failed", """
+[sweep]
+transport = "wire"
+[base]
+scenario = "builtin:short_hop"
+[base.wire]
+can_interface = "socketcan"
+[axes]
+seed = [1]
+""")
+    assert failed["stable"] is False and "no summary" in failed["error"]
+    assert "Address family not supported" in failed["error_detail"]
+    with (tmp_path / "failed" / "results.csv").open() as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["stable"] == "False" and row["error"]
 
 
 def test_ctrl_c_keeps_the_finished_flights_and_a_rerun_flies_the_rest(tmp_path):

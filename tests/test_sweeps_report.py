@@ -14,13 +14,15 @@ from pathlib import Path
 from urllib.parse import unquote
 
 import pytest
+from netns import in_netns
 
 from quadarm_sitl.sweeps.report import write_report
 from quadarm_sitl.sweeps.spec import load_sweep
 
 from conftest import live_descendants
 
-CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
+# Ray's local instance in a private network namespace: nothing it opens leaves the test.
+CLI = in_netns([sys.executable, "-m", "quadarm_sitl.cli"])
 PNG = b"\x89PNG\r\n\x1a\n"
 # short_hop with a tight divergence bound: attitude kp 3 drifts past 0.1 m (diverged),
 # kp 30 keeps the EE within ~50 mm (stable); three seeds each

@@ -17,6 +17,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import traceback
 from pathlib import Path
 from typing import Callable, Iterable
@@ -102,11 +103,16 @@ def keep(out: Path, flight: Flight, summary: dict, log: bytes | None) -> None:
     write_summary(summary, folder / SUMMARY)         # last: its presence means "done"
 
 
+_stopping: threading.Thread | None = None     # a Ray shutdown under way (see below)
+
+
 def start_ray(address: str | None) -> Callable[[], None]:
     """Connect to the cluster at `address`, or start a local Ray instance with as many
     CPUs as this machine has, on 127.0.0.1. Returns what ends it (ray.shutdown: for a
     local instance, stops the processes it started; for a cluster, disconnects)."""
     import ray
+    if _stopping is not None:
+        _stopping.join()                      # the last session first ends
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
@@ -153,6 +159,15 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
                 bar.update(1)
     finally:
         for ref in pending:
-            ray.cancel(ref, force=True)
-        stop()
+            ray.cancel(ref)
+        _stop_in_background(stop)
     return results
+
+
+def _stop_in_background(stop: Callable[[], None]) -> None:
+    """Ray's shutdown takes a second or two: it runs in a thread of its own while the
+    caller writes the table and the report (off the critical path). The thread is not a
+    daemon: the interpreter waits for it at exit, and start_ray waits for it too."""
+    global _stopping
+    _stopping = threading.Thread(target=stop, name="ray-shutdown")
+    _stopping.start()

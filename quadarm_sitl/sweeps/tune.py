@@ -248,7 +248,7 @@ def search(tune: Tune, out: Path, progress: bool = True):
                     bar.update(1)
         finally:
             for ref, (trial, _f) in running.items():
-                ray.cancel(ref, force=True)
+                ray.cancel(ref)
             for number in per_trial:                        # interrupted: not a result
                 study.tell(number, state=optuna.trial.TrialState.FAIL)
     return study
@@ -267,7 +267,7 @@ def _finish(study, trial, got: list[dict], tune: Tune, running: dict) -> None:
             trial.set_user_attr(f"worst_{name}", max(values))
     if len(got) < len(tune.seeds):
         for ref in [r for r, (t, _f) in running.items() if t.number == trial.number]:
-            ray.cancel(ref, force=True)
+            ray.cancel(ref)
             running.pop(ref)
         study.tell(trial, state=optuna.trial.TrialState.PRUNED)
     else:
