@@ -321,7 +321,7 @@ def test_model_decisions_describe_the_run_flown(tmp_path):
                              "min_jerk time law from t = 1 s, then 7 s hover (10 s in all)")
     assert other["joint_torque_limit"].startswith("+-0.1 N m")
     assert other["rotor_model"] == ("first-order motor lag, time constant 0.02 s, thrust per "
-                                    "rotor in [0, 12] N")
+                                    "rotor in [0, 12] N, at the hover share of the weight at t = 0")
     assert other["plant_integrator"].endswith("fixed step 0.5 ms")
     assert set(other) == set(paper)
 

@@ -64,7 +64,9 @@ def test_our_controller_passes_the_realtime_rule(tmp_path):
 ])
 def test_a_broken_controller_fails_exactly_the_rule_it_breaks(tmp_path, kind, broken):
     command = [sys.executable, str(HERE / "broken_controllers.py"), kind, *OPTIONS]
-    proc, table, results = conformance(tmp_path, command)
+    # no HEARTBEAT ever: every case waits out the discovery time-out (10 s by default)
+    extra = ["--discovery-timeout-s", "5"] if kind == "no_heartbeat" else []
+    proc, table, results = conformance(tmp_path, command, *extra)
     assert proc.returncode == 1, proc.stdout + proc.stderr
     failed = [rule for rule, result in results.items() if result == "FAIL"]
     assert failed == [broken], proc.stdout

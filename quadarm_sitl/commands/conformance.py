@@ -26,6 +26,10 @@ def add_parser(sub) -> None:
                         "for it")
     p.add_argument("--rule", action="append", metavar="NAME",
                    help="judge only this rule (repeatable; and what it needs)")
+    p.add_argument("--discovery-timeout-s", type=_discovery_timeout, default=None,
+                   metavar="S", help="how long the simulator of each case waits for the "
+                                     "command's first HEARTBEAT before it starts anyway "
+                                     "(default 10; at least 4, above the late start's 3 s)")
     p.add_argument("--json", metavar="PATH", help="write the table here as JSON")
     p.add_argument("--workdir", metavar="DIR",
                    help="keep each case's run file, summary and logs here (default: a "
@@ -33,6 +37,20 @@ def add_parser(sub) -> None:
     p.add_argument("cmd", nargs="+", metavar="COMMAND",
                    help="the controller command, after `--`")
     p.set_defaults(func=cmd_conformance)
+
+
+def _discovery_timeout(text: str) -> float:
+    import argparse
+    from quadarm_sitl.conformance.cases import LATE_START_S
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not LATE_START_S + 1.0 <= value <= 600.0:
+        raise argparse.ArgumentTypeError(f"{value:g} s: must be {LATE_START_S + 1.0:g} to 600 s "
+                                         f"(the late-start case starts the command "
+                                         f"{LATE_START_S:g} s late)")
+    return value
 
 
 def cmd_conformance(args) -> int:
@@ -81,8 +99,10 @@ def cmd_conformance(args) -> int:
     def on_case(case):
         print(f"  case {case.name} ({case.mode}) ...", file=sys.stderr, flush=True)
     try:
+        from quadarm_sitl.conformance.runner import DISCOVERY_TIMEOUT_S
         rows = run_conformance(command, workdir, args.scenario, not args.no_telemetry,
-                               args.mode, rules, on_case)
+                               args.mode, rules, on_case,
+                               args.discovery_timeout_s or DISCOVERY_TIMEOUT_S)
     except KeyboardInterrupt:
         print("quadarm-sitl conformance: interrupted (the case's processes were ended)",
               file=sys.stderr)

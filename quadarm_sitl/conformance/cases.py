@@ -125,10 +125,10 @@ def judge_heartbeat(o: Outcome) -> tuple[bool, str]:
     if s is None or o.sim_exit is None:
         return False, _flew(o)
     before = (o.sim_exit - o.sim_start) - (s.get("wall_time_s") or 0.0)
-    heard_first = before < DISCOVERY_TIMEOUT_S
+    heard_first = before < o.discovery_timeout_s
     during = _sim_accounts(o).get("mavlink", {}).get("heartbeat", 0)
     did = (f"tick 0 started {before:.1f} s after the simulator did (it waits up to "
-           f"{DISCOVERY_TIMEOUT_S:g} s for a HEARTBEAT); {during} HEARTBEATs during "
+           f"{o.discovery_timeout_s:g} s for a HEARTBEAT); {during} HEARTBEATs during "
            f"{s.get('sim_time_s', 0):.1f} s of sim time")
     if not heard_first:
         return False, did + ": no HEARTBEAT before tick 0"
@@ -268,7 +268,8 @@ JUDGES = {"heartbeat": judge_heartbeat, "answer_tick": judge_answer_tick,
 
 def run_conformance(command: list[str], workdir: Path, scenario: str = "builtin:short_hop",
                     telemetry: bool = True, mode: str = "lockstep", rules=None,
-                    on_case=None) -> list[dict]:
+                    on_case=None, discovery_timeout_s: float = DISCOVERY_TIMEOUT_S
+                    ) -> list[dict]:
     """Fly the cases the rules need (each once), judge every rule; rows of the table."""
     wanted = {"lockstep": LOCKSTEP_RULES, "realtime": REALTIME_RULES,
               "all": LOCKSTEP_RULES + REALTIME_RULES}[mode]
@@ -291,7 +292,8 @@ def run_conformance(command: list[str], workdir: Path, scenario: str = "builtin:
         if case.name not in outcomes:
             if on_case:
                 on_case(case)
-            outcomes[case.name] = run_case(case, command, workdir, scenario, telemetry)
+            outcomes[case.name] = run_case(case, command, workdir, scenario, telemetry,
+                                           discovery_timeout_s)
         o = outcomes[case.name]
         if rule.name == "loss":
             ok, did = judge_loss(o, outcomes.get("plain"))

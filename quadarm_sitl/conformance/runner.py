@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 DISCOVERY_TIMEOUT_S = 10.0     # how long the simulator waits for the first HEARTBEAT
+                               # (default of --discovery-timeout-s)
 AFTER_SIM_S = 5.0              # how long a command may outlive the simulator before it is ended
 CASE_TIMEOUT_S = 90.0          # a case that takes longer than this is stopped
 
@@ -46,6 +47,7 @@ class Outcome:
     cmd_stopped: bool          # the command did not end by itself: it was ended here
     sim_log: Path
     cmd_log: Path
+    discovery_timeout_s: float = DISCOVERY_TIMEOUT_S
 
     @property
     def cmd_after_sim_s(self) -> float | None:
@@ -71,9 +73,10 @@ def _toml_value(v) -> str:
     return repr(v)
 
 
-def write_run_file(path: Path, scenario: str, wire: dict) -> None:
+def write_run_file(path: Path, scenario: str, wire: dict,
+                   discovery_timeout_s: float = DISCOVERY_TIMEOUT_S) -> None:
     body = [f"scenario = {_toml_value(scenario)}", "", "[wire]",
-            f"discovery_timeout_s = {DISCOVERY_TIMEOUT_S}"]
+            f"discovery_timeout_s = {discovery_timeout_s}"]
     body += [f"{k} = {_toml_value(v)}" for k, v in wire.items()]
     path.write_text("\n".join(body) + "\n")
 
@@ -112,7 +115,7 @@ def _stop(proc: subprocess.Popen, group: bool, timeout_s: float = 3.0) -> None:
 
 
 def run_case(case: Case, command: list[str], workdir: Path, scenario: str,
-             telemetry: bool) -> Outcome:
+             telemetry: bool, discovery_timeout_s: float = DISCOVERY_TIMEOUT_S) -> Outcome:
     """Fly one case with a fresh pair; bounded by CASE_TIMEOUT_S."""
     d = workdir / case.name
     d.mkdir(parents=True, exist_ok=True)
@@ -121,7 +124,7 @@ def run_case(case: Case, command: list[str], workdir: Path, scenario: str,
     # lockstep: the simulator sleeps while it waits instead of polling a CPU of its own
     # (nothing of the contract changes; a shared machine keeps a CPU for the command)
     wire = ({"cpu_affinity": "off"} if case.mode == "lockstep" else {}) | case.wire
-    write_run_file(run_file, scenario, wire)
+    write_run_file(run_file, scenario, wire, discovery_timeout_s)
     sim_cmd = [sys.executable, "-m", "quadarm_sitl.cli", "sim", "--config", str(run_file),
                "--can-interface", "udp_multicast", "--mode", case.mode,
                "--summary", str(summary_path)]
@@ -190,4 +193,4 @@ def run_case(case: Case, command: list[str], workdir: Path, scenario: str,
         summary = None
     return Outcome(case, summary, procs["sim"].returncode, procs["cmd"].returncode,
                    starts["sim"], exits.get("sim"), starts["cmd"], exits.get("cmd"),
-                   stopped, sim_log, cmd_log)
+                   stopped, sim_log, cmd_log, discovery_timeout_s)
