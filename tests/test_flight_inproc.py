@@ -107,3 +107,14 @@ def test_bad_configuration_stops_with_the_field_named(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "run.plant_rate_hz" in proc.stderr
+
+
+def test_the_tuned_profile_beats_default_on_every_ee_error(paper_runs):
+    """`tuned` (docs/gains.md: the search of examples/sweeps/beat_default_tune.toml) flies
+    the paper task with less EE error than `default`, peak and final, position and
+    orientation (seed 1 here; the fresh seeds 101-105 are in docs/gains.md)."""
+    tuned = fly(gains="tuned", conditions="paper", seed=1)
+    assert tuned["stable"]
+    for key in ("ee_pos_err_max_m", "ee_rot_err_max_rad", "ee_pos_err_final_m",
+                "ee_rot_err_final_rad"):
+        assert tuned[key] < paper_runs[1][key], key
