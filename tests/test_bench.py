@@ -4,14 +4,18 @@ import json
 import subprocess
 import sys
 
+from netns import in_netns
+
 KEYS = ("lockstep_rtf_log_on", "lockstep_rtf_log_off", "inproc_rtf", "realtime_deadline_miss_pct",
         "baseline_pacing_miss_pct", "latency_p50_ms", "latency_p99_ms", "sweep_speedup",
         "sweep_wall_s", "serial_wall_s")
 
 
 def test_quick_bench_writes_json_and_table(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "quadarm_sitl.cli", "bench", "--quick",
-                           "--repeats", "1", "--out", str(tmp_path)],
+    # in a private network namespace: the sweep figure starts a local Ray instance, which
+    # listens on every interface (the wire runs make their own namespaces inside it)
+    proc = subprocess.run(in_netns([sys.executable, "-m", "quadarm_sitl.cli", "bench",
+                                    "--quick", "--repeats", "1", "--out", str(tmp_path)]),
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     result = json.loads((tmp_path / "bench.json").read_text())
