@@ -28,18 +28,21 @@ def allocation_matrix(arm_length_m: float, drag_to_thrust_m: float) -> np.ndarra
 
 
 def saturated(command_n, rotors: RotorParams) -> np.ndarray:
-    """Per rotor: whether the thrust command is at or beyond a limit (within
-    SATURATION_TOLERANCE_N). All False for a rotor without limits (`has_limits`); a
-    limit of magnitude NO_LIMIT_N or more is none."""
+    """Per rotor: whether the thrust command is at or beyond a limit of the vehicle's
+    rotors (`saturated_between` their two limits; all False without limits)."""
+    return saturated_between(command_n, rotors.thrust_min_n, rotors.thrust_max_n)
+
+
+def saturated_between(command_n, f_min: float, f_max: float) -> np.ndarray:
+    """The rule from the two limit numbers (what a flight log holds): per rotor, the
+    command at or beyond a limit within SATURATION_TOLERANCE_N; a limit of magnitude
+    NO_LIMIT_N or more is none; NaN is not saturated."""
     f = np.asarray(command_n, float)
     out = np.zeros(f.shape, bool)
-    if not rotors.has_limits:
-        return out
-    lo, hi = rotors.thrust_min_n, rotors.thrust_max_n
-    if abs(lo) < NO_LIMIT_N:
-        out |= f <= lo + SATURATION_TOLERANCE_N
-    if abs(hi) < NO_LIMIT_N:
-        out |= f >= hi - SATURATION_TOLERANCE_N
+    if abs(f_min) < NO_LIMIT_N:
+        out |= f <= f_min + SATURATION_TOLERANCE_N
+    if abs(f_max) < NO_LIMIT_N:
+        out |= f >= f_max - SATURATION_TOLERANCE_N
     return out
 
 

@@ -30,11 +30,12 @@ import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from quadarm_iface.frames import wrap_angle, zyx_from_rotation  # noqa: E402
+from quadarm_sim.rotors import saturated_between as saturated  # noqa: E402
 
 from quadarm_sitl.flightlog import topics as T  # noqa: E402
 from quadarm_sitl.flightlog.reader import FlightLog  # noqa: E402
 
-from .recompute import NO_LIMIT_N, rotor_limits, saturated  # noqa: E402
+from .recompute import NO_LIMIT_N, rotor_limits  # noqa: E402
 
 DPI = 110
 ZYX_NAMES = (r"yaw $\psi_e$", r"pitch $\theta_e$", r"roll $\phi_e$")

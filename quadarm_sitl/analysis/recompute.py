@@ -10,8 +10,8 @@ Every key of the run's own summary (its `--summary` JSON, which is also the log'
   exactly; `failsafe` (its `/wire/events` record); and the rotor saturation
   (`rotor_limits_n`, the flown vehicle's thrust limits [min, max] from the logged config,
   None for a vehicle without limits; `rotor_saturated_s`, per rotor the sum of the tick
-  durations whose applied command is at or beyond a limit, `saturated` below, over the
-  ticks flown: the tick a divergence ends the run at is not);
+  durations whose applied command is at or beyond a limit (the simulator's rule,
+  `quadarm_sim.rotors.saturated_between`), over the ticks flown: the tick a divergence ends the run at is not);
 - read from the `run` metadata, written when the run started (`FROM_RUN_METADATA`):
   `config` and, for wire runs, `mode`;
 - carried from the `summary` metadata (`CARRIED`), because no record holds them:
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadarm_sim.rotors import SATURATION_TOLERANCE_N       # numpy only, no Pinocchio
+from quadarm_sim.rotors import saturated_between as saturated  # numpy only, no Pinocchio
 from quadarm_sim.vehicle import NO_LIMIT_N
 from quadarm_sitl.config import Divergence
 from quadarm_sitl.flight.metrics import FlightMetrics
@@ -61,19 +61,6 @@ def rotor_limits(config: dict) -> tuple[float, float] | None:
     except (KeyError, TypeError, ValueError):
         return None
     return (lo, hi) if abs(lo) < NO_LIMIT_N or abs(hi) < NO_LIMIT_N else None
-
-
-def saturated(command_n, f_min: float, f_max: float) -> np.ndarray:
-    """Per rotor, whether the command is at or beyond a limit within SATURATION_TOLERANCE_N
-    (the simulator's rule, `quadarm_sim.rotors.saturated`, from the two limit numbers the
-    log holds): a limit of magnitude NO_LIMIT_N or more is none; NaN is not saturated."""
-    f = np.asarray(command_n, dtype=float)
-    out = np.zeros(f.shape, dtype=bool)
-    if abs(f_min) < NO_LIMIT_N:
-        out |= f <= f_min + SATURATION_TOLERANCE_N
-    if abs(f_max) < NO_LIMIT_N:
-        out |= f >= f_max - SATURATION_TOLERANCE_N
-    return out
 
 
 class LogUnreadable(ValueError):
