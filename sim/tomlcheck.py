@@ -88,6 +88,15 @@ class Table:
             return ""
         return f"; unknown field(s) {', '.join(self._name(k) for k in near)}: misspelt?"
 
+    def raw(self, key: str, default: Any = None) -> Any:
+        """The key's value as parsed (any type), for a caller that checks it itself."""
+        return self._get(key, default)
+
+    def contents(self) -> dict[str, Any]:
+        """The whole table as parsed, every key taken (the caller checks them itself)."""
+        self._used.update(self._data)
+        return dict(self._data)
+
     def table(self, key: str, default: dict | None | object = None) -> "Table":
         value = self._get(key, {} if default is None else default)
         return Table(value, self._name(key))

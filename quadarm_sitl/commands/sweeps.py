@@ -36,18 +36,30 @@ def _add_engine_options(p) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _load(load, path):
+    """The sweep or tune file, or None after a one-line configuration error."""
+    try:
+        return load(path)
+    except ConfigError as exc:
+        _config_error(exc)
+        return None
+
+
+def _out(path: str) -> Path:
+    out = Path(path)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
 def cmd_sweep(args) -> int:
-    from quadarm_sitl.sweeps.engine import run_flights
+    from quadarm_sitl.sweeps.engine import finished, run_flights
     from quadarm_sitl.sweeps.report import write_report
     from quadarm_sitl.sweeps.results import rows, write_tables
     from quadarm_sitl.sweeps.spec import load_sweep
-    try:
-        sweep = load_sweep(args.sweep)
-    except ConfigError as exc:
-        _config_error(exc)
+    sweep = _load(load_sweep, args.sweep)
+    if sweep is None:
         return EXIT_CONFIG
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = _out(args.out)
     flights = sweep.flights()
     print(f"quadarm-sitl sweep {sweep.name}: {len(flights)} flights ({sweep.transport}"
           f"{', ' + sweep.mode if sweep.transport == 'wire' else ''}) into {out}",
@@ -58,7 +70,6 @@ def cmd_sweep(args) -> int:
         summaries = run_flights(flights, out, args.address, progress=not args.quiet)
     except KeyboardInterrupt:
         interrupted = True
-        from quadarm_sitl.sweeps.engine import finished
         summaries = {f.id: s for f in flights if (s := finished(out, f)) is not None}
     table = rows(flights, summaries)
     parquet, csv_path = write_tables(table, out)
@@ -76,6 +87,23 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_tune(args) -> int:
-    from quadarm_sitl.sweeps.tune import run_tune
+    from quadarm_sitl.sweeps.tune import load_tune, tune_and_report
+    tune = _load(load_tune, args.tune)
+    if tune is None:
+        return EXIT_CONFIG
+    out = _out(args.out)
+    print(f"quadarm-sitl tune {tune.name}: {tune.trials} trials of {len(tune.seeds)} flights, "
+          f"{tune.parallel} at once, into {out}", file=sys.stderr)
     _sigterm_interrupts()
-    return run_tune(args)
+    try:
+        result = tune_and_report(tune, out, args.address, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print("  interrupted: the study is kept in study.db; rerun to go on", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if result is None:
+        print("no trial completed", file=sys.stderr)
+        return 1
+    study, gains_path, report = result
+    print(f"best trial {study.best_trial.number}: score {study.best_value:.3f}; "
+          f"gains {gains_path}; report {report}")
+    return 0

@@ -144,7 +144,7 @@ def _unit(t: Table, key: str, default) -> tuple[float, float, float]:
 
 def _waypoints(t: Table, start: float, duration: float) -> Trajectory:
     law = _time_law(t, "waypoints")
-    rows = t._get("waypoints", None)
+    rows = t.raw("waypoints")
     if not isinstance(rows, list) or len(rows) < 1:
         raise ConfigError(f"{t.path}.waypoints: must be a list of rows {WAYPOINT_COLUMNS}")
     wp = t.matrix("waypoints", len(rows), 7)

@@ -100,7 +100,7 @@ class Sweep:
     log: bool
     samples: int
     sample_seed: int
-    base: dict                    # the run file's table, resolved (see _base)
+    base: dict                    # the run file's table, resolved (see base_run)
     axes: tuple[Axis, ...]
     source: str
 
@@ -133,20 +133,18 @@ def _sweep_from_file(path: Path) -> Sweep:
     samples = s.integer("samples", 1, lo=1, hi=100000)
     sample_seed = s.integer("sample_seed", 0, lo=0, hi=2**32 - 1)
     s.done()
-    base = _base(root.table("base"), path.parent)
-    axes = tuple(_axes(root._get("axes", {}), "sweep.axes"))
+    base = base_run(root.table("base"), path.parent)
+    axes = tuple(_axes(root.raw("axes", {}), "sweep.axes"))
     root.done()
     sweep = Sweep(name, transport, mode, log, samples, sample_seed, base, axes, str(path))
     _check_flights(sweep)
     return sweep
 
 
-def _base(t: Table, folder: Path) -> dict:
+def base_run(t: Table, folder: Path) -> dict:
     """The base run: a run file's keys (vehicle also by name: paper, pelican), with the
     files it names read in, so that every flight carries them."""
-    data = dict(t._data)
-    for key in list(data):
-        t._used.add(key)
+    data = t.contents()
     unknown = sorted(set(data) - set(RUN_KEYS) - set(RUN_TABLES) - {"gains_file"})
     if unknown:
         raise ConfigError(f"sweep.base: unknown field(s) {', '.join('sweep.base.' + k for k in unknown)}"
@@ -225,7 +223,7 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
             except OSError as exc:
                 raise ConfigError(f"sweep: {key} {ref!r}: cannot be read ({exc.strerror})") from None
             run[key] = name
-    gains = _gains(run, folder, gain_values)
+    gains = profile_with(run, folder, gain_values)
     run["gains_file"], run["gains"] = "gains.toml", FLIGHT_PROFILE
     if sweep.transport == "wire":
         run.setdefault("wire", {})
@@ -249,18 +247,23 @@ def _set(run: dict, key: str, value) -> None:
     node[parts[-1]] = value
 
 
-def _gains(run: dict, folder: Path, values: dict) -> Gains:
-    """The base profile with the swept gain values, checked as a gains file's profile."""
-    source = resolve(run["gains_file"], folder)
-    base = dataclasses.asdict(load_gains(run["gains"], source))
+def base_profile(run: dict, folder: Path) -> dict:
+    """The gains profile a run names (`gains` of `gains_file`), gain name -> value."""
+    return dataclasses.asdict(load_gains(run["gains"], resolve(run["gains_file"], folder)))
+
+
+def profile_with(run: dict, folder: Path, values: dict) -> Gains:
+    """The run's profile with `values` (gain or group -> value), checked as a gains file's
+    profile."""
+    gains = base_profile(run, folder)
     for key, value in values.items():
         for name in GAIN_GROUPS.get(key, (key,)):
-            if name not in base:
+            if name not in gains:
                 raise ConfigError(f"sweep.axes.gains.{key}: not a gain (gains: "
-                                  f"{', '.join(base)}; groups: {', '.join(GAIN_GROUPS)})")
-            base[name] = value
+                                  f"{', '.join(gains)}; groups: {', '.join(GAIN_GROUPS)})")
+            gains[name] = value
     with errors_name_source("sweep.axes"):
-        return gains_from_table(Table(base, "gains"))
+        return gains_from_table(Table(gains, "gains"))
 
 
 def _check_flights(sweep: Sweep) -> None:

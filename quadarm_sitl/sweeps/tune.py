@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +28,7 @@ import tomli_w
 
 from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
 
-from .spec import GAIN_GROUPS, Sweep, _base, flight_for
+from .spec import GAIN_GROUPS, Sweep, base_profile, base_run, flight_for, profile_with
 
 DIVERGED_SCORE = 100.0
 SAMPLERS = ("tpe", "random", "cmaes")
@@ -91,7 +90,7 @@ def _tune_from_file(path: Path) -> Tune:
     transport = t.string("transport", "inproc", choices=("inproc", "wire"))
     mode = t.string("mode", "lockstep", choices=("lockstep", "realtime"))
     t.done()
-    base = _base(root.table("base"), path.parent)
+    base = base_run(root.table("base"), path.parent)
     o = root.table("objective")
     objective = {k: o.number(k, lo=0.0, lo_open=True) for k in o.keys()}
     if not objective:
@@ -109,7 +108,7 @@ def _tune_from_file(path: Path) -> Tune:
 
 
 def _seeds(t: Table, key: str, default) -> tuple[int, ...]:
-    value = t._get(key, default)
+    value = t.raw(key, default)
     if not isinstance(value, list) or not value or not all(
             isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**32 for v in value):
         raise ConfigError(f"{t.path}.{key}: must be a non-empty list of seeds (integers), "
@@ -121,11 +120,7 @@ def _params(t: Table):
     if not t.keys():
         raise ConfigError("tune.params: name at least one gain to search, e.g. "
                           "position_kp = {uniform = [1.0, 8.0]}")
-    for key in _leaves(t._data):
-        node = t._data
-        for part in key.split("."):
-            node = node[part]
-        t._used.add(key.split(".")[0])
+    for key, node in _leaves(t.contents()):
         if not (isinstance(node, dict) and len(node) == 1 and next(iter(node)) in PARAM_KINDS):
             raise ConfigError(f"tune.params.{key}: must be one of "
                               f"{', '.join('{' + k + ' = [lo, hi]}' for k in PARAM_KINDS)}")
@@ -139,12 +134,14 @@ def _params(t: Table):
 
 
 def _leaves(node: dict, prefix: str = ""):
+    """(dotted key, value) of every parameter in the table: nested tables are walked until
+    a value that is not a table, or is one of PARAM_KINDS."""
     for key, value in node.items():
         name = f"{prefix}{key}"
         if isinstance(value, dict) and not (len(value) == 1 and next(iter(value)) in PARAM_KINDS):
             yield from _leaves(value, f"{name}.")
         else:
-            yield name
+            yield name, value
 
 
 # -- the search ----------------------------------------------------------------------------
@@ -187,18 +184,10 @@ def _study(tune: Tune, out: Path):
     return study
 
 
-def base_profile(tune: Tune) -> dict:
-    """The base run's gains profile, gain name -> value."""
-    from quadarm_sitl.config import load_gains, resolve
-    base = tune.sweep.base
-    return dataclasses.asdict(load_gains(base["gains"], resolve(base["gains_file"],
-                                                                Path(base["folder"]))))
-
-
 def base_values(tune: Tune) -> dict:
     """The base profile's value of each searched parameter (a group: its first gain),
     clipped into the parameter's range."""
-    gains = base_profile(tune)
+    gains = base_profile(tune.sweep.base, Path(tune.sweep.base["folder"]))
     out = {}
     for p in tune.params:
         value = min(max(gains[GAIN_GROUPS.get(p.name, (p.name,))[0]], p.lo), p.hi)
@@ -276,11 +265,8 @@ def _finish(study, trial, got: list[dict], tune: Tune, running: dict) -> None:
 
 def best_gains(tune: Tune, study) -> dict:
     """The base profile with the best trial's values (groups spread to their gains)."""
-    gains = base_profile(tune)
-    for key, value in study.best_params.items():
-        for name in GAIN_GROUPS.get(key, (key,)):
-            gains[name] = value
-    return gains
+    base = tune.sweep.base
+    return dataclasses.asdict(profile_with(base, Path(base["folder"]), study.best_params))
 
 
 def write_gains_file(tune: Tune, gains: dict, out: Path) -> Path:
@@ -291,41 +277,25 @@ def write_gains_file(tune: Tune, gains: dict, out: Path) -> Path:
     return path
 
 
-def run_tune(args) -> int:
-    from quadarm_sitl.commands.common import EXIT_CONFIG, EXIT_INTERRUPTED, _config_error
-
+def tune_and_report(tune: Tune, out: Path, address: str | None, progress: bool):
+    """The search, then the best profile written and flown with the base on the fresh
+    seeds, then the report: (study, gains file, report), or None when no trial completed.
+    KeyboardInterrupt passes through (the study keeps what finished)."""
     from .engine import run_flights, start_ray
     from .tune_report import write_tune_report
+    stop = start_ray(address)
     try:
-        tune = load_tune(args.tune)
-    except ConfigError as exc:
-        _config_error(exc)
-        return EXIT_CONFIG
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    print(f"quadarm-sitl tune {tune.name}: {tune.trials} trials of {len(tune.seeds)} flights, "
-          f"{tune.parallel} at once, into {out}", file=sys.stderr)
-    stop = start_ray(args.address)
-    try:
-        study = search(tune, out, progress=not args.quiet)
-    except KeyboardInterrupt:
-        print("  interrupted: the study is kept in study.db; rerun to go on", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        study = search(tune, out, progress)
     finally:
         stop()
-    complete = [t for t in study.trials if t.value is not None]
-    if not complete:
-        print("no trial completed", file=sys.stderr)
-        return 1
+    if not any(t.value is not None for t in study.trials):
+        return None
     gains = best_gains(tune, study)
     gains_path = write_gains_file(tune, gains, out)
-    fresh_best = tune.flights({k: v for k, v in study.best_params.items()}, tune.fresh_seeds)
+    fresh_best = tune.flights(study.best_params, tune.fresh_seeds)
     fresh_base = tune.flights({}, tune.fresh_seeds)
-    summaries = run_flights(fresh_best + fresh_base, out, args.address,
-                            progress=not args.quiet)
+    summaries = run_flights(fresh_best + fresh_base, out, address, progress)
     report = write_tune_report(tune, study, gains, gains_path,
                                [summaries[f.id] for f in fresh_best],
                                [summaries[f.id] for f in fresh_base], out)
-    print(f"best trial {study.best_trial.number}: score {study.best_value:.3f}; "
-          f"gains {gains_path}; report {report}")
-    return 0
+    return study, gains_path, report
