@@ -16,7 +16,6 @@ import pinocchio as pin
 from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
 
 from .description import EE_FRAME, LINK_NAMES, build_plant_model
-from .linalg import solve
 from .rotors import RotorModel
 from .vehicle import N_JOINTS, VehicleParams
 
@@ -62,50 +61,55 @@ class Plant:
         hover_n = self.params.total_mass_kg * self.params.gravity_m_s2 / 4.0
         self.rotors.reset(np.full(4, hover_n) if rotor_thrust_n is None else rotor_thrust_n)
 
-    def _accel(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def _accel(self, q: np.ndarray, v: np.ndarray, wrench_body: np.ndarray) -> np.ndarray:
+        """Forward dynamics (Pinocchio's ABA) with the body wrench [0, 0, f_z; mu_b] of eq.
+        (15) as the free-flyer's generalized force and the held joint torques."""
+        self._tau[2:6] = wrench_body
         return pin.aba(self.model, self.data, q, v, self._tau)
 
     @staticmethod
     def _to_tangent_at_q(w: np.ndarray, v_at: np.ndarray) -> np.ndarray:
         """The velocity v_at, given at integrate(q, w), as a rate of w: dexp_w^-1 v_at.
 
-        For the free-flyer, integrate is q * exp6(w) and its Jacobian in w is Jexp6(w)
-        (pinocchio's dIntegrate, ARG1); the joints' block is the identity."""
+        For the free-flyer, integrate is q * exp6(w); the inverse of its Jacobian in w,
+        Jexp6(w)^-1, is Jlog6(exp6(w)) (Pinocchio's closed form); the joints' block is the
+        identity."""
         k = v_at.copy()
-        k[:6] = solve(pin.Jexp6(w[:6]), v_at[:6], "the plant's Jexp6(w) (dexp of the free-flyer)")
+        k[:6] = pin.Jlog6(pin.exp6(w[:6])) @ v_at[:6]
         return k
 
     def step(self, rotor_cmd_n: np.ndarray, joint_torque_nm: np.ndarray, duration_s: float) -> None:
         """Hold the commands for `duration_s` (a whole number of plant steps)."""
         n = max(1, round(duration_s / self.dt_s))
-        tau = self._tau
-        tau[6:] = np.clip(joint_torque_nm, -self.torque_limit_nm, self.torque_limit_nm)
+        self._tau[6:] = np.asarray(joint_torque_nm, float).clip(-self.torque_limit_nm,
+                                                               self.torque_limit_nm)
         command_n = np.asarray(rotor_cmd_n, float)
-        lag = self.rotors.params.has_lag
+        wrench = self.rotors.wrench
         h = self.dt_s
         model = self.model
-        for i in range(n):
-            if i == 0 or lag:       # ideal rotors: the same thrust over the whole hold
-                # Generalized force of the free-flyer: the body wrench [0, 0, f_z; mu_b]
-                # in the body frame, eq. (15).
-                tau[2:6] = self.rotors.wrench(self.rotors.advance(command_n, h))
+        for _ in range(n):
+            # The rotor thrust at the step's start, middle and end (the exact response of
+            # the motor lag to the held command), as body wrenches, eq. (15).
+            f0, f_mid, f1 = self.rotors.over_step(command_n, h)
+            w0, w_mid = wrench(f0), wrench(f_mid)
+            w1 = w_mid if f1 is f_mid else wrench(f1)
             q, v = self.q, self.v
             # RK4 on the Lie group (Munthe-Kaas form): stage i is taken at
             # q_i = integrate(q, w_i); its velocity v_i, given at q_i, is mapped back to the
             # tangent space at q through dexp^-1 (k_i) before the stages are combined;
             # without it the free-flyer pose is only second-order accurate.
-            a1 = self._accel(q, v)
+            a1 = self._accel(q, v, w0)
             w2 = h / 2 * v
             v2 = v + h / 2 * a1
-            a2 = self._accel(pin.integrate(model, q, w2), v2)
+            a2 = self._accel(pin.integrate(model, q, w2), v2, w_mid)
             k2 = self._to_tangent_at_q(w2, v2)
             w3 = h / 2 * k2
             v3 = v + h / 2 * a2
-            a3 = self._accel(pin.integrate(model, q, w3), v3)
+            a3 = self._accel(pin.integrate(model, q, w3), v3, w_mid)
             k3 = self._to_tangent_at_q(w3, v3)
             w4 = h * k3
             v4 = v + h * a3
-            a4 = self._accel(pin.integrate(model, q, w4), v4)
+            a4 = self._accel(pin.integrate(model, q, w4), v4, w1)
             k4 = self._to_tangent_at_q(w4, v4)
             self.q = pin.integrate(model, q, h / 6 * (v + 2 * k2 + 2 * k3 + k4))
             self.v = v + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)

@@ -63,17 +63,29 @@ class RotorModel:
                                 self.params.thrust_max_n)
 
     def advance(self, command_n: np.ndarray, dt_s: float) -> np.ndarray:
-        """Hold `command_n` for dt_s; return the thrust to apply over that interval."""
+        """Hold `command_n` for dt_s; return the thrust at the end of the interval."""
+        return self.over_step(command_n, dt_s)[2]
+
+    def over_step(self, command_n: np.ndarray, dt_s: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Hold `command_n` for dt_s: the thrust at the start, the middle and the end of the
+        interval (the exact first-order response, for the plant's RK4 stages), and advance
+        to the end. The lag's constant per rotor holds for the whole interval: the thrust
+        approaches the clipped command monotonically, so it never crosses it."""
         p = self.params
-        target = np.clip(command_n, p.thrust_min_n, p.thrust_max_n)
+        target = np.asarray(command_n, float).clip(p.thrust_min_n, p.thrust_max_n)
+        start = self.thrust_n
         if not p.has_lag:
             self.thrust_n = target
-            return self.thrust_n
-        decay = np.where(target > self.thrust_n,
-                         _decay(dt_s, p.motor_time_constant_up_s),
-                         _decay(dt_s, p.motor_time_constant_down_s))
-        self.thrust_n = target + (self.thrust_n - target) * decay
-        return self.thrust_n
+            return target, target, target
+        up = target > start
+        gap = start - target
+        mid = target + gap * np.where(up, _decay(dt_s / 2, p.motor_time_constant_up_s),
+                                      _decay(dt_s / 2, p.motor_time_constant_down_s))
+        end = target + gap * np.where(up, _decay(dt_s, p.motor_time_constant_up_s),
+                                      _decay(dt_s, p.motor_time_constant_down_s))
+        self.thrust_n = end
+        return start, mid, end
 
     def wrench(self, thrust_n: np.ndarray) -> np.ndarray:
         """eq. (15): [f_z; mu_b] = N f (f_z along z_b, mu_b the body torque)."""

@@ -20,7 +20,7 @@ from quadarm_iface.frames import (euler_rate_map, rotation_from_zyx, wrap_angle,
                                   zyx_from_rotation)
 from quadarm_sim.description import (BODY_LINK, EE_FRAME, LINK_NAMES, SHIPPED_URDF,
                                      build_plant_model, build_xi_model, urdf_text)
-from quadarm_sim.linalg import SingularMatrixError, solve
+from quadarm_sim.linalg import SingularMatrixError, solve, solve_spd
 from quadarm_sim.plant import Plant
 from quadarm_sim.rotors import RotorModel, allocation_matrix
 from quadarm_sim.vehicle import N_JOINTS, load_vehicle
@@ -351,6 +351,29 @@ def test_eq13_generalized_force_by_body_jacobian(vehicle, rng):
         np.testing.assert_allclose(u, u_eq13(xi, f_z, mu_b, np.zeros(N_JOINTS)), atol=1e-12, rtol=0)
 
 
+def test_eqs_23_30_33_are_the_printed_block_forms(vehicle, rng):
+    """(23), (30), (33) as rows of M alpha + h equal the paper's block sums."""
+    from quadarm_sitl.controller.arm import joint_torque
+    from quadarm_sitl.controller.attitude import torque_demand
+    from quadarm_sitl.controller.position import force_demand
+    P, PHI, Q = slice(0, 3), slice(3, 6), slice(6, 11)
+    model = NominalModel(vehicle, 0.9)
+    for _ in range(N_RANDOM):
+        M, h = model.dynamics(random_xi(rng), rng.normal(size=11))
+        a_p, a_phi, a_q = rng.normal(size=3), rng.normal(size=3), rng.normal(size=5)
+        alpha = np.concatenate([a_p, a_phi, a_q])
+        u_mu = M[P, PHI].T @ a_p + M[PHI, PHI] @ a_phi + M[PHI, Q] @ a_q + h[PHI]     # (30)
+        tau = M[P, Q].T @ a_p + M[PHI, Q].T @ a_phi + M[Q, Q] @ a_q + h[Q]            # (33)
+        np.testing.assert_allclose(torque_demand(M, h, alpha), u_mu, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(joint_torque(M, h, alpha), tau, rtol=1e-12, atol=1e-12)
+        u_f = M[P, P] @ a_p + M[P, 3] * a_phi[0] + M[P, Q] @ a_q + h[P]                # (23)
+        alpha[4:6] = 0.0
+        np.testing.assert_allclose(force_demand(M, h, alpha), u_f, rtol=1e-12, atol=1e-12)
+        alpha[4] = 1.0
+        with pytest.raises(ValueError, match="alpha_theta = alpha_phi = 0"):
+            force_demand(M, h, alpha)
+
+
 def test_eq31_body_torque_inverts_eq13(rng):
     for _ in range(20):
         euler = np.array([rng.uniform(-math.pi, math.pi), *rng.uniform(-1.4, 1.4, 2)])
@@ -471,20 +494,29 @@ def test_ee_jacobian_columns_against_finite_differences(vehicle, rng):
 
 
 # --------------------------------------------------------------------------------------
-# Solves: the public LAPACK call, and a singular matrix named (the CLIK (16), eq. 31)
+# Solves: Eigen's LU and Cholesky, and a singular matrix named (the CLIK (16), eq. 31)
 
-def test_solve_is_numpy_solve_for_a_regular_matrix(rng):
+def test_solves_match_numpy_for_regular_matrices(rng):
     for n in (3, 6):
         for _ in range(20):
             a, b = rng.normal(size=(n, n)), rng.normal(size=n)
-            np.testing.assert_array_equal(solve(a, b, "a"), np.linalg.solve(a, b))
+            x = np.linalg.solve(a, b)
+            tol = 1e-12 * np.linalg.cond(a) * np.linalg.norm(x)
+            np.testing.assert_allclose(solve(a, b, "a"), x, rtol=0, atol=tol)
+            spd = a @ a.T
+            x = np.linalg.solve(spd, b)
+            tol = 1e-12 * np.linalg.cond(spd) * np.linalg.norm(x)
+            np.testing.assert_allclose(solve_spd(spd, b, "a a^T"), x, rtol=0, atol=tol)
 
 
-def test_solve_names_a_singular_matrix_instead_of_returning_nan():
+def test_solves_name_a_singular_matrix_instead_of_returning_nan():
     a = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]])   # row 2 = 2 row 1
-    with pytest.raises(SingularMatrixError, match=r"^the CLIK's matrix is singular \(LAPACK "
-                       r"gesv found a zero pivot\); matrix:\n\[\[1"):
+    with pytest.raises(SingularMatrixError, match=r"^the CLIK's matrix is singular \(Eigen's "
+                       r"full-pivoting LU finds rank 2\); matrix:\n\[\[1"):
         solve(a, np.ones(3), "the CLIK's matrix")
+    with pytest.raises(SingularMatrixError, match=r"^J J\^T is singular \(Eigen's Cholesky"):
+        J = np.array([[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, 0.0], [0.0, 1.0, 1.0, 2.0]])
+        solve_spd(J @ J.T, np.ones(3), "J J^T")          # no motion along the 2nd row
     assert issubclass(SingularMatrixError, np.linalg.LinAlgError)
 
 
@@ -514,7 +546,8 @@ def test_clik_at_a_singularity_raises_naming_the_matrix_and_the_configuration(ve
     rhs = 50.0 * regular.error
     R_e = model.ee_pose_jacobian(xi_from(zeta, sigma))[1]
     rhs[3:] = euler_rate_map(zyx_from_rotation(R_e)) @ rhs[3:]          # T_A of eq. (16)
-    np.testing.assert_array_equal(zeta_r_dot, J_zeta.T @ np.linalg.solve(J_zeta @ J_zeta.T, rhs))
+    np.testing.assert_allclose(zeta_r_dot, J_zeta.T @ np.linalg.solve(J_zeta @ J_zeta.T, rhs),
+                               rtol=1e-12, atol=1e-12)
     singular = Clik(_NoRollModel(model), 50.0, 0.004)
     singular.zeta_r = zeta.copy()
     with pytest.raises(ClikSingularityError, match=(
@@ -601,8 +634,10 @@ def test_plant_integrator_is_fourth_order_in_the_base_pose(vehicle):
     params = dataclasses.replace(vehicle, gravity_m_s2=0.0)
     rng = np.random.default_rng(1)
     v0 = np.concatenate([rng.normal(scale=0.5, size=6), rng.normal(scale=1.0, size=N_JOINTS)])
-    e_coarse = _free_drift_com_error(params, v0, 250.0)
-    e_fine = _free_drift_com_error(params, v0, 500.0)
+    # At 50 and 100 Hz the error is well above the round-off floor (~1e-11 m over 1 s at
+    # 250 Hz and above, from dexp^-1 = Jlog6(exp6(w)) of tiny rotations).
+    e_coarse = _free_drift_com_error(params, v0, 50.0)
+    e_fine = _free_drift_com_error(params, v0, 100.0)
     # A fourth-order method: ratio ~16 (second order: ~4).
     assert e_coarse / e_fine > 10.0, (e_coarse, e_fine)
 

@@ -153,12 +153,12 @@ def _on_stop_signals(stop) -> None:
     signal.signal(signal.SIGTERM, handler)
 
 
-def _controller(cfg, args):
+def _controller(cfg, args, reference=None):
     """The controller --controller names (default: the paper's), or None after a
     one-line error."""
     from quadarm_sitl.flight.controllers import build_controller
     try:
-        return build_controller(cfg, getattr(args, "controller", None))
+        return build_controller(cfg, getattr(args, "controller", None), reference)
     except ConfigError as exc:
         _config_error(exc)
         return None

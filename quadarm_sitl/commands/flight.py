@@ -108,7 +108,9 @@ def cmd_run(args) -> int:
                       "run applies none: drop them or fly with --transport wire")
         return EXIT_CONFIG
     from quadarm_sitl.flight.inproc import run_inproc
-    controller = _controller(cfg, args)
+    from quadarm_sitl.flight.inputs import reference_for
+    reference = reference_for(cfg)
+    controller = _controller(cfg, args, reference)
     if controller is None:
         return EXIT_CONFIG
     dt = 1.0 / cfg.conditions.control_rate_hz
@@ -125,7 +127,7 @@ def cmd_run(args) -> int:
         try:
             summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder,
                                  stop_requested=lambda: stop[0] if stop else None,
-                                 controller=controller)
+                                 controller=controller, reference=reference)
         finally:
             if recorder:
                 recorder.finish(summary)

@@ -35,7 +35,7 @@ class RunConfig:
     conditions_name: str
     conditions: Conditions
     seed: int
-    plant_rate_hz: float
+    plant_rate_hz: float | None        # None: the control rate
     divergence: Divergence
     wire: WireConfig
     faults: Faults
@@ -62,7 +62,7 @@ class _RunFields:
     gains_name: str
     conditions_name: str
     seed: int
-    plant_rate_hz: float
+    plant_rate_hz: float | None        # None: the control rate
     divergence: Divergence
     wire: WireConfig
     faults: Faults
@@ -78,7 +78,10 @@ def _run_fields(root: Table) -> _RunFields:
     gains_name = root.string("gains", "default")
     conditions_name = root.string("conditions", "paper")
     seed = root.integer("seed", 1, lo=0, hi=2**32 - 1)
-    plant_rate = root.number("plant_rate_hz", 1000.0, lo=100.0, hi=100000.0)
+    # The plant's RK4 rate; absent: the control rate, one step a tick (docs/model-decisions.md:
+    # a 250 Hz step flies the paper task within 1e-9 m of a 4 kHz one).
+    plant_rate = (root.number("plant_rate_hz", lo=100.0, hi=100000.0)
+                  if root.has("plant_rate_hz") else None)
     d = root.table("divergence")
     divergence = Divergence(
         ee_pos_err_m=d.number("ee_pos_err_m", 0.5, lo=0.0, lo_open=True),
@@ -125,8 +128,10 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         run = _run_fields(Table(data, "run"))
         files = {key: resolve(ref, base) for key, ref in run.refs.items()}
     conditions = load_conditions(run.conditions_name, files["conditions_file"])
+    plant_rate_hz = (conditions.control_rate_hz if run.plant_rate_hz is None
+                     else run.plant_rate_hz)
     with errors_name_source(source_name(source)):
-        _check_plant_rate(run.plant_rate_hz, conditions)
+        _check_plant_rate(plant_rate_hz, conditions)
     with errors_name_source(source_name(files["vehicle"])):
         vehicle = load_vehicle(files["vehicle"])
     return RunConfig(
@@ -137,7 +142,7 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         conditions_name=run.conditions_name,
         conditions=conditions,
         seed=run.seed,
-        plant_rate_hz=run.plant_rate_hz,
+        plant_rate_hz=plant_rate_hz,
         divergence=run.divergence,
         wire=run.wire,
         faults=run.faults,

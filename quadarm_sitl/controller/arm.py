@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .dynamics import P, PHI, Q
+from .dynamics import Q
 
 
 def joint_accel(kp: float, kv: float, q_r, q_r_dot, q_r_ddot, q, q_dot) -> np.ndarray:
@@ -16,6 +16,7 @@ def joint_accel(kp: float, kv: float, q_r, q_r_dot, q_r_ddot, q, q_dot) -> np.nd
     return q_r_ddot + kv * (q_r_dot - q_dot) + kp * (q_r - q)
 
 
-def joint_torque(M: np.ndarray, h: np.ndarray, alpha_p, alpha_phi, alpha_q) -> np.ndarray:
-    """eq. (33)."""
-    return M[Q, P] @ alpha_p + M[Q, PHI] @ alpha_phi + M[Q, Q] @ alpha_q + h[Q]
+def joint_torque(M: np.ndarray, h: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """eq. (33), the rows q of M alpha + h, alpha = [alpha_p, alpha_phi, alpha_q] (11):
+    M_pq^T alpha_p + M_phiq^T alpha_phi + M_qq alpha_q + h_q."""
+    return M[Q] @ alpha + h[Q]

@@ -14,7 +14,7 @@ import numpy as np
 from quadarm_iface.frames import euler_rate_map, rotation_from_zyx
 from quadarm_sim.linalg import SingularMatrixError, solve
 
-from .dynamics import P, PHI, Q
+from .dynamics import PHI
 
 
 def tilt_accel(kp: float, kv: float, ref: float, ref_dot: float, angle: float,
@@ -23,9 +23,11 @@ def tilt_accel(kp: float, kv: float, ref: float, ref_dot: float, angle: float,
     return kv * (ref_dot - rate) + kp * (ref - angle)
 
 
-def torque_demand(M: np.ndarray, h: np.ndarray, alpha_p, alpha_phi, alpha_q) -> np.ndarray:
-    """eq. (30): u_mu, the generalized force on the Euler-angle coordinates."""
-    return M[PHI, P] @ alpha_p + M[PHI, PHI] @ alpha_phi + M[PHI, Q] @ alpha_q + h[PHI]
+def torque_demand(M: np.ndarray, h: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """eq. (30): u_mu, the generalized force on the Euler-angle coordinates: the rows phi of
+    M alpha + h, alpha = [alpha_p, alpha_phi, alpha_q] (11):
+    M_pphi^T alpha_p + M_phiphi alpha_phi + M_phiq alpha_q + h_phi."""
+    return M[PHI] @ alpha + h[PHI]
 
 
 def body_torque(u_mu: np.ndarray, euler_zyx_rad) -> np.ndarray:

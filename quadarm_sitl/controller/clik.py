@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from quadarm_iface.frames import euler_rate_map, wrap_angle, zyx_from_rotation
-from quadarm_sim.linalg import SingularMatrixError, solve
+from quadarm_sim.linalg import SingularMatrixError, solve_spd
 
 from .dynamics import SIGMA_COLS, ZETA_COLS, NominalModel, xi_from
 
@@ -63,7 +63,7 @@ class Clik:
             rhs -= J[:, SIGMA_COLS] @ sigma_b_dot                        # - J_sigma sigma_b_dot
         J_zeta = J[:, ZETA_COLS]
         try:
-            y = solve(J_zeta @ J_zeta.T, rhs, "J_zeta J_zeta^T")
+            y = solve_spd(J_zeta @ J_zeta.T, rhs, "J_zeta J_zeta^T")
         except SingularMatrixError:
             raise ClikSingularityError(_singularity_message(xi_r, J_zeta)) from None
         zeta_r_dot = J_zeta.T @ y                                        # J_zeta^+ (eq. 16)

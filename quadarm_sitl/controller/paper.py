@@ -49,13 +49,13 @@ class ControllerInternals:
                              # M_pphi^T) zeroed: the terms (23) leaves out (Fig. 10)
 
     def as_dict(self) -> dict:
-        """JSON-ready, without t_s (the log and the telemetry carry the time)."""
-        vec = lambda v: [float(x) for x in v]                     # noqa: E731
-        return {"x_e_d": vec(self.x_e_d), "zeta_r": vec(self.zeta_r),
-                "zeta_r_dot": vec(self.zeta_r_dot), "clik_error": vec(self.clik_error),
-                "f_z_n": float(self.f_z_n), "theta_r_rad": float(self.theta_r_rad),
-                "phi_r_rad": float(self.phi_r_rad), "alpha": vec(self.alpha),
-                "M_norm": float(self.M_norm), "M0_norm": float(self.M0_norm)}
+        """By name, without t_s (the log and the telemetry carry the time): the arrays as
+        they are (the log and the codec write them; nothing is converted twice a tick)."""
+        return {"x_e_d": self.x_e_d, "zeta_r": self.zeta_r, "zeta_r_dot": self.zeta_r_dot,
+                "clik_error": self.clik_error, "f_z_n": float(self.f_z_n),
+                "theta_r_rad": float(self.theta_r_rad), "phi_r_rad": float(self.phi_r_rad),
+                "alpha": self.alpha, "M_norm": float(self.M_norm),
+                "M0_norm": float(self.M0_norm)}
 
 
 def _filter_or_none(tau_s: float, dt_s: float, n: int):
@@ -137,17 +137,20 @@ class PaperController:
                               psi, psi_dot)                                       # (21)
         alpha_q = joint_accel(g.arm_kp, g.arm_kv, zeta_r[4:], zeta_r_dot[4:], zeta_r_ddot[4:],
                               q, q_dot)                                           # (19)
-        u_f = force_demand(M, h, alpha_p, alpha_psi, alpha_q)                     # (23)
+        # alpha = [alpha_p, alpha_psi, alpha_theta, alpha_phi, alpha_q]; the tilt
+        # accelerations follow from (24)-(29) and are zero in (23)
+        alpha = np.concatenate([alpha_p, [alpha_psi, 0.0, 0.0], alpha_q])
+        u_f = force_demand(M, h, alpha)                                           # (23)
         f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                           # (24)-(27)
         tilt_ref_rate = (self.tilt_rate_ff(np.array([theta_r, phi_r])) if self.tilt_rate_ff
                          else np.zeros(2))                                        # Remark 2
         alpha_theta = tilt_accel(g.pitch_kp, g.pitch_kv, theta_r, tilt_ref_rate[0],
                                  theta, theta_dot)                                # (28)
         alpha_phi = tilt_accel(g.roll_kp, g.roll_kv, phi_r, tilt_ref_rate[1], phi, phi_dot)  # (29)
-        alpha_phib = np.array([alpha_psi, alpha_theta, alpha_phi])
-        u_mu = torque_demand(M, h, alpha_p, alpha_phib, alpha_q)                  # (30)
+        alpha[4], alpha[5] = alpha_theta, alpha_phi
+        u_mu = torque_demand(M, h, alpha)                                         # (30)
         mu_b = body_torque(u_mu, xi[3:6])                                         # (31)
-        tau = joint_torque(M, h, alpha_p, alpha_phib, alpha_q)                    # (33)
+        tau = joint_torque(M, h, alpha)                                           # (33)
         f = self.allocation(f_z, mu_b)                                            # (32)
         if self.rotor_lag_lead:            # the led setpoints, back within the limits
             w = self.allocation.N @ self.rotor_lag_lead(f)                        # (15)
@@ -156,5 +159,5 @@ class PaperController:
         M_norm, M0_norm = mass_matrix_norms(M)                                    # Fig. 10
         self.last = ControllerInternals(
             t_s, x_d, zeta_r, zeta_r_dot, self.clik.error.copy(), f_z, theta_r, phi_r,
-            np.concatenate([alpha_p, alpha_phib, alpha_q]), M_norm, M0_norm)
+            alpha, M_norm, M0_norm)
         return Commands(rotor_thrust_n=f, joint_torque_nm=tau)

@@ -15,7 +15,7 @@ import numpy as np
 
 from quadarm_iface.frames import wrap_angle
 
-from .dynamics import P, PHI, Q
+from .dynamics import P
 
 
 def position_accel(kp: float, kv: float, p_r, p_r_dot, p_r_ddot, p, p_dot) -> np.ndarray:
@@ -28,9 +28,14 @@ def yaw_accel(kp: float, kv: float, psi_r, psi_r_dot, psi_r_ddot, psi, psi_dot) 
     return psi_r_ddot + kv * (psi_r_dot - psi_dot) + kp * float(wrap_angle(psi_r - psi))
 
 
-def force_demand(M: np.ndarray, h: np.ndarray, alpha_p, alpha_psi: float, alpha_q) -> np.ndarray:
-    """eq. (23): u_f, the world-frame force the rotors must produce."""
-    return M[P, P] @ alpha_p + M[P, PHI][:, 0] * alpha_psi + M[P, Q] @ alpha_q + h[P]
+def force_demand(M: np.ndarray, h: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """eq. (23): u_f, the world-frame force the rotors must produce: the rows p of
+    M alpha + h with alpha = [alpha_p, alpha_psi, 0, 0, alpha_q] (11), i.e.
+    M_pp alpha_p + m_pphi^(1) alpha_psi + M_pq alpha_q + h_p (the 2nd and 3rd columns of
+    M_pphi are the terms (23) leaves out; alpha_theta, alpha_phi are not known yet)."""
+    if alpha[4] != 0.0 or alpha[5] != 0.0:
+        raise ValueError("eq. (23) takes alpha with alpha_theta = alpha_phi = 0")
+    return M[P] @ alpha + h[P]
 
 
 def thrust_and_tilt(u_f: np.ndarray, psi: float) -> tuple[float, float, float]:

@@ -59,9 +59,11 @@ def load_controller_class(spec: str):
     return cls
 
 
-def build_controller(cfg: RunConfig, spec: str | None = None):
-    """The controller of the run: `spec` None or "paper" for the paper's."""
-    rates, reference = rates_of(cfg), reference_for(cfg)
+def build_controller(cfg: RunConfig, spec: str | None = None, reference=None):
+    """The controller of the run: `spec` None or "paper" for the paper's; `reference`: the
+    run's desired EE trajectory when the caller has it (default: built here)."""
+    rates = rates_of(cfg)
+    reference = reference_for(cfg) if reference is None else reference
     if spec in (None, PAPER):
         from quadarm_sitl.controller import PaperController
         return PaperController(cfg.vehicle, rates, reference, gains=cfg.gains,

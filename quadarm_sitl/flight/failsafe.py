@@ -47,9 +47,9 @@ class Failsafe:
 
     def saturate(self, cmd: Commands) -> Commands:
         """The vehicle's limits (thrust per rotor, joint torque), counted."""
-        f = np.clip(cmd.rotor_thrust_n, *self.thrust_range)
-        tau = np.clip(cmd.joint_torque_nm, -self.torque_limit, self.torque_limit)
-        if np.array_equal(f, cmd.rotor_thrust_n) and np.array_equal(tau, cmd.joint_torque_nm):
+        f = cmd.rotor_thrust_n.clip(*self.thrust_range)
+        tau = cmd.joint_torque_nm.clip(-self.torque_limit, self.torque_limit)
+        if (f == cmd.rotor_thrust_n).all() and (tau == cmd.joint_torque_nm).all():
             return cmd
         self.saturated_commands += 1
         return Commands(f, tau)
@@ -57,7 +57,7 @@ class Failsafe:
     def commands(self, t: float, now: float, new: Commands | None) -> tuple[Commands, str]:
         """The commands flown at tick time t (`now` on the staleness clock) and their
         source: "controller", "held" or "failsafe"."""
-        if new is not None and not np.all(np.isfinite(new.rotor_thrust_n)):
+        if new is not None and not np.isfinite(new.rotor_thrust_n).all():
             if self.engaged is None:
                 self.engage(t, 0.0, "non-finite rotor setpoint")
             new = None

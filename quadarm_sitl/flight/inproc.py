@@ -10,18 +10,22 @@ from typing import Callable
 
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.flight.controllers import build_controller
+from quadarm_sitl.flight.inputs import reference_for
 from quadarm_sitl.flight.loop import InProcessLink, TickLoop
 
 
 def run_inproc(cfg: RunConfig, on_tick: Callable[[int, int], None] | None = None,
                trace_path=None, recorder=None,
                stop_requested: Callable[[], str | None] | None = None,
-               controller=None) -> dict:
+               controller=None, reference=None) -> dict:
     """Fly the scenario. `stop_requested()` (a signal's name, or None) is asked at every
     tick: a stop ends the run there, the summary says `interrupted`, the log is whole.
     `controller`: any object of the contract (quadarm_iface.controller; default: the
-    paper's controller for cfg)."""
+    paper's controller for cfg); `reference`: the desired EE trajectory that controller was
+    given, which the metrics then share (a tick's reference evaluated once)."""
     if controller is None:
-        controller = build_controller(cfg)
-    loop = TickLoop(cfg, InProcessLink(controller), recorder, stop_requested, on_tick)
+        reference = reference_for(cfg) if reference is None else reference
+        controller = build_controller(cfg, reference=reference)
+    loop = TickLoop(cfg, InProcessLink(controller), recorder, stop_requested, on_tick,
+                    reference)
     return loop.run(trace_path)

@@ -117,12 +117,14 @@ class TickRecord:
 class TickLoop:
     def __init__(self, cfg: RunConfig, link: ControllerLink, recorder=None,
                  stop_requested: Callable[[], str | None] | None = None,
-                 on_tick: Callable[[int, int], None] | None = None):
+                 on_tick: Callable[[int, int], None] | None = None, reference=None):
         self.cfg, self.link, self.recorder = cfg, link, recorder
         self.stop_requested = stop_requested or (lambda: None)
         self.on_tick = on_tick
         self.plant, self.sensors = build_plant_and_sensors(cfg)
-        self.desired = desired_for_truth(cfg, self.plant)
+        # the desired EE trajectory of the metrics and the log: the controller's own when the
+        # caller hands it over (one evaluation a tick), else anchored here the same way
+        self.desired = desired_for_truth(cfg, self.plant) if reference is None else reference
         self.dt = 1.0 / cfg.conditions.control_rate_hz
         self.metrics = FlightMetrics(cfg.divergence, rotors=cfg.vehicle.rotors, tick_s=self.dt)
         self.sensor_faults = SensorFaults(cfg, self.on_fault)

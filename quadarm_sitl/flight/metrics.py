@@ -55,22 +55,22 @@ class FlightMetrics:
                commands: Commands) -> bool:
         """Record one tick; return False (and keep the reason) when the run diverges."""
         ee_euler = zyx_from_rotation(truth.ee_R_world)
-        pos_err = float(np.linalg.norm(x_e_d[:3] - truth.ee_p_world_m))
-        rot_err = float(np.linalg.norm(wrap_angle(x_e_d[3:] - ee_euler)))
+        pos_err = math.dist(x_e_d[:3], truth.ee_p_world_m)
+        rot_err = math.hypot(*wrap_angle(x_e_d[3:] - ee_euler))
         self.ee_trace.append((truth.t_s, *truth.ee_p_world_m, *ee_euler))
         self.vehicle_trace.append((truth.t_s, *truth.p_world_m, *truth.euler_zyx_rad))
         self.t_s.append(truth.t_s)
         self.ee_pos_err_m.append(pos_err)
         self.ee_rot_err_rad.append(rot_err)
         if clik_error is not None:
-            self.ik_pos_err_m.append(float(np.linalg.norm(clik_error[:3])))
-            self.ik_rot_err_rad.append(float(np.linalg.norm(clik_error[3:])))
+            self.ik_pos_err_m.append(math.hypot(*clik_error[:3]))
+            self.ik_rot_err_rad.append(math.hypot(*clik_error[3:]))
         f = commands.rotor_thrust_n
-        if np.all(np.isfinite(f)):
+        if np.isfinite(f).all():
             self.rotor_min_n = min(self.rotor_min_n, float(f.min()))
             self.rotor_max_n = max(self.rotor_max_n, float(f.max()))
         tau = np.abs(commands.joint_torque_nm)
-        if np.all(np.isfinite(tau)):
+        if np.isfinite(tau).all():
             self.joint_torque_max_nm = np.maximum(self.joint_torque_max_nm, tau)
         reason = self._divergence(truth, pos_err, rot_err, commands)
         if reason:
@@ -86,16 +86,16 @@ class FlightMetrics:
         state = np.concatenate([truth.p_world_m, truth.euler_zyx_rad, truth.v_world_m_s,
                                 truth.q_joint_rad, commands.rotor_thrust_n,
                                 commands.joint_torque_nm])
-        if not np.all(np.isfinite(state)):
+        if not np.isfinite(state).all():
             return "non-finite state or command (NaN/inf)"
         if pos_err > d.ee_pos_err_m:
             return f"EE position error {pos_err:.3f} m > {d.ee_pos_err_m} m"
         if rot_err > d.ee_rot_err_rad:
             return f"EE orientation error {rot_err:.3f} rad > {d.ee_rot_err_rad} rad"
-        tilt = float(np.max(np.abs(truth.euler_zyx_rad[1:])))
+        tilt = max(abs(truth.euler_zyx_rad[1]), abs(truth.euler_zyx_rad[2]))
         if tilt > d.tilt_rad:
             return f"vehicle tilt {tilt:.3f} rad > {d.tilt_rad} rad"
-        speed = float(np.linalg.norm(truth.v_world_m_s))
+        speed = math.hypot(*truth.v_world_m_s)
         if speed > d.speed_m_s:
             return f"vehicle speed {speed:.2f} m/s > {d.speed_m_s} m/s"
         return None

@@ -59,15 +59,29 @@ class DesiredTrajectory:
                           "waypoints": self._waypoints}[spec.type]
         self._pieces = (_min_jerk_pieces(spec) if spec.type == "waypoints"
                         and spec.time_law == "min_jerk" else None)
+        if spec.type == "helix":       # the helix's frame: axis a, start direction u, a x u
+            self._a = np.asarray(spec.axis_world, float)
+            self._u = np.asarray(spec.start_direction_world, float)
+            self._v = np.cross(self._a, self._u)
+            self._turn = np.asarray(spec.ee_euler_change_rad, float)
+        self._last: tuple[float, tuple] | None = None    # (t_s, its evaluation)
+
+    def _at(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The evaluation at t_s, once a time: a tick's controller and metrics ask for the
+        same t; each caller gets its own copies."""
+        if self._last is None or self._last[0] != t_s:
+            self._last = (t_s, self._evaluate(t_s))
+        x, x_dot, x_ddot = self._last[1]
+        return x.copy(), x_dot.copy(), x_ddot.copy()
 
     def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """x_e,d(t) (6) and its time derivative (6)."""
-        x, x_dot, _ = self._evaluate(t_s)
+        x, x_dot, _ = self._at(t_s)
         return x, x_dot
 
     def acceleration(self, t_s: float) -> np.ndarray:
         """The second time derivative of x_e,d(t) (6)."""
-        return self._evaluate(t_s)[2]
+        return self._at(t_s)[2]
 
     def _hover(self, t_s: float):
         return self.x0.copy(), ZERO6.copy(), ZERO6.copy()
@@ -79,16 +93,14 @@ class DesiredTrajectory:
         T = spec.move_duration_s
         s, ds, dds = time_law(spec.time_law, (t_s - spec.start_s) / T)
         s_dot, s_ddot = ds / T, dds / T ** 2
-        a = np.asarray(spec.axis_world)
-        u = np.asarray(spec.start_direction_world)
-        v = np.cross(a, u)
+        a, u, v = self._a, self._u, self._v
         r, w = spec.radius_m, 2 * math.pi * spec.turns
         rise = spec.pitch_m_per_turn * spec.turns
         c, sn = math.cos(w * s), math.sin(w * s)
         p = r * (c - 1) * u + r * sn * v + rise * s * a
         dp_ds = r * w * (-sn * u + c * v) + rise * a
         d2p_ds2 = -r * w * w * (c * u + sn * v)
-        turn = np.asarray(spec.ee_euler_change_rad, float)
+        turn = self._turn
         x = self.x0 + np.concatenate([p, turn * s])
         x_dot = np.concatenate([dp_ds, turn]) * s_dot
         x_ddot = (np.concatenate([d2p_ds2, np.zeros(3)]) * s_dot ** 2

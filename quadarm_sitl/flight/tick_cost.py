@@ -1,0 +1,138 @@
+"""What an in-process tick costs, part by part, in a unit that travels between machines.
+
+The unit is one call of Pinocchio's forward dynamics (`aba`) on the run's own plant model,
+timed in the same process just before: the physics of one RK4 stage. A tick that costs
+60 ABA units costs 60 times what the physics of one stage costs, whatever the machine.
+
+`tick_parts` flies a real in-process flight (the same `TickLoop` and `InProcessLink` as
+`quadarm-sitl run --transport inproc`) with each part of the tick wrapped in a clock that
+counts exclusive time (a part's clock stops while a part it calls runs: the controller's
+call of the reference counts as the reference):
+  truth (the plant's ground truth), sensors (sampling and injected sensor faults),
+  reference (the desired EE trajectory), controller (its step and its internals),
+  failsafe (which commands fly), metrics, plant (the integration over the tick), log
+  (the flight recorder, when `log` is set), and loop (the rest: the loop itself and the
+  clocks' own cost), so the parts add up to the measured tick.
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+PARTS = ("truth", "sensors", "reference", "controller", "failsafe", "metrics", "plant",
+         "log", "loop")
+
+
+def aba_cost_us(cfg, calls: int = 2000, repeats: int = 7) -> float:
+    """Median over `repeats` blocks of the mean time of one `pin.aba` call (us) on the
+    run's plant model at its initial state, hovering."""
+    from quadarm_sitl.flight.inputs import build_plant_and_sensors
+
+    plant, _ = build_plant_and_sensors(cfg)
+    model, data = plant.model, plant.model.createData()
+    q, v = plant.q.copy(), np.zeros(model.nv)
+    tau = np.zeros(model.nv)
+    tau[2] = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2
+    blocks = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            pin.aba(model, data, q, v, tau)
+        blocks.append((time.perf_counter() - t0) / calls * 1e6)
+    return statistics.median(blocks)
+
+
+class PartClocks:
+    """Exclusive time per named part of the calls it wraps."""
+
+    def __init__(self):
+        self.seconds = dict.fromkeys(PARTS, 0.0)
+        self._inner: list[float] = []      # per open call: the time of the calls it made
+
+    def wrap(self, part: str, fn):
+        def timed(*args, **kwargs):
+            t0 = time.perf_counter()
+            self._inner.append(0.0)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                spent = time.perf_counter() - t0
+                self.seconds[part] += spent - self._inner.pop()
+                if self._inner:
+                    self._inner[-1] += spent
+        return timed
+
+
+@contextmanager
+def _timed_failsafe(clocks: PartClocks):
+    """The loop makes its Failsafe when the run starts: time its `commands` meanwhile."""
+    from quadarm_sitl.flight import loop as loop_module
+
+    plain = loop_module.Failsafe
+
+    class TimedFailsafe(plain):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.commands = clocks.wrap("failsafe", self.commands)
+
+    loop_module.Failsafe = TimedFailsafe
+    try:
+        yield
+    finally:
+        loop_module.Failsafe = plain
+
+
+def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> dict:
+    """Fly cfg in process with every part clocked. Returns {"ticks", "tick_us" (the wall
+    time of the loop a tick), "parts_us" (part -> us a tick; they add up to tick_us)}."""
+    from quadarm_sitl.flight.controllers import build_controller
+    from quadarm_sitl.flight.inputs import reference_for
+    from quadarm_sitl.flight.loop import InProcessLink, TickLoop
+    from quadarm_sitl.flightlog.recorder import FlightRecorder
+
+    clocks = PartClocks()
+    reference = reference_for(cfg)
+    controller = build_controller(cfg, controller_spec, reference)
+    with tempfile.TemporaryDirectory() as tmp:
+        recorder = FlightRecorder(Path(tmp) / "tick.mcap", {}, cfg.seed, "inproc") if log \
+            else None
+        link = InProcessLink(controller)
+        loop = TickLoop(cfg, link, recorder, reference=reference)
+        plant, sensors = loop.plant, loop.sensors
+        plant.truth = clocks.wrap("truth", plant.truth)
+        plant.step = clocks.wrap("plant", plant.step)
+        sensors.sample = clocks.wrap("sensors", sensors.sample)
+        loop.sensor_faults.apply = clocks.wrap("sensors", loop.sensor_faults.apply)
+        reference._at = clocks.wrap("reference", reference._at)
+        link.answer = clocks.wrap("controller", link.answer)
+        loop.metrics.record = clocks.wrap("metrics", loop.metrics.record)
+        if recorder:
+            for name in ("truth", "commands", "internals", "event"):
+                setattr(recorder, name, clocks.wrap("log", getattr(recorder, name)))
+        with _timed_failsafe(clocks):
+            t0 = time.perf_counter()
+            loop.run = clocks.wrap("loop", loop.run)
+            summary = loop.run()
+            wall = time.perf_counter() - t0
+        if recorder:
+            recorder.finish(summary)
+    ticks = len(loop.metrics.t_s)
+    parts_us = {part: s / ticks * 1e6 for part, s in clocks.seconds.items()}
+    return {"ticks": ticks, "tick_us": wall / ticks * 1e6, "parts_us": parts_us,
+            "stable": summary["stable"]}
+
+
+def tick_in_aba_units(cfg, controller_spec: str | None = None, log: bool = False) -> dict:
+    """`tick_parts` beside the ABA unit measured just before and just after (their mean)."""
+    before = aba_cost_us(cfg)
+    parts = tick_parts(cfg, controller_spec, log)
+    aba_us = (before + aba_cost_us(cfg)) / 2
+    return parts | {"aba_us": aba_us, "tick_aba": parts["tick_us"] / aba_us,
+                    "parts_aba": {k: v / aba_us for k, v in parts["parts_us"].items()}}
