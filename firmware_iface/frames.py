@@ -52,6 +52,17 @@ def euler_rate_map(euler_zyx_rad) -> np.ndarray:
                      [1.0, 0.0, -sth]])
 
 
+def body_rate_map(euler_zyx_rad) -> np.ndarray:
+    """Q(theta, phi) = R_b^T T(phi_b): omega_body = Q d/dt [psi, theta, phi] (it does not
+    depend on psi)."""
+    _psi, theta, phi = euler_zyx_rad
+    cth, sth = math.cos(theta), math.sin(theta)
+    cph, sph = math.cos(phi), math.sin(phi)
+    return np.array([[-sth, 0.0, 1.0],
+                     [sph * cth, cph, 0.0],
+                     [cph * cth, -sph, 0.0]])
+
+
 def wrap_angle(a):
     """Wrap to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi

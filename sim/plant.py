@@ -90,8 +90,10 @@ class Plant:
         for _ in range(n):
             # The rotor thrust at the step's start, middle and end (the exact response of
             # the motor lag to the held command), as body wrenches, eq. (15).
+            # (Ideal rotors: one thrust, one wrench.)
             f0, f_mid, f1 = self.rotors.over_step(command_n, h)
-            w0, w_mid = wrench(f0), wrench(f_mid)
+            w0 = wrench(f0)
+            w_mid = w0 if f_mid is f0 else wrench(f_mid)
             w1 = w_mid if f1 is f_mid else wrench(f1)
             q, v = self.q, self.v
             # RK4 on the Lie group (Munthe-Kaas form): stage i is taken at

@@ -25,7 +25,6 @@ from quadarm_sim.plant import Plant
 from quadarm_sim.rotors import RotorModel, allocation_matrix
 from quadarm_sim.vehicle import N_JOINTS, load_vehicle
 from quadarm_sitl.controller.allocation import RotorAllocation
-from quadarm_sitl.controller import attitude
 from quadarm_sitl.controller.attitude import body_torque
 from quadarm_sitl.controller.clik import Clik, ClikSingularityError
 from quadarm_sitl.controller.dynamics import (SIGMA_COLS, ZETA_COLS, NominalModel,
@@ -374,6 +373,14 @@ def test_eqs_23_30_33_are_the_printed_block_forms(vehicle, rng):
             force_demand(M, h, alpha)
 
 
+def test_body_rate_map_is_R_transpose_T(rng):
+    from quadarm_iface.frames import body_rate_map
+    for _ in range(20):
+        euler = np.array([rng.uniform(-math.pi, math.pi), *rng.uniform(-1.4, 1.4, 2)])
+        np.testing.assert_allclose(body_rate_map(euler), R_zyx(*euler).T @ T_map(*euler[:2]),
+                                   atol=1e-15, rtol=0)
+
+
 def test_eq31_body_torque_inverts_eq13(rng):
     for _ in range(20):
         euler = np.array([rng.uniform(-math.pi, math.pi), *rng.uniform(-1.4, 1.4, 2)])
@@ -560,12 +567,9 @@ def test_clik_at_a_singularity_raises_naming_the_matrix_and_the_configuration(ve
     assert np.array_equal(singular.zeta_r, zeta)          # nothing advanced
 
 
-def test_eq31_at_the_euler_singularity_raises_naming_it(monkeypatch):
-    def T_at_vertical(euler):                  # T(phi_b) of eq. (9) with cos(theta) = 0
-        psi = euler[0]
-        return np.array([[0.0, -math.sin(psi), 0.0], [0.0, math.cos(psi), 0.0],
-                         [1.0, 0.0, -1.0]])
-    monkeypatch.setattr(attitude, "euler_rate_map", T_at_vertical)
+def test_eq31_at_the_euler_singularity_raises_naming_it():
+    # cos(pi/2) is 6e-17 in floating point: the LU finds the rate map singular to working
+    # precision
     with pytest.raises(SingularMatrixError, match=r"^eq\. \(31\): T\(phi_b\)\^T is singular "
                        r"at \[psi, theta, phi\] = \[0\.2, 1\.570796, 0\.1\] rad \(theta = "
                        r"\+-pi/2: the singularity of the ZYX Euler angles\)$"):

@@ -9,6 +9,8 @@ Model error (paper Section IV, decision in docs/model-decisions.md): M and C xi_
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -26,10 +28,9 @@ SIGMA_COLS = np.array([4, 5])
 def mass_matrix_norms(M: np.ndarray) -> tuple[float, float]:
     """Frobenius norms of M(xi) and of M0 (Fig. 10): M0 is M with the theta and phi columns
     of M_pphi (and the matching rows of M_pphi^T) zeroed, the terms (23) leaves out."""
-    M0 = M.copy()
-    M0[P, 4:6] = 0.0
-    M0[4:6, P] = 0.0
-    return float(np.linalg.norm(M)), float(np.linalg.norm(M0))
+    norm2 = float(np.sum(M * M))
+    zeroed2 = 2.0 * float(np.sum(M[P, 4:6] ** 2))   # M[P, 4:6] and its transpose M[4:6, P]
+    return math.sqrt(norm2), math.sqrt(norm2 - zeroed2)
 
 
 def xi_from(zeta: np.ndarray, sigma: np.ndarray) -> np.ndarray:

@@ -40,7 +40,7 @@ def force_demand(M: np.ndarray, h: np.ndarray, alpha: np.ndarray) -> np.ndarray:
 
 def thrust_and_tilt(u_f: np.ndarray, psi: float) -> tuple[float, float, float]:
     """eqs. (24)-(27): f_z and the pitch and roll references theta_r, phi_r."""
-    f_z = float(np.linalg.norm(u_f))
+    f_z = math.hypot(*u_f)
     c, s = math.cos(psi), math.sin(psi)
     theta_r = math.atan2(u_f[0] * c + u_f[1] * s, u_f[2])
     phi_r = math.asin(max(-1.0, min(1.0, (u_f[0] * s - u_f[1] * c) / f_z))) if f_z > 0 else 0.0

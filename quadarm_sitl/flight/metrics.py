@@ -46,8 +46,8 @@ class FlightMetrics:
     rotor_max_n: float = -math.inf
     joint_torque_max_nm: np.ndarray = field(default_factory=lambda: np.zeros(5))
     rotor_saturated_s: np.ndarray = field(default_factory=lambda: np.zeros(4))
-    ee_trace: list = field(default_factory=list)   # [t, p_e (3), phi_e (3)] per tick
-    vehicle_trace: list = field(default_factory=list)  # [t, p_b (3), phi_b (3)] per tick
+    ee_trace: list = field(default_factory=list)   # (t, p_e (3), phi_e (3)) per tick
+    vehicle_trace: list = field(default_factory=list)  # (t, p_b (3), phi_b (3)) per tick
     diverged_at_s: float | None = None
     divergence_reason: str | None = None
 
@@ -57,8 +57,8 @@ class FlightMetrics:
         ee_euler = zyx_from_rotation(truth.ee_R_world)
         pos_err = math.dist(x_e_d[:3], truth.ee_p_world_m)
         rot_err = math.hypot(*wrap_angle(x_e_d[3:] - ee_euler))
-        self.ee_trace.append((truth.t_s, *truth.ee_p_world_m, *ee_euler))
-        self.vehicle_trace.append((truth.t_s, *truth.p_world_m, *truth.euler_zyx_rad))
+        self.ee_trace.append((truth.t_s, truth.ee_p_world_m, ee_euler))
+        self.vehicle_trace.append((truth.t_s, truth.p_world_m, truth.euler_zyx_rad))
         self.t_s.append(truth.t_s)
         self.ee_pos_err_m.append(pos_err)
         self.ee_rot_err_rad.append(rot_err)
@@ -76,7 +76,7 @@ class FlightMetrics:
         if reason:
             self.diverged_at_s, self.divergence_reason = truth.t_s, reason
             return False
-        if self.rotors is not None:            # the command flies for this tick
+        if self.rotors is not None and self.rotors.has_limits:   # the command flies this tick
             self.rotor_saturated_s += self.tick_s * saturated(f, self.rotors)
         return True
 
@@ -103,8 +103,8 @@ class FlightMetrics:
     def save_trace(self, path) -> None:
         """Ground truth per tick (.npz): `ee` rows [t_s, p_e (world), ZYX angles of the EE],
         `vehicle` rows [t_s, p_b (world), ZYX angles of the body]."""
-        np.savez_compressed(path, ee=np.asarray(self.ee_trace, float),
-                            vehicle=np.asarray(self.vehicle_trace, float))
+        rows = lambda trace: np.array([[t, *p, *e] for t, p, e in trace], float)  # noqa: E731
+        np.savez_compressed(path, ee=rows(self.ee_trace), vehicle=rows(self.vehicle_trace))
 
     def _final(self, values: list) -> float:
         if not values:

@@ -59,11 +59,14 @@ class DesiredTrajectory:
                           "waypoints": self._waypoints}[spec.type]
         self._pieces = (_min_jerk_pieces(spec) if spec.type == "waypoints"
                         and spec.time_law == "min_jerk" else None)
-        if spec.type == "helix":       # the helix's frame: axis a, start direction u, a x u
-            self._a = np.asarray(spec.axis_world, float)
-            self._u = np.asarray(spec.start_direction_world, float)
-            self._v = np.cross(self._a, self._u)
-            self._turn = np.asarray(spec.ee_euler_change_rad, float)
+        if spec.type == "helix":
+            # x_e,d - x0 in the basis of the helix: [u; 0], [a x u; 0], [a; 0], [0; turn]
+            a = np.asarray(spec.axis_world, float)
+            u = np.asarray(spec.start_direction_world, float)
+            turn = np.asarray(spec.ee_euler_change_rad, float)
+            self._helix_basis = np.zeros((6, 4))
+            self._helix_basis[:3, 0], self._helix_basis[:3, 1] = u, np.cross(a, u)
+            self._helix_basis[:3, 2], self._helix_basis[3:, 3] = a, turn
         self._last: tuple[float, tuple] | None = None    # (t_s, its evaluation)
 
     def _at(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -88,24 +91,22 @@ class DesiredTrajectory:
 
     def _helix(self, t_s: float):
         """p(s) = p0 + r (cos ws - 1) u + r sin ws (a x u) + rise s a, with a the axis, u the
-        start direction (from the axis to the start), w = 2 pi turns; angles e0 + turn s."""
+        start direction (from the axis to the start), w = 2 pi turns; angles e0 + turn s.
+        In the basis B = [u, a x u, a, turn]: x - x0 = B c(s), dx/ds = B c'(s),
+        d2x/ds2 = B c''(s), c = [r (cos ws - 1), r sin ws, rise s, s]."""
         spec = self.spec
         T = spec.move_duration_s
         s, ds, dds = time_law(spec.time_law, (t_s - spec.start_s) / T)
         s_dot, s_ddot = ds / T, dds / T ** 2
-        a, u, v = self._a, self._u, self._v
         r, w = spec.radius_m, 2 * math.pi * spec.turns
         rise = spec.pitch_m_per_turn * spec.turns
         c, sn = math.cos(w * s), math.sin(w * s)
-        p = r * (c - 1) * u + r * sn * v + rise * s * a
-        dp_ds = r * w * (-sn * u + c * v) + rise * a
-        d2p_ds2 = -r * w * w * (c * u + sn * v)
-        turn = self._turn
-        x = self.x0 + np.concatenate([p, turn * s])
-        x_dot = np.concatenate([dp_ds, turn]) * s_dot
-        x_ddot = (np.concatenate([d2p_ds2, np.zeros(3)]) * s_dot ** 2
-                  + np.concatenate([dp_ds, turn]) * s_ddot)
-        return x, x_dot, x_ddot
+        coeffs = np.array([[r * (c - 1), -r * w * sn, -r * w * w * c],   # c, c', c''
+                           [r * sn, r * w * c, -r * w * w * sn],
+                           [rise * s, rise, 0.0],
+                           [s, 1.0, 0.0]])
+        x_s, dx_ds, d2x_ds2 = (self._helix_basis @ coeffs).T
+        return self.x0 + x_s, dx_ds * s_dot, d2x_ds2 * s_dot ** 2 + dx_ds * s_ddot
 
     def _waypoints(self, t_s: float):
         if self._pieces is not None:
