@@ -67,15 +67,17 @@ def job_kill_controller(mode: str) -> dict:
     cfg = write_config(tmp)
     link = gcs()
     ctl = start("controller", cfg, mode)
-    sim = start("sim", cfg, mode, "--summary", str(tmp / "sim.json"))
+    # as `run` starts them: the simulator knows the controller's process
+    sim = start("sim", cfg, mode, "--summary", str(tmp / "sim.json"),
+                "--controller-pid", str(ctl.pid))
     seen_ms = wait_for_sim_time(link, 1500)
     ctl.send_signal(signal.SIGKILL)
     killed = time.monotonic()
     sim_end = finish(sim, 120)
     ctl_end = finish(ctl, 10)
     summary = json.loads((tmp / "sim.json").read_text()) if (tmp / "sim.json").exists() else None
-    return {"seen_ms": seen_ms, "sim": sim_end, "controller": ctl_end, "summary": summary,
-            "sim_exit_after_kill_s": time.monotonic() - killed}
+    return {"seen_ms": seen_ms, "sim": sim_end, "controller": ctl_end | {"pid": ctl.pid},
+            "summary": summary, "sim_exit_after_kill_s": time.monotonic() - killed}
 
 
 def job_kill_simulator(mode: str) -> dict:
@@ -149,6 +151,27 @@ def job_instances(mode: str) -> dict:
     return {"runs": runs, "summaries": {name: json.loads((tmp / f"{name}.json").read_text())
                                         for name in ("i0", "i1", "solo")
                                         if (tmp / f"{name}.json").exists()}}
+
+
+def job_paused_controller_lockstep(mode: str, pause_s: str, lost_after_s: str) -> dict:
+    """A lockstep pair as `run` starts it (the simulator knows the controller's process);
+    the controller stopped (SIGSTOP) for `pause_s` of wall time once the flight is under
+    way, then resumed. `lost_after_s`: [wire] lockstep_lost_after_s."""
+    tmp = Path(tempfile.mkdtemp())
+    cfg = write_config(tmp, lockstep_lost_after_s=float(lost_after_s))
+    link = gcs()
+    ctl = start("controller", cfg, mode)
+    sim = start("sim", cfg, mode, "--summary", str(tmp / "sim.json"), "--trace",
+                str(tmp / "trace.npz"), "--controller-pid", str(ctl.pid))
+    wait_for_sim_time(link, 1000)
+    ctl.send_signal(signal.SIGSTOP)
+    time.sleep(float(pause_s))
+    ctl.send_signal(signal.SIGCONT)
+    sim_end, ctl_end = finish(sim, 120), finish(ctl, 30)
+    summary = json.loads((tmp / "sim.json").read_text()) if (tmp / "sim.json").exists() else None
+    trace = tmp / "trace.npz"
+    return {"sim": sim_end, "controller": ctl_end, "summary": summary,
+            "trace": str(trace) if trace.exists() else None}
 
 
 if __name__ == "__main__":

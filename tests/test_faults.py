@@ -2,6 +2,7 @@
 two real processes over UDP and the udp_multicast joint bus in a private namespace."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -110,7 +111,10 @@ def test_killing_the_controller_at_a_time_engages_the_failsafe(tmp_path):
     s, _ = fly(tmp_path, "killc", "--scenario", "builtin:short_hop",
                "--fault", "kill.controller_at_s=1.0", config="", expect=(1,))
     fs = s["failsafe"]
-    assert fs["reason"] == "controller commands stale"
+    # lockstep: the simulator knows the controller's process (`run` started it) and sees
+    # it end at once, without waiting for stale commands
+    assert re.fullmatch(r"the controller is lost: its process \(pid \d+\) has ended",
+                        fs["reason"]), fs["reason"]
     assert 1.0 <= fs["engaged_at_s"] <= 1.0 + 0.1       # noticed within 100 ms of sim time
 
 

@@ -135,7 +135,8 @@ def test_each_kind_of_run_says_what_it_was(flights, name):
     else:
         assert s["interrupted"] is None
     if name == "wire_failsafe":
-        assert s["failsafe"]["reason"] == "controller commands stale" and not s["stable"]
+        assert s["failsafe"]["reason"].startswith("the controller is lost: its process")
+        assert not s["stable"]
     if name == "inproc_diverged":
         assert not s["stable"] and s["diverged_at_s"] < 4.0
     if wire:        # the final, merged summary: the controller's report is in (when it wrote one)

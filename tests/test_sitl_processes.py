@@ -32,7 +32,11 @@ def test_killing_the_controller_engages_the_failsafe(mode):
         assert not r["sim"]["hung"] and r["sim"]["rc"] == 1          # not a stable flight
         s = r["summary"]
         fs = s["failsafe"]
-        assert fs is not None and fs["reason"] == "controller commands stale"
+        # lockstep: the simulator knows the process ended (no tick flies without its
+        # answer while it lives); real time: the commands went stale
+        assert fs is not None and fs["reason"] == (
+            f"the controller is lost: its process (pid {r['controller']['pid']}) has ended"
+            if mode == "lockstep" else "controller commands stale")
         # noticed within 100 ms: sim time in lockstep, wall time in real time
         assert fs["commands_age_s"] <= 0.100
         assert fs["engaged_at_s"] >= r["seen_ms"] / 1000.0 - 0.1
@@ -120,10 +124,8 @@ def test_realtime_flight_of_the_paper_task(tmp_path):
         assert rates["actuator_controls"] == pytest.approx(250.0, rel=0.02)
         assert rates["joint_torque"] == pytest.approx(250.0, rel=0.02)
         assert w["realtime"]["tick_period_ms"]["p50"] == pytest.approx(4.0, rel=0.02)
-        cpus = os.sched_getaffinity(0)
-        if len(cpus) >= 2:                       # cpu_affinity = "auto": a CPU each
-            assert w["cpus"]["simulator"] in cpus and w["cpus"]["controller"] in cpus
-            assert w["cpus"]["simulator"] != w["cpus"]["controller"]
+        # cpu_affinity = "off" (the default): the kernel places both processes
+        assert w["cpus"] == {"simulator": None, "controller": None}
 
 
 def test_ctrl_c_ends_both_processes_and_keeps_the_summary(tmp_path):

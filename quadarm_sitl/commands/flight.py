@@ -19,10 +19,11 @@ def cmd_sim(args) -> int:
         return EXIT_CONFIG
     from quadarm_sitl.wire.reports import ControllerWatch
     from quadarm_sitl.wire.simulator import Simulator
-    controller = ControllerWatch(args.controller_pid) if args.controller_report else None
+    controller = ControllerWatch(args.controller_pid) if args.controller_pid else None
     wire, interface = _wire(cfg, args)
     recorder = _recorder(args, cfg, "wire")
-    sim = Simulator(cfg, wire, interface, recorder, gcs_fd=getattr(args, "gcs_fd", None))
+    sim = Simulator(cfg, wire, interface, recorder, gcs_fd=getattr(args, "gcs_fd", None),
+                    controller_watch=controller)
     _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
     dt = sim.dt
     every = max(1, round(0.5 / dt))
@@ -55,13 +56,14 @@ def _final_summary(summary: dict, interface: str, controller_report, controller)
     for a few seconds at most, not at all once the controller has ended), as `run` would
     merge it: the run's final summary."""
     summary["wire"]["can_interface"] = interface
-    if not controller_report:
-        return summary
-    from quadarm_sitl.wire.reports import await_controller_report, merge
     try:
+        if not controller_report:
+            return summary
+        from quadarm_sitl.wire.reports import await_controller_report, merge
         return merge(summary, await_controller_report(controller_report, controller))
     finally:
-        controller.close()
+        if controller is not None:
+            controller.close()
 
 
 def cmd_controller(args) -> int:

@@ -22,14 +22,15 @@ class WireConfig:
     can_group: str
     can_port: int
     lockstep_timeout_s: float
-    lockstep_max_resends: int
+    lockstep_lost_after_s: float
     stale_after_s: float
     failsafe_hold_s: float
     peer_timeout_s: float
     realtime_reply_window: float
     realtime_spin_s: float = 0.0005
+    lockstep_spin_s: float = 0.0002
     discovery_timeout_s: float = 120.0
-    cpu_affinity: str = "auto"
+    cpu_affinity: str = "off"
     ids: MavlinkIds = MavlinkIds()
     telemetry: bool = True
     signing_key: bytes | None = None
@@ -51,7 +52,23 @@ class WireConfig:
                        can_port=self.can_port + n, instance=n)
 
 
+# keys whose rule is gone: their error says what replaced it
+RETIRED_KEYS = {
+    "lockstep_max_resends": "a lockstep controller is no longer given up after a count of "
+                            "re-sends: it is lost when its process ends or after "
+                            "lockstep_lost_after_s of silence (set that instead)",
+}
+
+
 def wire_from_table(t: Table) -> WireConfig:
+    for key, why in RETIRED_KEYS.items():
+        if t.has(key):
+            raise ConfigError(f"{t.path}.{key}: {why}")
+    if t.has("cpu_affinity") and t.string("cpu_affinity", "off") == "auto":
+        raise ConfigError(f"{t.path}.cpu_affinity: \"auto\" pinned every pair to the same "
+                          "two CPUs; it is \"off\" (the default: the kernel places the "
+                          "processes) or \"pin\" (a CPU each, for one pair alone on a quiet "
+                          "machine)")
     port = lambda key, d: t.integer(key, d, lo=0, hi=65535)      # noqa: E731
     w = WireConfig(
         host=t.string("host", "127.0.0.1"),
@@ -66,13 +83,14 @@ def wire_from_table(t: Table) -> WireConfig:
         can_group=t.string("can_group", "239.74.163.2"),
         can_port=port("can_port", 43113),
         lockstep_timeout_s=t.number("lockstep_timeout_s", 0.05, lo=0.001, hi=10.0),
-        lockstep_max_resends=t.integer("lockstep_max_resends", 20, lo=0, hi=10000),
+        lockstep_lost_after_s=t.number("lockstep_lost_after_s", 30.0, lo=0.1, hi=86400.0),
         stale_after_s=t.number("stale_after_s", 0.09, lo=0.001, hi=10.0),
         failsafe_hold_s=t.number("failsafe_hold_s", 0.5, lo=0.0, hi=60.0),
         peer_timeout_s=t.number("peer_timeout_s", 2.0, lo=0.1, hi=600.0),
         realtime_reply_window=t.number("realtime_reply_window", 0.5, lo=0.0, hi=0.9),
         realtime_spin_s=t.number("realtime_spin_s", 0.0005, lo=0.0, hi=0.01),
-        cpu_affinity=t.string("cpu_affinity", "auto", choices=("auto", "off")),
+        lockstep_spin_s=t.number("lockstep_spin_s", 0.0002, lo=0.0, hi=0.01),
+        cpu_affinity=t.string("cpu_affinity", "off", choices=("pin", "off")),
         ids=MavlinkIds(
             sim_system=t.integer("sim_system_id", 1, lo=1, hi=255),
             sim_component=t.integer("sim_component_id", 1, lo=1, hi=255),

@@ -32,12 +32,12 @@ CASES = {
                    "datagrams duplicated (sim to controller); re-send time-out 10 ms, so "
                    "ticks already answered come again too; a re-sent pose tick repeats the "
                    "pose sample with its time_boot_ms",
-                   wire={"lockstep_timeout_s": 0.01, "lockstep_max_resends": 200},
+                   wire={"lockstep_timeout_s": 0.01},
                    faults=["can.sim_to_controller.loss=0.03",
                            "udp.sim_to_controller.duplicate=0.1"]),
     "loss": Case("loss", "3 % UDP loss and 3 % CAN loss (sim to controller: the simulator "
                  "injects on what it sends); re-send time-out 10 ms",
-                 wire={"lockstep_timeout_s": 0.01, "lockstep_max_resends": 200},
+                 wire={"lockstep_timeout_s": 0.01},
                  faults=["udp.sim_to_controller.loss=0.03", "can.sim_to_controller.loss=0.03"]),
     "late_start": Case("late_start", f"the command started {LATE_START_S:g} s after the "
                        "simulator (which waits for its first HEARTBEAT)",
@@ -190,9 +190,9 @@ def judge_resend(o: Outcome) -> tuple[bool, str]:
     ok, did = _flown_clean(o)
     if not ok and _lock(o).get("missed", 0) > 0:
         return False, (did + ": after a re-send the command stopped answering, and the "
-                       "simulator gave it up after lockstep_max_resends re-sends of one tick "
-                       "(e.g. it counted a repeated pose sample and waits for a PoseCount "
-                       "that never comes)")
+                       "simulator gave it up after lockstep_lost_after_s of silence (e.g. "
+                       "it counted a repeated pose sample and waits for a PoseCount that "
+                       "never comes)")
     if ok and _lock(o).get("resends", 0) == 0:
         return False, did + ": no re-send happened (the case was not exercised)"
     return ok, did

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 DISCOVERY_TIMEOUT_S = 10.0     # how long the simulator waits for the first HEARTBEAT
+LOST_AFTER_S = 3.0             # lockstep: a silent command is given up after this (wall)
                                # (default of --discovery-timeout-s)
 AFTER_SIM_S = 5.0              # how long a command may outlive the simulator before it is ended
 CASE_TIMEOUT_S = 90.0          # a case that takes longer than this is stopped
@@ -121,9 +122,9 @@ def run_case(case: Case, command: list[str], workdir: Path, scenario: str,
     d.mkdir(parents=True, exist_ok=True)
     run_file, summary_path = d / "run.toml", d / "summary.json"
     summary_path.unlink(missing_ok=True)
-    # lockstep: the simulator sleeps while it waits instead of polling a CPU of its own
-    # (nothing of the contract changes; a shared machine keeps a CPU for the command)
-    wire = ({"cpu_affinity": "off"} if case.mode == "lockstep" else {}) | case.wire
+    # lockstep: a command that stops answering is given up after LOST_AFTER_S of silence
+    # (a run's default is 30 s), so that its case ends soon; nothing else changes
+    wire = ({"lockstep_lost_after_s": LOST_AFTER_S} if case.mode == "lockstep" else {}) | case.wire
     write_run_file(run_file, scenario, wire, discovery_timeout_s)
     sim_cmd = [sys.executable, "-m", "quadarm_sitl.cli", "sim", "--config", str(run_file),
                "--can-interface", "udp_multicast", "--mode", case.mode,

@@ -44,6 +44,7 @@ class Answer:
     commands: Commands | None = None
     internals: dict | None = None
     failure: str | None = None     # the controller raised instead of answering
+    lost: str | None = None        # why the controller was given up (lockstep: it is gone)
 
 
 NO_ANSWER = Answer()
@@ -181,6 +182,9 @@ class TickLoop:
                 self._log(record, k, t, truth, x_e_d, x_e_d_dot)
             if answer.failure is not None:
                 failsafe.engage(t, 0.0, f"the controller raised {answer.failure}")
+            if answer.lost is not None:
+                failsafe.engage(t, link.now(t) - failsafe.fresh_at,
+                                f"the controller is lost: {answer.lost}")
             cmd, source = failsafe.commands(t, link.now(t), answer.commands)
             record = TickRecord(t, cmd, source, answer.tick, answer.internals)
             end_tick = k + 1

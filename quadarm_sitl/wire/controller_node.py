@@ -32,7 +32,7 @@ from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
 from quadarm_sitl.flight.controllers import build_controller
 from quadarm_sitl.wire.endpoint import CONTROLLER_TO_SIM, Endpoint
-from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable
+from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
 from quadarm_sitl.wire.simulator import rate_hz
 
 
@@ -244,7 +244,11 @@ class ControllerNode(Endpoint):
                 # 1 Hz of wall time; in lockstep only until the first tick (then on sim time)
                 self.udp.send(self.mav.pack(self.mav.heartbeat(vehicle=False)))
                 next_heartbeat = now + 1.0
-            ready = wait_readable(fds, *self._wait_window())
+            until, poll_from = self._wait_window()
+            if not self.realtime and self.steps > 0:     # lockstep: the simulator's step
+                ready = wait_readable_spin_first(fds, until, self.wire.lockstep_spin_s)
+            else:
+                ready = wait_readable(fds, until, poll_from)
             now = time.monotonic()
             if ready:
                 if self._drain():            # only the simulator's own messages count
@@ -261,14 +265,12 @@ class ControllerNode(Endpoint):
 
     def _wait_window(self) -> tuple[float, float]:
         """(until, poll_from) of the next wait, perf_counter clock: asleep at most 0.2 s.
-        Lockstep, on a CPU of its own: polling once the run is on. Real time: polling from
-        `realtime_spin_s` before the next tick's data is due (a tick after the last one
-        came) until a tick after that."""
+        Real time: polling from `realtime_spin_s` before the next tick's data is due (a
+        tick after the last one came) until a tick after that. (Lockstep polls for
+        `lockstep_spin_s` first instead: `serve`.)"""
         now = time.perf_counter()
         until = now + min(0.2, self.wire.peer_timeout_s / 4)
         spin = self.wire.realtime_spin_s
-        if not self.realtime and self.cpu is not None and self.steps > 0:
-            return until, now            # lockstep on a CPU of its own: poll
         if self.realtime and spin > 0 and self.joint_arrivals:
             due = self.joint_arrivals[-1] + self.dt
             if now < due + self.dt:

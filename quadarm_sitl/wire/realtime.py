@@ -1,10 +1,17 @@
-"""Real-time helpers of both processes: a CPU each, and waits that poll near a deadline.
+"""Waits of both processes: bounded polling, then sleeping; and, on request, a CPU each.
 
-On a 2-core host the kernel likes to wake the receiver of a datagram on the sender's core
-(wake-affine), so the two processes preempt each other mid-send: the answer's sends took
-0.6 ms instead of 0.08 ms (measured, docs/bench.md). One CPU each stops that. Sleeping in
-select() until a message is due costs a wake-up (about 0.1 ms on these VMs) and a cold
-core; polling for the last `realtime_spin_s` spares both, at the price of a busy core.
+Sleeping in select() until a message is due costs a wake-up (about 0.1 ms on these VMs)
+and a cold core; polling spares both, at the price of a busy core. So each wait polls for a
+short, bounded time and then sleeps: real time for the last `realtime_spin_s` before a
+message is due, lockstep for the first `lockstep_spin_s` of a wait for an answer (the
+other process's step). The polls yield the CPU (sched_yield) to any other runnable
+process, so that pairs and sweeps sharing the cores never starve each other.
+
+`cpu_affinity = "pin"` puts the simulator and the controller on a CPU each: on a 2-core
+host the kernel likes to wake the receiver of a datagram on the sender's core
+(wake-affine), so the two processes preempt each other mid-send. That helps one pair alone
+on a quiet machine; with more pairs than CPU pairs it piles them on the same CPUs, so it
+is off by default (docs/bench.md).
 """
 
 from __future__ import annotations
@@ -15,10 +22,10 @@ import time
 
 
 def pin_to_cpu(role: str, instance: int, setting: str) -> int | None:
-    """`setting` "auto": the simulator on the (2 instance)-th usable CPU, the controller on
+    """`setting` "pin": the simulator on the (2 instance)-th usable CPU, the controller on
     the next one (modulo their number), when there are two or more; "off": untouched.
     Returns the CPU taken, or None."""
-    if setting != "auto" or not hasattr(os, "sched_setaffinity"):
+    if setting != "pin" or not hasattr(os, "sched_setaffinity"):
         return None
     cpus = sorted(os.sched_getaffinity(0))
     if len(cpus) < 2:
@@ -41,3 +48,17 @@ def wait_readable(fds: list, until: float, poll_from: float) -> list:
         if ready:
             return ready
     return []
+
+
+def wait_readable_spin_first(fds: list, until: float, spin_s: float) -> list:
+    """Wait until one of `fds` is readable or the clock (perf_counter) reaches `until`:
+    polling for the first `spin_s` (each poll followed by sched_yield, so that any other
+    runnable process on this CPU goes first), asleep in select() after it."""
+    spin_until = min(until, time.perf_counter() + spin_s)
+    while time.perf_counter() < spin_until:
+        ready = select.select(fds, [], [], 0.0)[0]
+        if ready:
+            return ready
+        os.sched_yield()
+    left = until - time.perf_counter()
+    return select.select(fds, [], [], left)[0] if left > 0 else []

@@ -21,6 +21,7 @@ class ControllerWatch:
     running (the wait is bounded)."""
 
     def __init__(self, pid: int | None):
+        self.pid = pid
         self._fd, self._gone = None, False
         if pid is None:
             return
@@ -30,6 +31,14 @@ class ControllerWatch:
             self._gone = True
         except OSError:
             pass
+
+    @property
+    def selectable(self) -> bool:
+        """Whether select() can wait for the end (a pidfd is open): `fileno()` then."""
+        return self._fd is not None
+
+    def fileno(self) -> int:
+        return self._fd
 
     def alive(self) -> bool:
         if self._fd is not None and not self._gone:

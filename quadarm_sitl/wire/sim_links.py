@@ -1,9 +1,12 @@
 """The tick loop's links to a controller over the wire (firmware_iface/SPEC.md): when the
 simulator sends a tick's data, how long it waits, and which answer counts.
 
-- `LockstepLink`: sim time advances only when the answer to tick k is in; time-outs bring
-  re-sends, and after `lockstep_max_resends` the controller is taken as lost (later ticks
-  look for an answer once, without waiting, until one arrives again).
+- `LockstepLink`: sim time advances only when the answer to tick k is in, however long it
+  takes; time-outs bring re-sends. The controller is lost only when its process has ended
+  (`ControllerWatch`, when the run started it) or it has sent nothing for
+  `lockstep_lost_after_s` of wall time; the run then ends through the failsafe, with the
+  reason. So no tick is ever flown without its answer while the controller lives: a
+  lockstep flight is the same under any load.
 - `RealtimeLink`: ticks are paced by the wall clock; the answer to tick k is given until
   `realtime_reply_window` of the tick, a later one is used from the next tick on.
 """
@@ -19,7 +22,7 @@ from quadarm_iface.joint_bus import TICK_MODULO
 from quadarm_iface.types import Commands
 
 from quadarm_sitl.flight.loop import NO_ANSWER, Answer
-from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable
+from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
 from quadarm_sitl.wire.simulator import Simulator, percentiles, rate_hz
 
 TELEMETRY_GRACE_S = 0.001     # real time: how long the telemetry may trail the commands
@@ -82,7 +85,12 @@ class LockstepLink(_WireLink):
 
     def __init__(self, sim: Simulator):
         super().__init__(sim)
-        self._peer_lost = False
+        self.lost: str | None = None   # why the controller was given up, once it is
+        self._answered_at = 0.0        # perf_counter of the last complete answer (or start)
+
+    def start(self) -> None:
+        super().start()
+        self._answered_at = time.perf_counter()
 
     def now(self, t: float) -> float:
         return t                   # staleness on sim time
@@ -100,33 +108,46 @@ class LockstepLink(_WireLink):
         if self.sim.recorder:
             self.sim.recorder.event(k * self.sim.dt, "resend", tick=k)
 
+    def _lost(self, now: float) -> str | None:
+        """Why the controller is lost (SPEC.md, lockstep step 4), or None while it is not."""
+        watch = self.sim.controller_watch
+        if watch is not None and not watch.alive():
+            return f"its process (pid {watch.pid}) has ended"
+        if now - self._answered_at > self.wire.lockstep_lost_after_s:
+            return (f"no answer from it for {now - self._answered_at:.1f} s of wall time "
+                    f"(lockstep_lost_after_s = {self.wire.lockstep_lost_after_s:g} s)")
+        return None
+
     def answer(self, k: int) -> Answer:
-        """The answer to tick k, re-sending the tick's data on time-outs."""
+        """The answer to tick k, waited for while the controller is not lost, re-sending
+        the tick's data every `lockstep_timeout_s`. Each wait polls for
+        `lockstep_spin_s` (the controller's step), then sleeps until an arrival, the next
+        re-send or the controller's end."""
         w, sim = self.wire, self.sim
         deadline = self.sent_at + w.lockstep_timeout_s
         resends = 0
-        fds = [sim.udp, sim.bus]
+        watch = sim.controller_watch
+        fds = [sim.udp, sim.bus] + ([watch] if watch is not None and watch.selectable else [])
         while True:
             sim._drain()
             reply = self._reply(k)
             if reply is not None:
-                self.stats.latency_s.append(time.perf_counter() - self.sent_at)
-                self._peer_lost = False
+                self._answered_at = time.perf_counter()
+                self.stats.latency_s.append(self._answered_at - self.sent_at)
                 return Answer(k, reply, sim._internals.pop(k, None))
-            if self._peer_lost:
+            if self.lost is not None:
                 return NO_ANSWER
             now = time.perf_counter()
+            self.lost = self._lost(now)
+            if self.lost is not None:
+                return Answer(lost=self.lost)
             if now >= deadline:
-                if resends >= w.lockstep_max_resends:
-                    self._peer_lost = True
-                    return NO_ANSWER
                 resends += 1
                 self.stats.resends += 1
                 self.stats.stalls += resends == 1
                 self._resend(k)
                 deadline = now + w.lockstep_timeout_s
-            # with a CPU of its own the simulator polls: no wake-up to wait for
-            wait_readable(fds, deadline, now if sim.cpu is not None else deadline)
+            wait_readable_spin_first(fds, deadline, w.lockstep_spin_s if not resends else 0.0)
 
 
 class RealtimeLink(_WireLink):

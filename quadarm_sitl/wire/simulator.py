@@ -32,9 +32,11 @@ from quadarm_sitl.wire.links import GroundStationLink, open_joint_bus
 
 class Simulator(Endpoint):
     def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
-                 recorder: FlightRecorder | None = None, gcs_fd: int | None = None):
+                 recorder: FlightRecorder | None = None, gcs_fd: int | None = None,
+                 controller_watch=None):
         """`gcs_fd`: the ground station's datagram socket (`run --gcs` in a namespace); else
-        UDP to `gcs_port` when set; else no ground station."""
+        UDP to `gcs_port` when set; else no ground station. `controller_watch`: the
+        controller's process (quadarm_sitl.wire.reports.ControllerWatch) when known."""
         super().__init__(cfg, wire, can_interface, SIM_TO_CONTROLLER,
                          ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY", *REQUESTS))
         ids = wire.ids
@@ -66,6 +68,7 @@ class Simulator(Endpoint):
         self.input_checks = {"nonfinite_setpoints": 0, "saturated_setpoints": 0}
         self._mavlink_to_log = []      # (t_s, topic, message): logged off the critical path
         self.stop_requested = None     # set (to a signal name) by a signal handler
+        self.controller_watch = controller_watch
 
     # -- sending ---------------------------------------------------------------
     def tick_messages(self, k: int, truth, meas, pose_new: bool, pose_count: int,
