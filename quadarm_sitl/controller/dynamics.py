@@ -9,13 +9,13 @@ Model error (paper Section IV, decision in docs/model-decisions.md): M and C xi_
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pinocchio as pin
 
 from quadarm_sim.description import EE_FRAME, build_xi_model
 from quadarm_sim.vehicle import VehicleParams
+
+from quadarm_sitl.compiled import jit
 
 # Column indices of xi: eta_b = [p_b, psi] and q form zeta; sigma_b = [theta, phi].
 P = slice(0, 3)
@@ -25,12 +25,14 @@ ZETA_COLS = np.array([0, 1, 2, 3, 6, 7, 8, 9, 10])
 SIGMA_COLS = np.array([4, 5])
 
 
+@jit
 def mass_matrix_norms(M: np.ndarray) -> tuple[float, float]:
     """Frobenius norms of M(xi) and of M0 (Fig. 10): M0 is M with the theta and phi columns
     of M_pphi (and the matching rows of M_pphi^T) zeroed, the terms (23) leaves out."""
-    norm2 = float(np.sum(M * M))
-    zeroed2 = 2.0 * float(np.sum(M[P, 4:6] ** 2))   # M[P, 4:6] and its transpose M[4:6, P]
-    return math.sqrt(norm2), math.sqrt(norm2 - zeroed2)
+    M0 = M.copy()
+    M0[0:3, 4:6] = 0.0
+    M0[4:6, 0:3] = 0.0
+    return np.linalg.norm(M), np.linalg.norm(M0)
 
 
 def xi_from(zeta: np.ndarray, sigma: np.ndarray) -> np.ndarray:
