@@ -8,21 +8,26 @@ the body frame). Inputs: 4 rotor thrusts through N (eq. 15), giving the body wre
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
-from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
+from quadarm_iface import frames
+from quadarm_iface.frames import rotation_from_zyx
+
+from .compiled import jit
 
 from .description import EE_FRAME, LINK_NAMES, build_plant_model
 from .rotors import RotorModel
 from .vehicle import N_JOINTS, VehicleParams
 
 
-@dataclass(frozen=True)
-class PlantTruth:
-    """Ground truth at one instant (world z-up, body FLU)."""
+zyx_from_rotation = jit(frames.zyx_from_rotation)
+
+
+class PlantTruth(NamedTuple):
+    """Ground truth at one instant (world z-up, body FLU); immutable, made every tick."""
     t_s: float
     p_world_m: np.ndarray
     euler_zyx_rad: np.ndarray

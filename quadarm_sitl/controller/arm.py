@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadarm_sitl.compiled import jit
+from quadarm_sim.compiled import jit
 
 
 @jit

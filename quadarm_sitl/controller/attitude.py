@@ -6,7 +6,7 @@ alpha_phi   = k_phi,V (phi_r_dot - phi_dot) + k_phi,P (phi_r - phi)             
 u_mu = M_pphi^T alpha_p + M_phiphi alpha_phi + M_phiq alpha_q + C_phi xi_dot + g_phi  (30)
 mu_b = R_b^T T(phi_b)^-T u_mu = Q(theta, phi)^-T u_mu, Q = R_b^T T (frames.body_rate_map)  (31)
 
-Compiled (quadarm_sitl.compiled): `rotation_layer` is one tick's (28)-(31) and the arm's
+Compiled (quadarm_sim.compiled): `rotation_layer` is one tick's (28)-(31) and the arm's
 (33) in one call.
 """
 
@@ -19,7 +19,7 @@ import numpy as np
 from quadarm_iface import frames
 from quadarm_sim.linalg import SingularMatrixError
 
-from quadarm_sitl.compiled import jit
+from quadarm_sim.compiled import jit
 
 from .arm import joint_torque
 from .dynamics import mass_matrix_norms

@@ -15,7 +15,7 @@ import numpy as np
 from quadarm_iface import frames
 from quadarm_sim.linalg import SingularMatrixError
 
-from quadarm_sitl.compiled import jit
+from quadarm_sim.compiled import jit
 
 from .dynamics import SIGMA_COLS, ZETA_COLS, NominalModel, xi_from
 

@@ -15,7 +15,7 @@ import pinocchio as pin
 from quadarm_sim.description import EE_FRAME, build_xi_model
 from quadarm_sim.vehicle import VehicleParams
 
-from quadarm_sitl.compiled import jit
+from quadarm_sim.compiled import jit
 
 # Column indices of xi: eta_b = [p_b, psi] and q form zeta; sigma_b = [theta, phi].
 P = slice(0, 3)

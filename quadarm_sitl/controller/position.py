@@ -7,7 +7,7 @@ u_f = M_pp alpha_p + m_pphi^(1) alpha_psi + M_pq alpha_q + C_p xi_dot + g_p  (23
 f_z = ||u_f||, theta_r = atan((u_f,x c psi + u_f,y s psi) / u_f,z),
 phi_r = asin((u_f,x s psi - u_f,y c psi) / ||u_f||)                     (24)-(27)
 
-Compiled (quadarm_sitl.compiled): `translation_layer` is one tick's (19)-(27) in one call.
+Compiled (quadarm_sim.compiled): `translation_layer` is one tick's (19)-(27) in one call.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 
 from quadarm_iface import frames
 
-from quadarm_sitl.compiled import jit
+from quadarm_sim.compiled import jit
 
 from .arm import joint_accel
 

@@ -23,7 +23,7 @@ from quadarm_iface import frames
 from quadarm_sim.rotors import saturated
 from quadarm_iface.types import Commands
 
-from quadarm_sitl.compiled import jit
+from quadarm_sim.compiled import jit
 from quadarm_sitl.config import Divergence
 
 if TYPE_CHECKING:              # the analysis reads logs with these metrics: no Pinocchio there
@@ -43,6 +43,13 @@ def ee_errors(x_e_d: np.ndarray, ee_p_world_m: np.ndarray, ee_R_world: np.ndarra
     pos_err = np.linalg.norm(x_e_d[0:3] - ee_p_world_m)
     rot_err = np.linalg.norm(wrap_angle(x_e_d[3:6] - ee_euler))
     return ee_euler, pos_err, rot_err
+
+
+@jit
+def all_finite(p, euler, v, q, f, tau) -> bool:
+    """Whether the state and the commands are all finite (no NaN, no inf)."""
+    return (np.isfinite(p).all() and np.isfinite(euler).all() and np.isfinite(v).all()
+            and np.isfinite(q).all() and np.isfinite(f).all() and np.isfinite(tau).all())
 
 
 @dataclass
@@ -65,8 +72,9 @@ class FlightMetrics:
     divergence_reason: str | None = None
 
     def __post_init__(self):
-        # the compiled errors loaded now, not at the first tick
+        # the compiled parts loaded now, not at the first tick
         ee_errors(np.zeros(6), np.zeros(3), np.eye(3))
+        all_finite(*[np.zeros(n) for n in (3, 3, 3, 5, 4, 5)])
 
     def record(self, truth: PlantTruth, x_e_d: np.ndarray, clik_error: np.ndarray | None,
                commands: Commands) -> bool:
@@ -99,10 +107,8 @@ class FlightMetrics:
     def _divergence(self, truth: PlantTruth, pos_err: float, rot_err: float,
                     commands: Commands) -> str | None:
         d = self.divergence
-        state = np.concatenate([truth.p_world_m, truth.euler_zyx_rad, truth.v_world_m_s,
-                                truth.q_joint_rad, commands.rotor_thrust_n,
-                                commands.joint_torque_nm])
-        if not np.isfinite(state).all():
+        if not all_finite(truth.p_world_m, truth.euler_zyx_rad, truth.v_world_m_s,
+                          truth.q_joint_rad, commands.rotor_thrust_n, commands.joint_torque_nm):
             return "non-finite state or command (NaN/inf)"
         if pos_err > d.ee_pos_err_m:
             return f"EE position error {pos_err:.3f} m > {d.ee_pos_err_m} m"

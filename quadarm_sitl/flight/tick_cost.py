@@ -30,9 +30,10 @@ PARTS = ("truth", "sensors", "reference", "controller", "failsafe", "metrics", "
          "log", "loop")
 
 
-def aba_cost_us(cfg, calls: int = 2000, repeats: int = 7) -> float:
+def aba_cost_us(cfg, calls: int = 2000, repeats: int = 7, clock=time.perf_counter) -> float:
     """Median over `repeats` blocks of the mean time of one `pin.aba` call (us) on the
-    run's plant model at its initial state, hovering."""
+    run's plant model at its initial state, hovering; `clock`: wall (perf_counter) or
+    this process's CPU time (process_time)."""
     from quadarm_sitl.flight.inputs import build_plant_and_sensors
 
     plant, _ = build_plant_and_sensors(cfg)
@@ -42,10 +43,10 @@ def aba_cost_us(cfg, calls: int = 2000, repeats: int = 7) -> float:
     tau[2] = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2
     blocks = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(calls):
             pin.aba(model, data, q, v, tau)
-        blocks.append((time.perf_counter() - t0) / calls * 1e6)
+        blocks.append((clock() - t0) / calls * 1e6)
     return statistics.median(blocks)
 
 
@@ -136,3 +137,43 @@ def tick_in_aba_units(cfg, controller_spec: str | None = None, log: bool = False
     aba_us = (before + aba_cost_us(cfg)) / 2
     return parts | {"aba_us": aba_us, "tick_aba": parts["tick_us"] / aba_us,
                     "parts_aba": {k: v / aba_us for k, v in parts["parts_us"].items()}}
+
+
+def tick_cpu_in_aba_units(cfg, flights: int = 3, extra_aba_per_tick: int = 0) -> dict:
+    """The in-process tick in ABA units of this process's CPU time (process_time: what
+    other processes on the machine take is not counted): the least over `flights` flights
+    of cfg's scenario (CPU time of `run_inproc` over its ticks), over the median ABA call
+    measured before and after. `extra_aba_per_tick`: a deliberate slowdown (that many more
+    ABA calls in every plant step), to show that the measure sees one."""
+    from quadarm_sitl.flight.inproc import run_inproc
+    from quadarm_sitl.flight import loop as loop_module
+
+    before = aba_cost_us(cfg, clock=time.process_time)
+    ticks_us = []
+    plain = loop_module.build_plant_and_sensors
+
+    def slowed(cfg_):
+        plant, sensors = plain(cfg_)
+        step, data = plant.step, plant.model.createData()
+
+        def slow_step(*args):
+            for _ in range(extra_aba_per_tick):
+                pin.aba(plant.model, data, plant.q, plant.v, np.zeros(plant.model.nv))
+            step(*args)
+        plant.step = slow_step
+        return plant, sensors
+
+    if extra_aba_per_tick:
+        loop_module.build_plant_and_sensors = slowed
+    try:
+        for _ in range(flights):
+            t0 = time.process_time()
+            summary = run_inproc(cfg)
+            cpu = time.process_time() - t0
+            ticks_us.append(cpu / round(summary["sim_time_s"] * cfg.conditions.control_rate_hz)
+                            * 1e6)
+    finally:
+        loop_module.build_plant_and_sensors = plain
+    aba_us = (before + aba_cost_us(cfg, clock=time.process_time)) / 2
+    tick_us = min(ticks_us)
+    return {"tick_cpu_us": tick_us, "aba_cpu_us": aba_us, "tick_aba": tick_us / aba_us}
