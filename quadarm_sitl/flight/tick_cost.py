@@ -139,12 +139,14 @@ def tick_in_aba_units(cfg, controller_spec: str | None = None, log: bool = False
                     "parts_aba": {k: v / aba_us for k, v in parts["parts_us"].items()}}
 
 
-def tick_cpu_in_aba_units(cfg, flights: int = 3, extra_aba_per_tick: int = 0) -> dict:
+def tick_cpu_in_aba_units(cfg, flights: int = 3, extra_aba_per_tick: int = 0,
+                          ticks: int | None = None) -> dict:
     """The in-process tick in ABA units of this process's CPU time (process_time: what
     other processes on the machine take is not counted): the least over `flights` flights
-    of cfg's scenario (CPU time of `run_inproc` over its ticks), over the median ABA call
-    measured before and after. `extra_aba_per_tick`: a deliberate slowdown (that many more
-    ABA calls in every plant step), to show that the measure sees one."""
+    of cfg's scenario (its first `ticks` ticks when given; CPU time of `run_inproc` over
+    the ticks flown), over the median ABA call measured before and after.
+    `extra_aba_per_tick`: a deliberate slowdown (that many more ABA calls in every plant
+    step), to show that the measure sees one."""
     from quadarm_sitl.flight.inproc import run_inproc
     from quadarm_sitl.flight import loop as loop_module
 
@@ -167,11 +169,12 @@ def tick_cpu_in_aba_units(cfg, flights: int = 3, extra_aba_per_tick: int = 0) ->
         loop_module.build_plant_and_sensors = slowed
     try:
         for _ in range(flights):
+            flown = [0]
             t0 = time.process_time()
-            summary = run_inproc(cfg)
+            run_inproc(cfg, on_tick=lambda k, n: flown.__setitem__(0, k + 1),
+                       stop_requested=lambda: "enough" if ticks and flown[0] >= ticks else None)
             cpu = time.process_time() - t0
-            ticks_us.append(cpu / round(summary["sim_time_s"] * cfg.conditions.control_rate_hz)
-                            * 1e6)
+            ticks_us.append(cpu / flown[0] * 1e6)
     finally:
         loop_module.build_plant_and_sensors = plain
     aba_us = (before + aba_cost_us(cfg, clock=time.process_time)) / 2

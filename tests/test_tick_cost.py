@@ -1,0 +1,24 @@
+"""No silent regression of what a flight costs: the in-process tick of the paper task,
+measured in this test's own process in units of one Pinocchio forward-dynamics call (ABA)
+on the run's model, both in CPU time (a ratio, not a wall time: other processes on the
+machine do not count), must stay within twice the target of 60 ABA units."""
+
+from quadarm_sitl.config import load_run_config
+from quadarm_sitl.flight.tick_cost import tick_cpu_in_aba_units
+
+TARGET_ABA = 60.0
+BOUND_ABA = 2 * TARGET_ABA
+TICKS = 1500                   # the paper task's first 6 s (the helix under way)
+
+
+def test_the_in_process_tick_costs_at_most_twice_its_target_in_aba_units():
+    r = tick_cpu_in_aba_units(load_run_config(), flights=3, ticks=TICKS)
+    assert r["tick_aba"] <= BOUND_ABA, r
+
+
+def test_the_measure_sees_a_deliberate_slowdown():
+    """The same measure with BOUND_ABA more ABA calls in every plant step: over the bound
+    whatever the tick costs without them, so a slowdown of that size would fail above."""
+    r = tick_cpu_in_aba_units(load_run_config(), flights=1, ticks=TICKS,
+                              extra_aba_per_tick=int(BOUND_ABA))
+    assert r["tick_aba"] > BOUND_ABA, r
