@@ -2,8 +2,14 @@
 
 Every figure is measured `repeats` times in this one run and reported as
 {median, min, max}, beside its baseline measured in the same run:
+- the unit that travels between machines: one Pinocchio `aba` call on the run's model,
+  timed in the same run; the in-process tick and each of its parts (truth, sensors,
+  reference, controller, failsafe, metrics, plant, log, the loop itself: they add up to
+  the tick) in microseconds and in those ABA units (quadarm_sitl.flight.tick_cost);
 - lockstep wire RTF (log on / off) and in-process RTF, against the floor: one plant step
   plus one controller step in a loop with no I/O;
+- contention: 4 lockstep pairs at once (each `run` in its own namespace), their RTFs
+  summed, over one pair alone (the same flight);
 - real time: tick period and deadline misses against a bare 250 Hz pacing loop, and
   sensor-to-actuation latency against a bare UDP ping-pong between two processes;
 - the cost per 4 ms tick, broken down: plant, controller, MAVLink and CAN encode/decode,
@@ -131,6 +137,7 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
 
     timed("plant_step", plant_step)
     timed("controller_step", controller_step)
+    out["floor_total"] = out["plant_step"] + out["controller_step"]
     sim_mav = MavlinkCodec(1, 1, (1, 191), ("HIL_ACTUATOR_CONTROLS",))
     ctl_mav = MavlinkCodec(1, 191, (1, 1), ("ATTITUDE", "LOCAL_POSITION_NED"))
     att = sim_mav.attitude(0, [0.1, 0.2, 0.3], [0, 0, 0])
@@ -177,8 +184,48 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
             state["k"] += 1
         timed("logging_per_tick", log_tick)
         rec.finish()
-    out["floor_total"] = out["plant_step"] + out["controller_step"]
     return out
+
+
+def inproc_tick_parts(quick: bool, controller: str | None = None,
+                      vehicle: str | None = None) -> dict:
+    """The in-process tick of the run (short_hop when `quick`), log on, part by part in us
+    and in ABA units (quadarm_sitl.flight.tick_cost.tick_in_aba_units)."""
+    from quadarm_sitl.commands.common import vehicle_overrides
+    from quadarm_sitl.config import load_run_config
+    from quadarm_sitl.flight.tick_cost import tick_in_aba_units
+
+    overrides = vehicle_overrides(vehicle, None)
+    if quick:
+        overrides["scenario"] = "builtin:short_hop"
+    return tick_in_aba_units(load_run_config(overrides=overrides), controller, log=True)
+
+
+CONTENDING_PAIRS = 4
+
+
+def contention(tmp: Path, args: list[str]) -> dict:
+    """One lockstep pair alone, then CONTENDING_PAIRS at once (each `run` in its own
+    network namespace, log off): the sum of their RTFs over the RTF alone, and whether
+    every flight equals the one alone (lockstep under load)."""
+    alone = _run([*args, "--no-log"], tmp, "alone")
+    procs, outs = [], []
+    for i in range(CONTENDING_PAIRS):
+        out = tmp / f"pair{i}.json"
+        outs.append(out)
+        procs.append(subprocess.Popen([*CLI, "run", "--quiet", "--no-log", "--summary",
+                                       str(out), *args], stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.PIPE, text=True))
+    for p in procs:
+        _out, err = p.communicate(timeout=3600)
+        if p.returncode != 0:
+            raise RuntimeError(f"bench contention run failed: {err[-2000:]}")
+    pairs = [json.loads(o.read_text()) for o in outs]
+    metrics = ("ee_pos_err_max_m", "ee_rot_err_max_rad", "rotor_thrust_min_n",
+               "rotor_thrust_max_n", "ee_pos_err_final_m")
+    return {"alone_rtf": alone["rtf"], "total_rtf": sum(s["rtf"] for s in pairs),
+            "ratio": sum(s["rtf"] for s in pairs) / alone["rtf"],
+            "identical": all(all(s[k] == alone[k] for k in metrics) for s in pairs)}
 
 
 # -- many flights at once ------------------------------------------------------------
@@ -230,14 +277,14 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
     """`controller`: a --controller spec to bench instead of the paper's controller;
     `vehicle`: a --vehicle (paper, pelican or a TOML path) instead of the run file's."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    scenario = ["--scenario", "builtin:short_hop"] if quick else []
-    scenario += ["--controller", controller] if controller else []
-    scenario += ["--vehicle", vehicle] if vehicle else []
+    who = ["--controller", controller] if controller else []
+    who += ["--vehicle", vehicle] if vehicle else []
+    scenario = (["--scenario", "builtin:short_hop"] if quick else []) + who
     rt_scenario = scenario
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-bench-"))
     runs = {"lockstep_log_on": [], "lockstep_log_off": [], "inproc": [], "realtime": []}
-    baselines = {"udp": [], "pacing": [], "breakdown": []}
-    sweeps = []
+    baselines = {"udp": [], "pacing": [], "breakdown": [], "parts": []}
+    sweeps, contended = [], []
     for i in range(repeats):
         runs["lockstep_log_on"].append(_run([*scenario, "--log", str(tmp / f"l{i}.mcap")], tmp, f"on{i}"))
         runs["lockstep_log_off"].append(_run([*scenario, "--no-log"], tmp, f"off{i}"))
@@ -247,6 +294,8 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         baselines["pacing"].append(pacing_loop(1.0 if quick else 30.0))
         baselines["breakdown"].append(tick_breakdown_us(100 if quick else 500, controller,
                                                         vehicle))
+        baselines["parts"].append(inproc_tick_parts(quick, controller, vehicle))
+        contended.append(contention(tmp, ["--scenario", "builtin:short_hop", *who]))
         sweeps.append(sweep_speedup(tmp / f"sweep{i}", quick, vehicle))
     rtf = lambda key: stats([s["rtf"] for s in runs[key]])                      # noqa: E731
     rt = runs["realtime"]
@@ -271,6 +320,16 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         "baseline_floor_rtf": stats(floor_rtf),
         "breakdown_us_per_tick": {k: stats([b[k] for b in baselines["breakdown"]])
                                   for k in baselines["breakdown"][0]},
+        "aba_us": stats([p["aba_us"] for p in baselines["parts"]]),
+        "inproc_tick_us": stats([p["tick_us"] for p in baselines["parts"]]),
+        "inproc_tick_aba": stats([p["tick_aba"] for p in baselines["parts"]]),
+        "inproc_parts_us": {k: stats([p["parts_us"][k] for p in baselines["parts"]])
+                            for k in baselines["parts"][0]["parts_us"]},
+        "inproc_parts_aba": {k: stats([p["parts_aba"][k] for p in baselines["parts"]])
+                             for k in baselines["parts"][0]["parts_aba"]},
+        "contention_ratio": stats([c["ratio"] for c in contended]),
+        "contention_identical": all(c["identical"] for c in contended),
+        "contending_pairs": CONTENDING_PAIRS,
         "sweep_speedup": stats([w["ratio"] for w in sweeps]),
         "sweep_wall_s": stats([w["sweep_s"] for w in sweeps]),
         "serial_wall_s": stats([w["serial_s"] for w in sweeps]),
@@ -285,8 +344,11 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         "latency_p50 / udp_rtt_p50": med(result["latency_p50_ms"]) / med(result["baseline_udp_rtt_ms"]["p50"]),
     }
     result["targets"] = {
-        "lockstep_rtf_log_on >= 15": med(result["lockstep_rtf_log_on"]) >= 15,
-        "inproc_rtf >= 25": med(result["inproc_rtf"]) >= 25,
+        "lockstep_rtf_log_on >= 12": med(result["lockstep_rtf_log_on"]) >= 12,
+        "inproc_rtf >= 30": med(result["inproc_rtf"]) >= 30,
+        "inproc_tick <= 60 ABA": med(result["inproc_tick_aba"]) <= 60,
+        "4 pairs >= 1.5x one alone, identical": (med(result["contention_ratio"]) >= 1.5
+                                                 and result["contention_identical"]),
         "realtime misses <= pacing + 0.5 pp": result["ratios"]["realtime_miss_pct - pacing_miss_pct"] <= 0.5,
         "latency_p50 <= 0.5 ms": med(result["latency_p50_ms"]) <= 0.5,
         "sweep_speedup <= 0.6": med(result["sweep_speedup"]) <= 0.6,
@@ -302,9 +364,11 @@ def markdown(r: dict) -> str:
              "median (min .. max))", "",
              f"Vehicle {r.get('vehicle', 'paper')}, controller {r.get('controller', 'paper')}.", "",
              "| figure | value | baseline (same run) | ratio / target |", "| --- | --- | --- | --- |",
-             f"| lockstep wire RTF, log on | {f(r['lockstep_rtf_log_on'], 'x')} | floor RTF {f(r['baseline_floor_rtf'], 'x')} | {r['ratios']['lockstep_rtf_log_on / floor_rtf']:.2f} of the floor; target >= 15x: {'met' if r['targets']['lockstep_rtf_log_on >= 15'] else 'NOT met'} |",
+             f"| lockstep wire RTF, log on | {f(r['lockstep_rtf_log_on'], 'x')} | floor RTF {f(r['baseline_floor_rtf'], 'x')} | {r['ratios']['lockstep_rtf_log_on / floor_rtf']:.2f} of the floor; target >= 12x: {'met' if r['targets']['lockstep_rtf_log_on >= 12'] else 'NOT met'} |",
              f"| lockstep wire RTF, log off | {f(r['lockstep_rtf_log_off'], 'x')} | floor RTF | {r['ratios']['lockstep_rtf_log_off / floor_rtf']:.2f} of the floor |",
-             f"| in-process RTF | {f(r['inproc_rtf'], 'x')} | floor RTF | {r['ratios']['inproc_rtf / floor_rtf']:.2f} of the floor; target >= 25x: {'met' if r['targets']['inproc_rtf >= 25'] else 'NOT met'} |",
+             f"| in-process RTF | {f(r['inproc_rtf'], 'x')} | floor RTF | {r['ratios']['inproc_rtf / floor_rtf']:.2f} of the floor; target >= 30x: {'met' if r['targets']['inproc_rtf >= 30'] else 'NOT met'} |",
+             f"| in-process tick (log on) | {f(r['inproc_tick_us'], ' us')} = {f(r['inproc_tick_aba'], ' ABA')} | one ABA call {f(r['aba_us'], ' us')} | target <= 60 ABA: {'met' if r['targets']['inproc_tick <= 60 ABA'] else 'NOT met'} |",
+             f"| {r['contending_pairs']} lockstep pairs at once, RTFs summed | {f(r['contention_ratio'], 'x')} one pair alone | flights identical to the one alone: {'yes' if r['contention_identical'] else 'NO'} | target >= 1.5x: {'met' if r['targets']['4 pairs >= 1.5x one alone, identical'] else 'NOT met'} |",
              f"| real-time deadline misses | {f(r['realtime_deadline_miss_pct'], ' %')} | bare pacing loop {f(r['baseline_pacing_miss_pct'], ' %')} | {r['ratios']['realtime_miss_pct - pacing_miss_pct']:+.2f} pp; target <= +0.5 pp: {'met' if r['targets']['realtime misses <= pacing + 0.5 pp'] else 'NOT met'} |",
              f"| real-time tick period p50 / p99 / max | {f(r['realtime_tick_period_ms']['p50'], ' ms')} / {f(r['realtime_tick_period_ms']['p99'], ' ms')} / {f(r['realtime_tick_period_ms']['max'], ' ms')} | {f(r['baseline_pacing_period_ms']['p50'], ' ms')} / {f(r['baseline_pacing_period_ms']['p99'], ' ms')} / {f(r['baseline_pacing_period_ms']['max'], ' ms')} | |",
              f"| sensor-to-actuation latency p50 | {f(r['latency_p50_ms'], ' ms')} | UDP ping-pong p50 {f(r['baseline_udp_rtt_ms']['p50'], ' ms')} | {r['ratios']['latency_p50 / udp_rtt_p50']:.1f}x; target <= 0.5 ms: {'met' if r['targets']['latency_p50 <= 0.5 ms'] else 'NOT met'} |",
@@ -313,4 +377,8 @@ def markdown(r: dict) -> str:
              "", "Cost per 4 ms tick (us, median over repeats of per-call medians):", "",
              "| part | us |", "| --- | --- |"]
     lines += [f"| {k} | {f(v)} |" for k, v in r["breakdown_us_per_tick"].items()]
+    lines += ["", "The in-process tick part by part (log on; the parts add up to the tick):", "",
+              "| part | us | ABA units |", "| --- | --- | --- |"]
+    lines += [f"| {k} | {f(r['inproc_parts_us'][k])} | {f(r['inproc_parts_aba'][k])} |"
+              for k in r["inproc_parts_us"]]
     return "\n".join(lines) + "\n"

@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from netns import in_netns
 
 KEYS = ("lockstep_rtf_log_on", "lockstep_rtf_log_off", "inproc_rtf", "realtime_deadline_miss_pct",
@@ -28,4 +30,13 @@ def test_quick_bench_writes_json_and_table(tmp_path):
     assert result["baseline_floor_rtf"]["median"] > 0 and "ratios" in result
     assert "| lockstep wire RTF, log on |" in (tmp_path / "bench.md").read_text()
     assert "sweep_speedup <= 0.6" in result["targets"]
+    # the in-process tick part by part, in us and in ABA units: the parts add up to the tick
+    assert result["aba_us"]["median"] > 0
+    parts = {k: v["median"] for k, v in result["inproc_parts_us"].items()}
+    assert set(parts) == {"truth", "sensors", "reference", "controller", "failsafe", "metrics",
+                          "plant", "log", "loop"} and min(parts.values()) > 0
+    assert sum(parts.values()) == pytest.approx(result["inproc_tick_us"]["median"], rel=0.02)
+    # lockstep under load: the pairs at once fly the flight alone
+    assert result["contention_identical"] and result["contention_ratio"]["median"] > 0
+    assert "| in-process tick (log on) |" in (tmp_path / "bench.md").read_text()
     assert "| sweep of 8 in-process flights" in (tmp_path / "bench.md").read_text()
