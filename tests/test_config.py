@@ -62,7 +62,7 @@ def test_default_run_config_loads():
     assert run.gains_name == "default"
     assert run.conditions_name == "paper"
     assert run.seed == 1
-    assert run.plant_rate_hz == 1000.0
+    assert run.plant_rate_hz == 250.0          # one RK4 step a control tick (the default)
     assert run.gains == load_gains("default")
     assert run.gains.clik_gain == 50.0
     c = run.conditions
@@ -298,7 +298,7 @@ def test_model_decisions_describe_the_run_flown(tmp_path):
     assert paper["sensor_hold"].startswith("25 Hz pose and 250 Hz joints")
     assert paper["inertia_scaling"] == "M and C xi_dot scaled by 0.9, gravity exact"
     assert paper["joint_torque_limit"].startswith("+-0.15 N m")
-    assert paper["plant_integrator"].endswith("fixed step 1 ms")
+    assert paper["plant_integrator"].endswith("fixed step 4 ms, one step a control tick")
     hop = load_run_config(overrides={"scenario": "builtin:short_hop"}).to_dict()["model_decisions"]
     assert hop["task"].startswith("short_hop: helix about world z, 0.25 turns")
     assert "2.5 turns" not in hop["task"] and "radius 0.3 m" in hop["task"]

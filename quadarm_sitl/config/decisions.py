@@ -67,5 +67,7 @@ def model_decisions(run: RunConfig) -> dict[str, str]:
         "joint_torque_limit": (f"+-{arm.joint_torque_limit_nm:g} N m per joint (the "
                                "simulator saturates to it; within the joint bus's range)"),
         "plant_integrator": (f"RK4 on the free-flyer Lie group (pinocchio.integrate), fixed "
-                             f"step {1000.0 / run.plant_rate_hz:g} ms"),
+                             f"step {1000.0 / run.plant_rate_hz:g} ms"
+                             + (", one step a control tick" if run.plant_rate_hz
+                                == run.conditions.control_rate_hz else "")),
     }
