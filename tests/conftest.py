@@ -127,6 +127,38 @@ def pytest_configure(config):
     _become_subreaper()
 
 
+# The lanes (README): the whole suite in two phases (everything but the real-time flights
+# on every core, then those alone), and `pytest -m "not slow"` for everyday work. The
+# modules whose every test starts processes, a namespace, Ray or the VM, with their
+# markers; tests of other modules that do are marked where they stand.
+MODULE_MARKS = {
+    "test_analysis_plots": ("slow", "netns"),
+    "test_bench": ("slow", "netns", "ray"),
+    "test_conformance": ("slow", "netns"),
+    "test_controllers": ("slow", "netns"),
+    "test_faults": ("slow", "netns"),
+    "test_flight_log": ("slow", "netns"),
+    "test_fuzz_pair": ("slow", "netns"),
+    "test_ground_station": ("slow", "netns"),
+    "test_guard": ("slow", "netns"),
+    "test_lockstep_load": ("slow", "netns"),
+    "test_one_summary": ("slow", "netns"),
+    "test_sitl_processes": ("slow", "netns"),
+    "test_spec_recipes": ("slow", "netns"),
+    "test_sweeps": ("slow", "netns", "ray"),
+    "test_sweeps_cluster": ("slow", "netns", "ray"),
+    "test_vcan_vm": ("slow", "vm"),
+    "test_wire": ("slow", "netns"),
+    "test_wire_edges": ("slow", "netns"),
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        for name in MODULE_MARKS.get(item.module.__name__.rpartition(".")[2], ()):
+            item.add_marker(name)
+
+
 @pytest.fixture(autouse=True)
 def in_a_scratch_folder(tmp_path, monkeypatch):
     """Runs write their default flight logs (runs/...) under the test's own folder."""

@@ -236,6 +236,7 @@ def test_recover_writes_a_complete_indexed_copy_of_a_cut_log(cut_log):
     assert recovered.recovered_from == "cut.mcap" and not recovered.complete
 
 
+@pytest.mark.slow
 def test_analyze_names_recover_for_a_cut_log_and_reads_the_recovered_copy(cut_log):
     cut = cli("analyze", cut_log, "--out", "cut", "--quiet", timeout=300)
     assert cut.returncode == 0, cut.stderr

@@ -41,6 +41,7 @@ def test_our_controller_passes_every_lockstep_rule(tmp_path):
     assert "equals the loss-free one" in rows["loss"]["did"]
 
 
+@pytest.mark.realtime
 def test_our_controller_passes_the_realtime_rule(tmp_path):
     proc, table, results = conformance(tmp_path, OURS, "--mode", "realtime",
                                        "--workdir", str(tmp_path / "cases"))

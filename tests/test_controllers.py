@@ -85,7 +85,7 @@ def test_a_controller_written_from_the_docs_flies_alike_in_process_and_in_lockst
 
 
 @needs_netns
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_the_example_controller_flies_over_the_wire(tmp_path, mode):
     with PaceProbe() as probe:
         summary, _ee, proc = fly(tmp_path, mode, "--controller", f"{EXAMPLE}:HoverPD",

@@ -17,15 +17,29 @@ CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
 FAST_RESEND = "[wire]\nlockstep_timeout_s = 0.005\n"     # re-send after 5 ms (answers take ~1 ms)
 
 
-def fly(tmp_path, name, *args, config=FAST_RESEND, expect=(0,)):
-    cfg = tmp_path / "run.toml"
+def _start(tmp_path, name, *args, config=FAST_RESEND):
+    cfg = tmp_path / f"{name}.toml"
     cfg.write_text(config)
-    out = tmp_path / f"{name}.json"
-    proc = subprocess.run([*CLI, "run", "--config", str(cfg), "--quiet", "--no-log",
-                           "--summary", str(out), *args],
-                          capture_output=True, text=True, timeout=900)
+    return subprocess.Popen([*CLI, "run", "--config", str(cfg), "--quiet", "--no-log",
+                             "--summary", str(tmp_path / f"{name}.json"), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _result(tmp_path, name, proc, expect=(0,)):
+    proc.stdout, proc.stderr = proc.communicate(timeout=900)
     assert proc.returncode in expect, proc.stdout + proc.stderr
+    out = tmp_path / f"{name}.json"
     return json.loads(out.read_text()) if out.exists() else None, proc
+
+
+def fly(tmp_path, name, *args, config=FAST_RESEND, expect=(0,)):
+    return _result(tmp_path, name, _start(tmp_path, name, *args, config=config), expect)
+
+
+def fly_together(tmp_path, flights: dict) -> dict:
+    """Lockstep flights at once (each `run` in its own namespace): name -> summary."""
+    procs = {name: _start(tmp_path, name, *args) for name, args in flights.items()}
+    return {name: _result(tmp_path, name, proc)[0] for name, proc in procs.items()}
 
 
 METRICS = ("ee_pos_err_max_m", "ee_rot_err_max_rad", "ee_pos_err_final_m",
@@ -34,8 +48,9 @@ METRICS = ("ee_pos_err_max_m", "ee_rot_err_max_rad", "ee_pos_err_final_m",
 
 
 def test_lockstep_with_5pct_loss_flies_the_same_flight_and_counts_every_drop(tmp_path):
-    clean, _ = fly(tmp_path, "clean")
-    lossy, _ = fly(tmp_path, "lossy", "--fault", "udp.loss=0.05", "--fault", "can.loss=0.05")
+    flights = fly_together(tmp_path, {"clean": (), "lossy": ("--fault", "udp.loss=0.05",
+                                                            "--fault", "can.loss=0.05")})
+    clean, lossy = flights["clean"], flights["lossy"]
     assert lossy["stable"] and lossy["sim_time_s"] == pytest.approx(36.0)
     # lockstep re-sends recover every loss: the flight is the loss-free one, exactly
     for key in METRICS:
@@ -53,15 +68,18 @@ def test_lockstep_with_5pct_loss_flies_the_same_flight_and_counts_every_drop(tmp
 
 
 def test_duplicated_and_reordered_datagrams_change_nothing_in_lockstep(tmp_path):
-    clean, _ = fly(tmp_path, "clean", "--scenario", "builtin:short_hop")
-    messy, _ = fly(tmp_path, "messy", "--scenario", "builtin:short_hop",
-                   "--fault", "udp.duplicate=0.1", "--fault", "udp.reorder=0.1")
+    flights = fly_together(tmp_path, {
+        "clean": ("--scenario", "builtin:short_hop"),
+        "messy": ("--scenario", "builtin:short_hop", "--fault", "udp.duplicate=0.1",
+                  "--fault", "udp.reorder=0.1")})
+    clean, messy = flights["clean"], flights["messy"]
     for key in METRICS:
         assert messy[key] == clean[key], key
     inj = messy["faults"]["injected"]["udp.controller_to_sim"]
     assert inj["duplicated"] > 0 and inj["reordered"] > 0
 
 
+@pytest.mark.realtime
 def test_realtime_with_20ms_delay_and_2pct_loss_completes_without_failsafe(tmp_path):
     # 20 ms on all four streams (a 40 ms round trip): the delay-tolerant profile flies it;
     # the default one loses its attitude damping at about 40 ms (docs/gains.md)
@@ -84,6 +102,7 @@ def test_realtime_with_20ms_delay_and_2pct_loss_completes_without_failsafe(tmp_p
         assert s["wire"]["lockstep"]["reply_latency_ms"]["p50"] > 40.0   # the round trip
 
 
+@pytest.mark.realtime
 def test_realtime_commands_older_than_90ms_engage_the_failsafe(tmp_path):
     with PaceProbe() as probe:
         s, _ = fly(tmp_path, "late", "--mode", "realtime", "--scenario", "builtin:short_hop",

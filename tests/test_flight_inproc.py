@@ -90,6 +90,8 @@ def test_table2_divergence_is_detected_and_reported_by_the_cli(tmp_path):
     assert s["divergence_reason"]
 
 
+@pytest.mark.slow
+@pytest.mark.netns
 def test_cli_runs_the_default_flight_and_writes_the_summary(tmp_path):
     out = tmp_path / "run.json"
     proc = subprocess.run(

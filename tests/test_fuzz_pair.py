@@ -27,7 +27,8 @@ METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
            "joint_torque_max_nm", "failsafe")
 
 
-@pytest.fixture(scope="module", params=["lockstep", "realtime"])
+@pytest.fixture(scope="module",
+                params=["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def fuzzed(request):
     return request.param, run_job("fuzz", request.param, jobs="fuzz_jobs.py", timeout=600)
 

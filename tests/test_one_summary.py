@@ -81,33 +81,38 @@ def _finish(name: str, proc: subprocess.Popen) -> None:
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory) -> dict:
-    """name -> (log path, the run's --summary): the in-process flights beside the wire
-    ones, the wire flights one at a time (each takes both CPUs)."""
+    """name -> (log path, the run's --summary): every flight at once (a lockstep flight is
+    the same however busy the machine), but the real-time one, flown alone after them."""
     tmp = tmp_path_factory.mktemp("flights")
     names = [n for n in RUNS if HAVE_NETNS or n not in WIRE_RUNS]
-    inproc = {n: _start(tmp, n) for n in names if n.startswith("inproc")}
-    _interrupt(inproc["inproc_sigterm"], tmp / "inproc_sigterm.mcap", signal.SIGTERM)
-    for name in [n for n in names if n in WIRE_RUNS]:
-        proc = _start(tmp, name)
+    procs = {n: _start(tmp, n) for n in names if n.startswith("inproc")}
+    _interrupt(procs["inproc_sigterm"], tmp / "inproc_sigterm.mcap", signal.SIGTERM)
+    wire = {n: _start(tmp, n) for n in names if n in WIRE_RUNS and n != "wire_realtime"}
+    for name, proc in wire.items():
         if name.endswith(("_sigint", "_sigterm")):
             _interrupt(proc, tmp / f"{name}.mcap",
                        signal.SIGINT if name.endswith("_sigint") else signal.SIGTERM)
+    procs |= wire
+    for name, proc in procs.items():
         _finish(name, proc)
-    for name, proc in inproc.items():
-        _finish(name, proc)
+    if "wire_realtime" in names:
+        _finish("wire_realtime", _start(tmp, "wire_realtime"))
     return {n: (tmp / f"{n}.mcap", json.loads((tmp / f"{n}.json").read_text())) for n in names}
 
 
 @pytest.fixture(scope="module")
 def analysed(flights, tmp_path_factory) -> dict:
     """name -> analyze's summary.json (the command, as a user runs it)."""
+    folders = {name: tmp_path_factory.mktemp(f"analysis_{name}") for name in flights}
+    procs = {name: subprocess.Popen([*CLI, "analyze", str(log), "--out", str(folders[name]),
+                                     "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                    text=True)
+             for name, (log, _summary) in flights.items()}
     out = {}
-    for name, (log, _summary) in flights.items():
-        folder = tmp_path_factory.mktemp(f"analysis_{name}")
-        proc = subprocess.run([*CLI, "analyze", str(log), "--out", str(folder), "--quiet"],
-                              capture_output=True, text=True, timeout=300)
-        assert proc.returncode == 0, proc.stderr
-        out[name] = json.loads((folder / "summary.json").read_text())
+    for name, proc in procs.items():
+        _stdout, err = proc.communicate(timeout=300)
+        assert proc.returncode == 0, err
+        out[name] = json.loads((folders[name] / "summary.json").read_text())
     return out
 
 

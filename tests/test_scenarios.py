@@ -245,6 +245,8 @@ def test_vertical_circle_meets_the_helix_bar_on_the_paper_vehicle(circle_runs, s
     assert -8.0 <= s["rotor_thrust_min_n"] and s["rotor_thrust_max_n"] <= 19.0
 
 
+@pytest.mark.slow
+@pytest.mark.netns
 def test_vertical_circle_in_lockstep_equals_in_process(tmp_path):
     from test_wire import WIRE_EE_POS_BOUND_M, WIRE_EE_ROT_BOUND_RAD
     traces = {}

@@ -23,7 +23,7 @@ pytestmark = pytest.mark.skipif(not have_netns(), reason="cannot make a private 
 TICK_S = 0.004
 
 
-@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
 def test_killing_the_controller_engages_the_failsafe(mode):
     with PaceProbe() as probe:              # real time: did the machine keep the pace?
         r = run_job("kill_controller", mode)
@@ -105,6 +105,7 @@ def test_two_instances_side_by_side_do_not_hear_each_other():
         assert w["lockstep"]["ticks"] == 1000
 
 
+@pytest.mark.realtime
 def test_realtime_flight_of_the_paper_task(tmp_path):
     out = tmp_path / "rt.json"
     with PaceProbe() as probe:

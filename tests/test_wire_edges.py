@@ -111,6 +111,7 @@ def test_foreign_traffic_does_not_blind_the_controllers_peer_timeout():
 
 
 @needs_netns
+@pytest.mark.realtime
 def test_a_controller_away_for_1_5_s_follows_the_ticks_that_went_on_and_ends_on_end_of_run():
     r = run_job("paused_controller", "realtime", jobs="fuzz_jobs.py")
     assert r["started"]
