@@ -13,17 +13,11 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
-from quadarm_iface import frames
-from quadarm_iface.frames import rotation_from_zyx
-
-from .compiled import jit
+from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
 
 from .description import EE_FRAME, LINK_NAMES, build_plant_model
 from .rotors import RotorModel
 from .vehicle import N_JOINTS, VehicleParams
-
-
-zyx_from_rotation = jit(frames.zyx_from_rotation)
 
 
 class PlantTruth(NamedTuple):

@@ -20,7 +20,7 @@ from quadarm_iface.frames import (euler_rate_map, rotation_from_zyx, wrap_angle,
                                   zyx_from_rotation)
 from quadarm_sim.description import (BODY_LINK, EE_FRAME, LINK_NAMES, SHIPPED_URDF,
                                      build_plant_model, build_xi_model, urdf_text)
-from quadarm_sim.linalg import SingularMatrixError
+from quadarm_sim.linalg import SingularMatrixError, solve, solve_spd
 from quadarm_sim.plant import Plant
 from quadarm_sim.rotors import RotorModel, allocation_matrix
 from quadarm_sim.vehicle import N_JOINTS, load_vehicle
@@ -501,7 +501,31 @@ def test_ee_jacobian_columns_against_finite_differences(vehicle, rng):
 
 
 # --------------------------------------------------------------------------------------
-# A singular matrix named (the CLIK (16), eq. 31)
+# Solves: Eigen's LU and Cholesky, and a singular matrix named (the CLIK (16), eq. 31)
+
+def test_solves_match_numpy_for_regular_matrices(rng):
+    for n in (3, 6):
+        for _ in range(20):
+            a, b = rng.normal(size=(n, n)), rng.normal(size=n)
+            x = np.linalg.solve(a, b)
+            tol = 1e-12 * np.linalg.cond(a) * np.linalg.norm(x)
+            np.testing.assert_allclose(solve(a, b, "a"), x, rtol=0, atol=tol)
+            spd = a @ a.T
+            x = np.linalg.solve(spd, b)
+            tol = 1e-12 * np.linalg.cond(spd) * np.linalg.norm(x)
+            np.testing.assert_allclose(solve_spd(spd, b, "a a^T"), x, rtol=0, atol=tol)
+
+
+def test_solves_name_a_singular_matrix_instead_of_returning_nan():
+    a = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 1.0, 1.0]])   # row 2 = 2 row 1
+    with pytest.raises(SingularMatrixError, match=r"^the CLIK's matrix is singular \(Eigen's "
+                       r"full-pivoting LU finds rank 2\); matrix:\n\[\[1"):
+        solve(a, np.ones(3), "the CLIK's matrix")
+    with pytest.raises(SingularMatrixError, match=r"^J J\^T is singular \(Eigen's Cholesky"):
+        J = np.array([[1.0, 2.0, 3.0, 4.0], [0.0, 0.0, 0.0, 0.0], [0.0, 1.0, 1.0, 2.0]])
+        solve_spd(J @ J.T, np.ones(3), "J J^T")          # no motion along the 2nd row
+    assert issubclass(SingularMatrixError, np.linalg.LinAlgError)
+
 
 class _NoRollModel:
     """The nominal model with the EE's world-x angular row of the Jacobian zeroed: no

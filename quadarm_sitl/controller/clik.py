@@ -12,16 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from quadarm_iface import frames
-from quadarm_sim.linalg import SingularMatrixError
-
-from quadarm_sim.compiled import jit
+from quadarm_iface.frames import euler_rate_map, wrap_angle, zyx_from_rotation
+from quadarm_sim.linalg import SingularMatrixError, solve_spd
 
 from .dynamics import SIGMA_COLS, ZETA_COLS, NominalModel, xi_from
-
-euler_rate_map = jit(frames.euler_rate_map)
-wrap_angle = jit(frames.wrap_angle)
-zyx_from_rotation = jit(frames.zyx_from_rotation)
 
 
 class ClikSingularityError(SingularMatrixError):
@@ -60,34 +54,19 @@ class Clik:
         """Return (zeta_r, zeta_r_dot) for this tick, then advance zeta_r by one step."""
         xi_r = xi_from(self.zeta_r, sigma_b)
         p_er, R_er, J = self.model.ee_pose_jacobian(xi_r)
+        phi_er = zyx_from_rotation(R_er)
+        e = np.concatenate([x_d[:3] - p_er, wrap_angle(x_d[3:] - phi_er)])
+        self.error = e
+        rhs = x_d_dot + self.K * e
+        rhs[3:] = euler_rate_map(phi_er) @ rhs[3:]                       # T_A(phi_e,r)
+        if sigma_b_dot is not None:
+            rhs -= J[:, SIGMA_COLS] @ sigma_b_dot                        # - J_sigma sigma_b_dot
+        J_zeta = J[:, ZETA_COLS]
         try:
-            self.error, zeta_r_dot = clik_rate(
-                x_d, x_d_dot, self.K, p_er, R_er, J,
-                NO_SIGMA_RATE if sigma_b_dot is None else np.asarray(sigma_b_dot, float))
-        except np.linalg.LinAlgError:
-            raise ClikSingularityError(_singularity_message(xi_r, J[:, ZETA_COLS])) from None
+            y = solve_spd(J_zeta @ J_zeta.T, rhs, "J_zeta J_zeta^T")
+        except SingularMatrixError:
+            raise ClikSingularityError(_singularity_message(xi_r, J_zeta)) from None
+        zeta_r_dot = J_zeta.T @ y                                        # J_zeta^+ (eq. 16)
         zeta_r = self.zeta_r.copy()
         self.zeta_r = zeta_r + self.dt * zeta_r_dot
         return zeta_r, zeta_r_dot
-
-
-NO_SIGMA_RATE = np.zeros(2)            # the rate term of (16) left out (gains.clik_sigma_rate)
-
-
-@jit
-def clik_rate(x_d, x_d_dot, K, p_er, R_er, J, sigma_b_dot):
-    """eq. (16) at one tick: e = x_e,d - x_e,r (ZYX angles wrapped) and
-    zeta_r_dot = J_zeta^+ [T_A(phi_e,r) (x_e,d_dot + K e) - J_sigma sigma_b_dot], with
-    J_zeta^+ = J_zeta^T (J_zeta J_zeta^T)^-1 through the Cholesky factor of J_zeta J_zeta^T
-    (np.linalg.LinAlgError where it is not positive definite: a kinematic singularity)."""
-    phi_er = zyx_from_rotation(R_er)
-    e = np.empty(6)
-    e[0:3] = x_d[0:3] - p_er
-    e[3:6] = wrap_angle(x_d[3:6] - phi_er)
-    rhs = x_d_dot + K * e
-    rhs[3:6] = euler_rate_map(phi_er) @ rhs[3:6]                         # T_A(phi_e,r)
-    rhs -= J[:, SIGMA_COLS] @ sigma_b_dot                                # - J_sigma sigma_b_dot
-    J_zeta = J[:, ZETA_COLS]
-    L = np.linalg.cholesky(J_zeta @ J_zeta.T)                            # J J^T = L L^T
-    y = np.linalg.solve(L.T, np.linalg.solve(L, rhs))
-    return e, J_zeta.T @ y                                               # J_zeta^+ (eq. 16)

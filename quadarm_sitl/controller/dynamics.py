@@ -15,8 +15,6 @@ import pinocchio as pin
 from quadarm_sim.description import EE_FRAME, build_xi_model
 from quadarm_sim.vehicle import VehicleParams
 
-from quadarm_sim.compiled import jit
-
 # Column indices of xi: eta_b = [p_b, psi] and q form zeta; sigma_b = [theta, phi].
 P = slice(0, 3)
 PHI = slice(3, 6)
@@ -25,14 +23,13 @@ ZETA_COLS = np.array([0, 1, 2, 3, 6, 7, 8, 9, 10])
 SIGMA_COLS = np.array([4, 5])
 
 
-@jit
 def mass_matrix_norms(M: np.ndarray) -> tuple[float, float]:
     """Frobenius norms of M(xi) and of M0 (Fig. 10): M0 is M with the theta and phi columns
     of M_pphi (and the matching rows of M_pphi^T) zeroed, the terms (23) leaves out."""
     M0 = M.copy()
-    M0[0:3, 4:6] = 0.0
-    M0[4:6, 0:3] = 0.0
-    return np.linalg.norm(M), np.linalg.norm(M0)
+    M0[P, 4:6] = 0.0
+    M0[4:6, P] = 0.0
+    return float(np.linalg.norm(M)), float(np.linalg.norm(M0))
 
 
 def xi_from(zeta: np.ndarray, sigma: np.ndarray) -> np.ndarray:

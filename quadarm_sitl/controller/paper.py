@@ -13,7 +13,7 @@ never sees the plant's state. Its gains are a profile of gains.toml.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -23,16 +23,16 @@ from quadarm_sim.vehicle import VehicleParams
 
 from quadarm_sitl.config import Gains
 from .allocation import RotorAllocation
-from .attitude import check_attitude, rotation_layer
-from .clik import Clik, clik_rate
-from .dynamics import NominalModel
+from .arm import joint_accel, joint_torque
+from .attitude import body_torque, tilt_accel, torque_demand
+from .clik import Clik
+from .dynamics import NominalModel, mass_matrix_norms
 from .filters import DirtyDerivative, LowPass
 from .rotor_lag import RotorLagLead
-from .position import translation_layer
+from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
 
 
-@dataclass(frozen=True)
-class ControllerInternals:
+class ControllerInternals(NamedTuple):
     """What the controller computed at one tick (for logs and plots)."""
     t_s: float
     x_e_d: np.ndarray        # desired EE pose [p (world), ZYX angles]
@@ -83,24 +83,6 @@ class PaperController:
         self.trajectory = reference
         self.last: ControllerInternals | None = None    # what the last step computed
         self._started = False
-        self._load_compiled_layers()
-
-    def _load_compiled_layers(self) -> None:
-        """Load (or, once after an install, compile) the compiled layers now, with the
-        argument types of a step, so that the first tick does not wait for it (a lockstep
-        answer, a real-time deadline)."""
-        xi, g = np.zeros(11), self.gains
-        M, h = self.model.dynamics(xi, xi)
-        p_e, R_e, J = self.model.ee_pose_jacobian(xi)
-        try:
-            clik_rate(np.zeros(6), np.zeros(6), g.clik_gain, p_e, R_e, J, np.zeros(2))
-        except np.linalg.LinAlgError:          # the zero configuration may be singular
-            pass
-        zeta = np.zeros(9)
-        alpha, *_ = translation_layer(g.position_kp, g.position_kv, g.yaw_kp, g.yaw_kv,
-                                      g.arm_kp, g.arm_kv, zeta, zeta, zeta, xi, xi, M, h)
-        rotation_layer(g.pitch_kp, g.pitch_kv, g.roll_kp, g.roll_kv, 0.0, 0.0, np.zeros(2),
-                       xi, xi, M, h, alpha)
 
     def internals(self) -> dict | None:
         """The last step's internals by name (the contract's optional part)."""
@@ -137,6 +119,9 @@ class PaperController:
         if not self._started:
             self.clik.reset(np.concatenate([xi[:4], xi[6:]]), x_d, sigma_clik)
             self._started = True
+        p, psi, theta, phi, q = xi[:3], xi[3], xi[4], xi[5], xi[6:]
+        p_dot, psi_dot, theta_dot, phi_dot, q_dot = xi_dot[:3], xi_dot[3], xi_dot[4], xi_dot[5], xi_dot[6:]
+
         # Top layer: CLIK (16) on the measured sigma_b (low-passed if configured).
         zeta_r, zeta_r_dot = self.clik.step(
             x_d, x_d_dot, sigma_clik, xi_dot[4:6] if g.clik_sigma_rate else None)
@@ -145,20 +130,32 @@ class PaperController:
 
         # Bottom layer, nominal inverse dynamics at the measured state.
         M, h = self.model.dynamics(xi, xi_dot)
-        alpha, f_z, theta_r, phi_r = translation_layer(
-            g.position_kp, g.position_kv, g.yaw_kp, g.yaw_kv, g.arm_kp, g.arm_kv,
-            zeta_r, zeta_r_dot, zeta_r_ddot, xi, xi_dot, M, h)                   # (19)-(27)
+        alpha_p = position_accel(g.position_kp, g.position_kv, zeta_r[:3], zeta_r_dot[:3],
+                                 zeta_r_ddot[:3], p, p_dot)                      # (20)
+        alpha_psi = yaw_accel(g.yaw_kp, g.yaw_kv, zeta_r[3], zeta_r_dot[3], zeta_r_ddot[3],
+                              psi, psi_dot)                                       # (21)
+        alpha_q = joint_accel(g.arm_kp, g.arm_kv, zeta_r[4:], zeta_r_dot[4:], zeta_r_ddot[4:],
+                              q, q_dot)                                           # (19)
+        # alpha = [alpha_p, alpha_psi, alpha_theta, alpha_phi, alpha_q]; the tilt
+        # accelerations follow from (24)-(29) and are zero in (23)
+        alpha = np.concatenate([alpha_p, [alpha_psi, 0.0, 0.0], alpha_q])
+        u_f = force_demand(M, h, alpha)                                           # (23)
+        f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                           # (24)-(27)
         tilt_ref_rate = (self.tilt_rate_ff(np.array([theta_r, phi_r])) if self.tilt_rate_ff
                          else np.zeros(2))                                        # Remark 2
-        check_attitude(xi[3:6])
-        alpha, mu_b, tau, M_norm, M0_norm = rotation_layer(
-            g.pitch_kp, g.pitch_kv, g.roll_kp, g.roll_kv, theta_r, phi_r, tilt_ref_rate,
-            xi, xi_dot, M, h, alpha)                                  # (28)-(31), (33), Fig. 10
+        alpha_theta = tilt_accel(g.pitch_kp, g.pitch_kv, theta_r, tilt_ref_rate[0],
+                                 theta, theta_dot)                                # (28)
+        alpha_phi = tilt_accel(g.roll_kp, g.roll_kv, phi_r, tilt_ref_rate[1], phi, phi_dot)  # (29)
+        alpha[4], alpha[5] = alpha_theta, alpha_phi
+        u_mu = torque_demand(M, h, alpha)                                         # (30)
+        mu_b = body_torque(u_mu, xi[3:6])                                         # (31)
+        tau = joint_torque(M, h, alpha)                                           # (33)
         f = self.allocation(f_z, mu_b)                                            # (32)
         if self.rotor_lag_lead:            # the led setpoints, back within the limits
             w = self.allocation.N @ self.rotor_lag_lead(f)                        # (15)
             f = self.allocation(w[0], w[1:])                                      # (32)
 
+        M_norm, M0_norm = mass_matrix_norms(M)                                    # Fig. 10
         self.last = ControllerInternals(
             t_s, x_d, zeta_r, zeta_r_dot, self.clik.error.copy(), f_z, theta_r, phi_r,
             alpha, M_norm, M0_norm)

@@ -24,7 +24,8 @@ class Failsafe:
         self.stale_after_s, self.hold_s = cfg.wire.stale_after_s, cfg.wire.failsafe_hold_s
         weight = v.total_mass_kg * v.gravity_m_s2
         self.hover = Commands(np.full(4, weight / 4.0), np.zeros(5))
-        self.thrust_range = (v.rotors.thrust_min_n, v.rotors.thrust_max_n)
+        self.thrust_range = ((v.rotors.thrust_min_n, v.rotors.thrust_max_n)
+                             if v.rotors.has_limits else None)      # the paper's: none
         self.torque_limit = v.arm.joint_torque_limit_nm
         self.recorder = recorder
         self.engaged: dict | None = None
@@ -47,7 +48,9 @@ class Failsafe:
 
     def saturate(self, cmd: Commands) -> Commands:
         """The vehicle's limits (thrust per rotor, joint torque), counted."""
-        f = cmd.rotor_thrust_n.clip(*self.thrust_range)
+        f = cmd.rotor_thrust_n
+        if self.thrust_range is not None:
+            f = f.clip(*self.thrust_range)
         tau = cmd.joint_torque_nm.clip(-self.torque_limit, self.torque_limit)
         if (f == cmd.rotor_thrust_n).all() and (tau == cmd.joint_torque_nm).all():
             return cmd

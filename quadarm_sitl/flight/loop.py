@@ -21,8 +21,7 @@ from __future__ import annotations
 import os
 import signal
 import time
-from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 
@@ -36,8 +35,7 @@ from quadarm_sitl.flight.inputs import build_plant_and_sensors, desired_for_trut
 from quadarm_sitl.flight.metrics import FlightMetrics
 
 
-@dataclass(frozen=True)
-class Answer:
+class Answer(NamedTuple):
     """What the link brought back for a tick: the commands of the tick they answer (None
     when no answer came in time) and the controller's internals of that step."""
     tick: int | None = None
@@ -104,8 +102,7 @@ class InProcessLink:
         return None                # no wire: nothing to account for
 
 
-@dataclass(frozen=True)
-class TickRecord:
+class TickRecord(NamedTuple):
     """One tick's outcome, for the flight log: the commands flown, their source, and the
     answer's internals (stamped at the tick they answer)."""
     t_s: float

@@ -19,11 +19,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from quadarm_iface import frames
+from quadarm_iface.frames import wrap_angle, zyx_from_rotation
 from quadarm_sim.rotors import saturated
 from quadarm_iface.types import Commands
 
-from quadarm_sim.compiled import jit
 from quadarm_sitl.config import Divergence
 
 if TYPE_CHECKING:              # the analysis reads logs with these metrics: no Pinocchio there
@@ -31,25 +30,6 @@ if TYPE_CHECKING:              # the analysis reads logs with these metrics: no 
     from quadarm_sim.vehicle import RotorParams
 
 FINAL_WINDOW_S = 5.0
-wrap_angle = jit(frames.wrap_angle)
-zyx_from_rotation = jit(frames.zyx_from_rotation)
-
-
-@jit
-def ee_errors(x_e_d: np.ndarray, ee_p_world_m: np.ndarray, ee_R_world: np.ndarray):
-    """The EE's ZYX angles, ||p_e,d - p_e|| and the norm of the wrapped difference of the
-    ZYX angles (paper Fig. 7b)."""
-    ee_euler = zyx_from_rotation(ee_R_world)
-    pos_err = np.linalg.norm(x_e_d[0:3] - ee_p_world_m)
-    rot_err = np.linalg.norm(wrap_angle(x_e_d[3:6] - ee_euler))
-    return ee_euler, pos_err, rot_err
-
-
-@jit
-def all_finite(p, euler, v, q, f, tau) -> bool:
-    """Whether the state and the commands are all finite (no NaN, no inf)."""
-    return (np.isfinite(p).all() and np.isfinite(euler).all() and np.isfinite(v).all()
-            and np.isfinite(q).all() and np.isfinite(f).all() and np.isfinite(tau).all())
 
 
 @dataclass
@@ -71,16 +51,12 @@ class FlightMetrics:
     diverged_at_s: float | None = None
     divergence_reason: str | None = None
 
-    def __post_init__(self):
-        # the compiled parts loaded now, not at the first tick
-        ee_errors(np.zeros(6), np.zeros(3), np.eye(3))
-        all_finite(*[np.zeros(n) for n in (3, 3, 3, 5, 4, 5)])
-
     def record(self, truth: PlantTruth, x_e_d: np.ndarray, clik_error: np.ndarray | None,
                commands: Commands) -> bool:
         """Record one tick; return False (and keep the reason) when the run diverges."""
-        ee_euler, pos_err, rot_err = ee_errors(np.asarray(x_e_d, float), truth.ee_p_world_m,
-                                               truth.ee_R_world)
+        ee_euler = zyx_from_rotation(truth.ee_R_world)
+        pos_err = math.dist(x_e_d[:3], truth.ee_p_world_m)
+        rot_err = math.hypot(*wrap_angle(x_e_d[3:] - ee_euler))
         self.ee_trace.append((truth.t_s, truth.ee_p_world_m, ee_euler))
         self.vehicle_trace.append((truth.t_s, truth.p_world_m, truth.euler_zyx_rad))
         self.t_s.append(truth.t_s)
@@ -107,8 +83,10 @@ class FlightMetrics:
     def _divergence(self, truth: PlantTruth, pos_err: float, rot_err: float,
                     commands: Commands) -> str | None:
         d = self.divergence
-        if not all_finite(truth.p_world_m, truth.euler_zyx_rad, truth.v_world_m_s,
-                          truth.q_joint_rad, commands.rotor_thrust_n, commands.joint_torque_nm):
+        state = np.concatenate([truth.p_world_m, truth.euler_zyx_rad, truth.v_world_m_s,
+                                truth.q_joint_rad, commands.rotor_thrust_n,
+                                commands.joint_torque_nm])
+        if not np.isfinite(state).all():
             return "non-finite state or command (NaN/inf)"
         if pos_err > d.ee_pos_err_m:
             return f"EE position error {pos_err:.3f} m > {d.ee_pos_err_m} m"
