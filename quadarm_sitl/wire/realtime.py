@@ -47,18 +47,20 @@ def wait_readable(fds: list, until: float, poll_from: float) -> list:
         ready = select.select(fds, [], [], 0.0)[0]
         if ready:
             return ready
-    return []
+    return select.select(fds, [], [], 0.0)[0]     # a last look: a stopped process's deadline
+                                                   # passes while its data waits
 
 
 def wait_readable_spin_first(fds: list, until: float, spin_s: float) -> list:
     """Wait until one of `fds` is readable or the clock (perf_counter) reaches `until`:
     polling for the first `spin_s` (each poll followed by sched_yield, so that any other
-    runnable process on this CPU goes first), asleep in select() after it."""
+    runnable process on this CPU goes first), asleep in select() after it. What is
+    readable is always looked at once, however late the wait is (a process stopped and
+    continued)."""
     spin_until = min(until, time.perf_counter() + spin_s)
     while time.perf_counter() < spin_until:
         ready = select.select(fds, [], [], 0.0)[0]
         if ready:
             return ready
         os.sched_yield()
-    left = until - time.perf_counter()
-    return select.select(fds, [], [], left)[0] if left > 0 else []
+    return select.select(fds, [], [], max(0.0, until - time.perf_counter()))[0]
