@@ -139,44 +139,21 @@ def tick_in_aba_units(cfg, controller_spec: str | None = None, log: bool = False
                     "parts_aba": {k: v / aba_us for k, v in parts["parts_us"].items()}}
 
 
-def tick_cpu_in_aba_units(cfg, flights: int = 3, extra_aba_per_tick: int = 0,
-                          ticks: int | None = None) -> dict:
+def tick_cpu_in_aba_units(cfg, flights: int = 3, ticks: int | None = None) -> dict:
     """The in-process tick in ABA units of this process's CPU time (process_time: what
     other processes on the machine take is not counted): the least over `flights` flights
     of cfg's scenario (its first `ticks` ticks when given; CPU time of `run_inproc` over
-    the ticks flown), over the median ABA call measured before and after.
-    `extra_aba_per_tick`: a deliberate slowdown (that many more ABA calls in every plant
-    step), to show that the measure sees one."""
+    the ticks flown), over the median ABA call measured before and after."""
     from quadarm_sitl.flight.inproc import run_inproc
-    from quadarm_sitl.flight import loop as loop_module
 
     before = aba_cost_us(cfg, clock=time.process_time)
     ticks_us = []
-    plain = loop_module.build_plant_and_sensors
-
-    def slowed(cfg_):
-        plant, sensors = plain(cfg_)
-        step, data = plant.step, plant.model.createData()
-
-        def slow_step(*args):
-            for _ in range(extra_aba_per_tick):
-                pin.aba(plant.model, data, plant.q, plant.v, np.zeros(plant.model.nv))
-            step(*args)
-        plant.step = slow_step
-        return plant, sensors
-
-    if extra_aba_per_tick:
-        loop_module.build_plant_and_sensors = slowed
-    try:
-        for _ in range(flights):
-            flown = [0]
-            t0 = time.process_time()
-            run_inproc(cfg, on_tick=lambda k, n: flown.__setitem__(0, k + 1),
-                       stop_requested=lambda: "enough" if ticks and flown[0] >= ticks else None)
-            cpu = time.process_time() - t0
-            ticks_us.append(cpu / flown[0] * 1e6)
-    finally:
-        loop_module.build_plant_and_sensors = plain
+    for _ in range(flights):
+        flown = [0]
+        t0 = time.process_time()
+        run_inproc(cfg, on_tick=lambda k, n: flown.__setitem__(0, k + 1),
+                   stop_requested=lambda: "enough" if ticks and flown[0] >= ticks else None)
+        ticks_us.append((time.process_time() - t0) / flown[0] * 1e6)
     aba_us = (before + aba_cost_us(cfg, clock=time.process_time)) / 2
     tick_us = min(ticks_us)
     return {"tick_cpu_us": tick_us, "aba_cpu_us": aba_us, "tick_aba": tick_us / aba_us}
