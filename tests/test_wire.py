@@ -107,21 +107,29 @@ def test_mavlink_round_trip_float32_and_bad_input_counted():
     assert rx.parse(data) != []          # the receiver goes on
 
 
-def _wire_run(tmp_path, name, transport="wire", seed=2):
-    summary, trace = tmp_path / f"{name}.json", tmp_path / f"{name}.npz"
-    proc = subprocess.run(
+def _start_run(tmp_path, name, transport="wire", seed=2) -> subprocess.Popen:
+    return subprocess.Popen(
         [sys.executable, "-m", "quadarm_sitl.cli", "run", "--transport", transport, "--quiet",
-         "--seed", str(seed), "--summary", str(summary), "--trace", str(trace)],
-        capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return json.loads(summary.read_text()), np.load(trace)["ee"]
+         "--seed", str(seed), "--summary", str(tmp_path / f"{name}.json"),
+         "--trace", str(tmp_path / f"{name}.npz")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _result(tmp_path, name, proc: subprocess.Popen):
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, out + err
+    return (json.loads((tmp_path / f"{name}.json").read_text()),
+            np.load(tmp_path / f"{name}.npz")["ee"])
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
+    """The paper task twice over the wire in lockstep and once in process, all at once (a
+    lockstep flight is the same however busy the machine)."""
     tmp = tmp_path_factory.mktemp("wire")
-    return {"wire1": _wire_run(tmp, "wire1"), "wire2": _wire_run(tmp, "wire2"),
-            "inproc": _wire_run(tmp, "inproc", transport="inproc")}
+    procs = {"wire1": _start_run(tmp, "wire1"), "wire2": _start_run(tmp, "wire2"),
+             "inproc": _start_run(tmp, "inproc", transport="inproc")}
+    return {name: _result(tmp, name, proc) for name, proc in procs.items()}
 
 
 def test_lockstep_wire_runs_are_identical(runs):
