@@ -3,7 +3,7 @@ simulator sends a tick's data, how long it waits, and which answer counts.
 
 - `LockstepLink`: sim time advances only when the answer to tick k is in, however long it
   takes; time-outs bring re-sends. The controller is lost only when its process has ended
-  (`ControllerWatch`, when the run started it) or it has sent nothing for
+  (`ControllerWatch`, when the run started it) or no complete answer has come for
   `lockstep_lost_after_s` of wall time; the run then ends through the failsafe, with the
   reason. So no tick is ever flown without its answer while the controller lives: a
   lockstep flight is the same under any load.
@@ -119,10 +119,10 @@ class LockstepLink(_WireLink):
         return None
 
     def answer(self, k: int) -> Answer:
-        """The answer to tick k, waited for while the controller is not lost, re-sending
-        the tick's data every `lockstep_timeout_s`. Each wait polls for
-        `lockstep_spin_s` (the controller's step), then sleeps until an arrival, the next
-        re-send or the controller's end."""
+        """The answer to tick k, waited for while the controller is not lost (judged at
+        each re-send, and at once when its process ends), re-sending the tick's data every
+        `lockstep_timeout_s`. Each wait polls for `lockstep_spin_s` (the controller's
+        step), then sleeps until an arrival, the next re-send or the controller's end."""
         w, sim = self.wire, self.sim
         deadline = self.sent_at + w.lockstep_timeout_s
         resends = 0
@@ -138,16 +138,19 @@ class LockstepLink(_WireLink):
             if self.lost is not None:
                 return NO_ANSWER
             now = time.perf_counter()
-            self.lost = self._lost(now)
-            if self.lost is not None:
-                return Answer(lost=self.lost)
             if now >= deadline:
+                self.lost = self._lost(now)
+                if self.lost is not None:
+                    return Answer(lost=self.lost)
                 resends += 1
                 self.stats.resends += 1
                 self.stats.stalls += resends == 1
                 self._resend(k)
                 deadline = now + w.lockstep_timeout_s
-            wait_readable_spin_first(fds, deadline, w.lockstep_spin_s if not resends else 0.0)
+            ready = wait_readable_spin_first(fds, deadline,
+                                             w.lockstep_spin_s if not resends else 0.0)
+            if watch in ready:             # its process has ended: judged at once
+                deadline = now
 
 
 class RealtimeLink(_WireLink):
