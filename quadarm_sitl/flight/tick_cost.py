@@ -1,7 +1,7 @@
 """What an in-process tick costs, part by part, in a unit that travels between machines.
 
 The unit is one call of Pinocchio's forward dynamics (`aba`) on the run's own plant model,
-timed in the same process just before: the physics of one RK4 stage. A tick that costs
+timed in the same process around the flight: the physics of one RK4 stage. A tick that costs
 60 ABA units costs 60 times what the physics of one stage costs, whatever the machine.
 
 `tick_parts` flies a real in-process flight (the same `TickLoop` and `InProcessLink` as
