@@ -56,7 +56,8 @@ class WireConfig:
 RETIRED_KEYS = {
     "lockstep_max_resends": "a lockstep controller is no longer given up after a count of "
                             "re-sends: it is lost when its process ends or after "
-                            "lockstep_lost_after_s of silence (set that instead)",
+                            "lockstep_lost_after_s without a complete answer (set that "
+                            "instead)",
 }
 
 
