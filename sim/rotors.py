@@ -62,10 +62,6 @@ class RotorModel:
         self.thrust_n = np.clip(np.asarray(thrust_n, float), self.params.thrust_min_n,
                                 self.params.thrust_max_n)
 
-    def advance(self, command_n: np.ndarray, dt_s: float) -> np.ndarray:
-        """Hold `command_n` for dt_s; return the thrust at the end of the interval."""
-        return self.over_step(command_n, dt_s)[2]
-
     def over_step(self, command_n: np.ndarray, dt_s: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Hold `command_n` for dt_s: the thrust at the start, the middle and the end of the

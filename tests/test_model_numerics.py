@@ -439,14 +439,14 @@ def test_rotor_model_wrench_and_lag(vehicle, rng):
         assert f_z == pytest.approx(ez, abs=1e-13)
         np.testing.assert_allclose(mu, emu, atol=1e-13, rtol=0)
     # Ideal rotor: thrust = command.
-    np.testing.assert_array_equal(rm.advance(np.array([1.0, 2.0, 3.0, 4.0]), 1e-3), [1, 2, 3, 4])
+    np.testing.assert_array_equal(rm.over_step(np.array([1.0, 2.0, 3.0, 4.0]), 1e-3)[2], [1, 2, 3, 4])
     # First-order lag and the limits.
     rotors = dataclasses.replace(vehicle.rotors, motor_time_constant_up_s=0.05,
                                  motor_time_constant_down_s=0.05,
                                  thrust_min_n=0.0, thrust_max_n=8.0)
     lag = RotorModel(rotors)
     lag.reset(np.zeros(4))
-    out = lag.advance(np.array([4.0, 4.0, 20.0, -3.0]), 0.05)
+    out = lag.over_step(np.array([4.0, 4.0, 20.0, -3.0]), 0.05)[2]
     np.testing.assert_allclose(out, np.array([4.0, 4.0, 8.0, 0.0]) * (1 - math.exp(-1.0)), rtol=1e-14)
 
 

@@ -102,7 +102,7 @@ def _time_to_fraction(rotors, start_n: float, command_n: float, dt: float = 1e-3
     rm.reset(np.full(4, start_n))
     goal = start_n + (1.0 - math.exp(-1.0)) * (command_n - start_n)
     for k in range(1, 1000):
-        f = rm.advance(np.full(4, command_n), dt)[0]
+        f = rm.over_step(np.full(4, command_n), dt)[2][0]
         if (f - goal) * math.copysign(1.0, command_n - start_n) >= 0.0:
             return k * dt
     raise AssertionError("never got there")
@@ -122,7 +122,7 @@ def test_lag_chooses_the_constant_per_rotor_and_clips(pelican):
     r = pelican.rotors
     rm = RotorModel(r)
     rm.reset(np.full(4, 3.0))
-    out = rm.advance(np.array([5.0, 1.0, 20.0, -2.0]), 2e-3)
+    out = rm.over_step(np.array([5.0, 1.0, 20.0, -2.0]), 2e-3)[2]
     up, down = math.exp(-2e-3 / 0.0125), math.exp(-2e-3 / 0.025)
     expected = [5.0 - 2.0 * up, 1.0 + 2.0 * down, r.thrust_max_n + (3.0 - r.thrust_max_n) * up,
                 3.0 * down]

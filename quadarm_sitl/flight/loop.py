@@ -129,6 +129,10 @@ class TickLoop:
         self.tick = -1                 # the tick being flown (log time of the wire's events)
         self.failsafe: Failsafe | None = None
 
+    def make_failsafe(self, start_clock: float) -> Failsafe:
+        """The run's failsafe, made when the run starts (its clock starts then)."""
+        return Failsafe(self.cfg, start_clock, self.recorder)
+
     def on_fault(self, stream: str, kind: str) -> None:
         if self.recorder and self.tick >= 0:
             self.recorder.event(self.tick * self.dt, "fault", stream=stream, kind=kind)
@@ -151,7 +155,7 @@ class TickLoop:
         n_ticks = round(cfg.scenario.duration_s / dt)
         link.start()
         wall0 = time.perf_counter()
-        failsafe = self.failsafe = Failsafe(cfg, link.now(0.0), rec)
+        failsafe = self.failsafe = self.make_failsafe(link.now(0.0))
         kill_at = cfg.faults.kill_simulator_at_s
         pose_count, end_tick, sim_time = 0, 0, 0.0
         record, interrupted = None, None

@@ -20,7 +20,6 @@ from __future__ import annotations
 import statistics
 import tempfile
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -71,25 +70,6 @@ class PartClocks:
         return timed
 
 
-@contextmanager
-def _timed_failsafe(clocks: PartClocks):
-    """The loop makes its Failsafe when the run starts: time its `commands` meanwhile."""
-    from quadarm_sitl.flight import loop as loop_module
-
-    plain = loop_module.Failsafe
-
-    class TimedFailsafe(plain):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.commands = clocks.wrap("failsafe", self.commands)
-
-    loop_module.Failsafe = TimedFailsafe
-    try:
-        yield
-    finally:
-        loop_module.Failsafe = plain
-
-
 def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> dict:
     """Fly cfg in process with every part clocked. Returns {"ticks", "tick_us" (the wall
     time of the loop a tick), "parts_us" (part -> us a tick; they add up to tick_us)}."""
@@ -117,11 +97,17 @@ def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> di
         if recorder:
             for name in ("truth", "commands", "internals", "event"):
                 setattr(recorder, name, clocks.wrap("log", getattr(recorder, name)))
-        with _timed_failsafe(clocks):
-            t0 = time.perf_counter()
-            loop.run = clocks.wrap("loop", loop.run)
-            summary = loop.run()
-            wall = time.perf_counter() - t0
+        make_failsafe = loop.make_failsafe
+
+        def timed_failsafe(start_clock):
+            failsafe = make_failsafe(start_clock)
+            failsafe.commands = clocks.wrap("failsafe", failsafe.commands)
+            return failsafe
+        loop.make_failsafe = timed_failsafe
+        t0 = time.perf_counter()
+        loop.run = clocks.wrap("loop", loop.run)
+        summary = loop.run()
+        wall = time.perf_counter() - t0
         if recorder:
             recorder.finish(summary)
     ticks = len(loop.metrics.t_s)
