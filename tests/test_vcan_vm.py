@@ -4,7 +4,12 @@ This kernel has no SocketCAN; tools/vm_run.sh boots a stock Debian kernel (which
 vcan.ko) under QEMU's software emulation with virtme-ng, the host's root file system
 shared read-only, and runs `quadarm-sitl run` there (`auto` picks socketcan on vcan0).
 Lockstep makes the flight independent of the bus: it must equal the same flight flown
-here over udp_multicast, metric for metric. About 90 s, most of it booting and importing.
+here over udp_multicast, metric for metric. Not bit for bit: the guest's CPU is QEMU's
+emulated one (AVX2, no AVX-512), and the compiled libraries round differently on it in the
+last bit. Measured: the trajectories part at tick 1 by 1e-17 m and end 8e-16 m apart, the
+metrics within 1e-15 relative. REL_TOL (1e-9) is far above that and far below what a tick
+flown without its answer, or a frame lost or quantised differently, moves them (in-process
+against the wire: 1e-5 m). About 90 s, most of it booting and importing.
 """
 
 import json
@@ -20,6 +25,7 @@ METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
            "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
            "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
            "joint_torque_max_nm")
+REL_TOL = 1e-9
 
 
 def test_lockstep_flight_over_socketcan_vcan0_in_a_vm(tmp_path):
@@ -50,4 +56,4 @@ def test_lockstep_flight_over_socketcan_vcan0_in_a_vm(tmp_path):
     on_host = json.loads(host_summary.read_text())
     assert on_host["wire"]["can_interface"] == "udp_multicast"
     for key in METRICS:
-        assert in_vm[key] == on_host[key], key
+        assert in_vm[key] == pytest.approx(on_host[key], rel=REL_TOL, abs=1e-15), key
