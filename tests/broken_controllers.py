@@ -1,4 +1,4 @@
-"""Deliberately broken firmwares for the conformance check (tests/test_conformance.py).
+"""Deliberately broken firmwares for the conformance check (tests/test_conformance_broken.py).
 
     python tests/broken_controllers.py KIND [quadarm-sitl controller options ...]
 

@@ -135,6 +135,7 @@ MODULE_MARKS = {
     "test_analysis_plots": ("slow", "netns"),
     "test_bench": ("slow", "netns", "ray"),
     "test_conformance": ("slow", "netns"),
+    "test_conformance_broken": ("slow", "netns"),
     "test_controllers": ("slow", "netns"),
     "test_faults": ("slow", "netns"),
     "test_flight_log": ("slow", "netns"),
@@ -153,10 +154,28 @@ MODULE_MARKS = {
 }
 
 
+# Seconds a module takes (measured, 2 cores, the suite's two workers busy): the longest
+# go first, so that `--dist loadfile` hands them out while the short ones fill the gaps at
+# the end (longest-processing-time-first); modules not named here come after, in order.
+MODULE_SECONDS = {
+    "test_vcan_vm": 155, "test_conformance_broken": 130, "test_lockstep_load": 80,
+    "test_wire": 75, "test_bench": 65, "test_faults": 65, "test_sweeps": 65,
+    "test_ground_station": 65, "test_conformance": 55, "test_flight_log": 55,
+    "test_sweeps_cluster": 45, "test_one_summary": 45, "test_flight_inproc": 45,
+    "test_fuzz_pair": 30, "test_guard": 26, "test_scenarios": 25, "test_sitl_processes": 25,
+    "test_spec_recipes": 16, "test_wire_edges": 15, "test_cli_errors": 15,
+}
+
+
+def _module(item) -> str:
+    return item.module.__name__.rpartition(".")[2]
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        for name in MODULE_MARKS.get(item.module.__name__.rpartition(".")[2], ()):
+        for name in MODULE_MARKS.get(_module(item), ()):
             item.add_marker(name)
+    items.sort(key=lambda item: -MODULE_SECONDS.get(_module(item), 0))   # a stable sort
 
 
 @pytest.fixture(autouse=True)

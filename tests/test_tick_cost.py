@@ -16,7 +16,7 @@ TICKS = 1500                   # the paper task's first 6 s (the helix under way
 
 
 def test_the_in_process_tick_costs_at_most_twice_its_target_in_aba_units():
-    r = tick_cpu_in_aba_units(load_run_config(), flights=3, ticks=TICKS)
+    r = tick_cpu_in_aba_units(load_run_config(), flights=5, ticks=TICKS)
     assert r["tick_aba"] <= BOUND_ABA, r
 
 

@@ -40,8 +40,9 @@ CASES = {
                  wire={"lockstep_timeout_s": 0.01},
                  faults=["udp.sim_to_controller.loss=0.03", "can.sim_to_controller.loss=0.03"]),
     "late_start": Case("late_start", f"the command started {LATE_START_S:g} s after the "
-                       "simulator (which waits for its first HEARTBEAT)",
-                       late_start_s=LATE_START_S),
+                       "simulator (which waits for its first HEARTBEAT); re-send time-out "
+                       "250 ms, as in plain", late_start_s=LATE_START_S,
+                       wire={"lockstep_timeout_s": 0.25}),
     "lost_peer": Case("lost_peer", f"the simulator SIGKILLs itself at sim time {KILL_AT_S:g} s "
                       "(kill.simulator_at_s)", faults=[f"kill.simulator_at_s={KILL_AT_S}"]),
     "realtime": Case("realtime", "the scenario paced by the wall clock (--mode realtime), "

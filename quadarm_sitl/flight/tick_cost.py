@@ -127,19 +127,23 @@ def tick_in_aba_units(cfg, controller_spec: str | None = None, log: bool = False
 
 def tick_cpu_in_aba_units(cfg, flights: int = 3, ticks: int | None = None) -> dict:
     """The in-process tick in ABA units of this process's CPU time (process_time: what
-    other processes on the machine take is not counted): the least over `flights` flights
-    of cfg's scenario (its first `ticks` ticks when given; CPU time of `run_inproc` over
-    the ticks flown), over the median ABA call measured before and after."""
+    other processes on the machine take is not counted): each of `flights` flights of cfg's
+    scenario (its first `ticks` ticks when given; CPU time of `run_inproc` over the ticks
+    flown) over the median ABA call measured just before and just after it, the least of
+    those ratios. Each ratio is of two measures taken under the same load: a busy machine
+    slows both (shared caches), a burst of load that one flight met leaves the others."""
     from quadarm_sitl.flight.inproc import run_inproc
 
-    before = aba_cost_us(cfg, clock=time.process_time)
-    ticks_us = []
+    best = None
     for _ in range(flights):
+        before = aba_cost_us(cfg, clock=time.process_time)
         flown = [0]
         t0 = time.process_time()
         run_inproc(cfg, on_tick=lambda k, n: flown.__setitem__(0, k + 1),
                    stop_requested=lambda: "enough" if ticks and flown[0] >= ticks else None)
-        ticks_us.append((time.process_time() - t0) / flown[0] * 1e6)
-    aba_us = (before + aba_cost_us(cfg, clock=time.process_time)) / 2
-    tick_us = min(ticks_us)
+        tick_us = (time.process_time() - t0) / flown[0] * 1e6
+        aba_us = (before + aba_cost_us(cfg, clock=time.process_time)) / 2
+        if best is None or tick_us / aba_us < best[0] / best[1]:
+            best = (tick_us, aba_us)
+    tick_us, aba_us = best
     return {"tick_cpu_us": tick_us, "aba_cpu_us": aba_us, "tick_aba": tick_us / aba_us}
