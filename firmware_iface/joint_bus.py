@@ -98,14 +98,14 @@ class JointBusCodec:
                             tail)
 
     def encode_torque(self, t: JointTorque) -> list[can.Message]:
-        tau = np.asarray(t.joint_torque_nm, float)
         lo, hi = self._tau_lim
-        outside = ~((tau >= lo) & (tau <= hi))                 # out of range, inf or NaN
-        mask = sum(1 << i for i in np.flatnonzero(outside).tolist())   # bit i: tau(i+1)
-        clipped = np.clip(np.nan_to_num(tau, nan=0.0), lo, hi)   # NaN -> 0
-        tail = {"Saturated": mask | t.saturated_mask}
-        return self._frames(self._torque, _TAU_NAMES, clipped.tolist(),
-                            {"Tick": t.tick % TICK_MODULO}, tail)
+        mask, clipped = t.saturated_mask, []
+        for i, tau in enumerate(float(v) for v in t.joint_torque_nm):
+            if not lo <= tau <= hi:                  # out of range, inf or NaN
+                mask |= 1 << i                       # bit i: tau(i+1)
+            clipped.append(min(max(0.0 if math.isnan(tau) else tau, lo), hi))   # NaN -> 0
+        return self._frames(self._torque, _TAU_NAMES, clipped, {"Tick": t.tick % TICK_MODULO},
+                            {"Saturated": mask})
 
     @staticmethod
     def is_state(frame: can.Message) -> bool:

@@ -24,11 +24,14 @@ After the move the last pose is held.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import BSpline, make_interp_spline
 
 from quadarm_sitl.config import Trajectory
+
+if TYPE_CHECKING:
+    from scipy.interpolate import BSpline
 
 ZERO6 = np.zeros(6)
 
@@ -151,6 +154,10 @@ def _offset_at(spec: Trajectory, t_s: float) -> np.ndarray:
 def _min_jerk_pieces(spec: Trajectory) -> list[tuple[float, float, BSpline]]:
     """The knots cut at every hold (two equal offsets in a row) into runs; each run with
     two or more knots is one clamped quintic spline, at rest at both of its ends."""
+    # scipy only here: its import is half a second of every process's start, and only
+    # waypoint scenarios with the min-jerk time law need it
+    from scipy.interpolate import make_interp_spline
+
     runs, run = [], []
     for t, offset in _knots(spec):
         if run and np.array_equal(offset, run[-1][1]):

@@ -12,6 +12,7 @@ the controller, asks: the read-only parameters and AUTOPILOT_VERSION (docs/groun
 
 from __future__ import annotations
 
+import math
 import select
 import time
 
@@ -142,14 +143,14 @@ class Simulator(Endpoint):
     def _checked_setpoints(self, controls) -> np.ndarray:
         """Rotor setpoints from HIL_ACTUATOR_CONTROLS: outside [-1, 1] saturated and counted;
         NaN or inf counted and kept as NaN, which engages the failsafe."""
-        c = np.asarray(controls, float)
-        if not np.all(np.isfinite(c)):
+        c = [float(v) for v in controls]
+        if not all(math.isfinite(v) for v in c):
             self.input_checks["nonfinite_setpoints"] += 1
             return np.full(4, np.nan)
-        if np.any(np.abs(c) > 1.0):
+        if any(abs(v) > 1.0 for v in c):
             self.input_checks["saturated_setpoints"] += 1
-            c = np.clip(c, -1.0, 1.0)
-        return c * self.wire.thrust_full_scale_n
+            c = [min(max(v, -1.0), 1.0) for v in c]
+        return np.array(c) * self.wire.thrust_full_scale_n
 
     def await_controller(self) -> None:
         """Start tick 0 once the controller's HEARTBEAT is heard (or after
