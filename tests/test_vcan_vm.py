@@ -10,8 +10,9 @@ metric for metric. Not bit for bit: the guest's CPU is QEMU's emulated one (AVX2
 AVX-512), and the compiled libraries round differently on it in the last bit. Measured:
 on short_hop the trajectories part at tick 1 by 1e-17 m and end 8e-16 m apart, the
 metrics within 1e-15 relative. REL_TOL (1e-9) is far above that and far below what a
-tick flown without its answer, or a frame lost or quantised differently, moves them (in-
-process against the wire: 1e-5 m). About 100 s alone, most of it booting and importing.
+tick flown without its answer, or a frame lost or quantised differently, moves them
+(in-process against the wire: 1e-5 m). About 100 s alone, most of it booting and
+importing.
 """
 
 import json
