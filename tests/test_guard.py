@@ -55,12 +55,15 @@ def _cmdline(pid):
 
 
 def _group(pgid):
-    """pid -> command line of the live processes of a group (read, never signalled)."""
+    """pid -> command line of the live processes of a group (read, never signalled). A
+    process with no command line is on its way out (its memory already gone): not live."""
     out = {}
     for entry in Path("/proc").iterdir():
         st = _stat(entry.name) if entry.name.isdigit() else None
         if st is not None and int(st[2]) == pgid and st[0] != "Z":
-            out[entry.name] = _cmdline(entry.name)
+            cmd = _cmdline(entry.name)
+            if cmd:
+                out[entry.name] = cmd
     return out
 
 

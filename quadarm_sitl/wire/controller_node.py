@@ -257,6 +257,10 @@ class ControllerNode(Endpoint):
             if last_rx is None and now - started > startup_timeout_s:
                 raise SimulatorSilent(f"no data from the simulator within {startup_timeout_s} s")
             elif last_rx is not None and now - last_rx > self.wire.peer_timeout_s:
+                if self._drain():            # a last look first: a process stopped and
+                    last_rx = now            # continued between its wait and its clock
+                    self._serve_pending()    # has the simulator's data waiting
+                    continue
                 raise SimulatorSilent(f"the simulator has been silent for "
                                       f"{self.wire.peer_timeout_s} s (last data at tick "
                                       f"{self._tick_base + (self._last_tick16 or 0)})")
