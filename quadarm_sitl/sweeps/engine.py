@@ -28,6 +28,7 @@ from .spec import Flight, write_flight_files
 
 SUMMARY = "summary.json"
 WAIT_S = 0.5          # ray.wait in slices: Ctrl-C and SIGTERM are seen between them
+CANCEL_SETTLE_S = 10.0  # after Ctrl-C: how long the cancelled flights get to end
 LOG = "flight.mcap"
 
 
@@ -160,6 +161,10 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
     finally:
         for ref in pending:
             ray.cancel(ref)
+        if pending:     # let the cancelled flights' replies in before Ray shuts down: a
+            # reply that reaches a driver tearing down aborts it inside Ray ("Tried to
+            # complete task that was not pending")
+            ray.wait(list(pending), num_returns=len(pending), timeout=CANCEL_SETTLE_S)
         _stop_in_background(stop)
     return results
 
