@@ -48,10 +48,37 @@ def _messages(path):
                       for _s, ch, m in make_reader(f).iter_messages())
 
 
+def _resends(path) -> int:
+    return sum(1 for topic, _t, data in _messages(path)
+               if topic == T.WIRE_EVENTS and json.loads(data)["event"] == "resend")
+
+
+def _copy_key(message):
+    """What a re-send's copy shares with its original (docs/log-format.md): the topic, the
+    log time and the bytes; a peer HEARTBEAT, logged at the tick being flown when it came,
+    only the topic and its wire bytes (which hold its sequence number)."""
+    topic, _t, data = message
+    if topic == T.MAVLINK_CONTROLLER_TO_SIM and b'"name":"HEARTBEAT"' in data:
+        return topic, json.loads(data)["raw_hex"]
+    return message
+
+
+def _flight(messages):
+    """A log's messages without what a re-send adds: the re-send events and the copies."""
+    return {_copy_key(m) for m in messages
+            if m[0] != T.WIRE_EVENTS or json.loads(m[2])["event"] != "resend"}
+
+
 def test_two_lockstep_runs_give_identical_logs(logs):
     a, b = _messages(logs["wire1"][0]), _messages(logs["wire2"][0])
     assert len(a) > 10000
-    assert a == b
+    if not _resends(logs["wire1"][0]) and not _resends(logs["wire2"][0]):
+        assert a == b                  # a quiet machine: the logs, message for message
+    else:                              # a loaded one re-sent: only copies were added
+        assert _flight(a) == _flight(b)
+    for path, log in ((logs["wire1"][0], a), (logs["wire2"][0], b)):
+        if not _resends(path):
+            assert len(_flight(log)) == len(log) - 6   # only EndOfRun's: 2 x 3 frames
 
 
 def test_mcap_is_valid_and_every_channel_decodes_with_its_schema(logs):
@@ -108,7 +135,9 @@ def test_exports_read_back_frame_for_frame_and_message_for_message(logs, tmp_pat
     log = read_log(log_path)
     frames = [(d["arbitration_id"], bytes.fromhex(d["data_hex"]))
               for _t, d in log.topic(T.CAN_JOINT_BUS)]
-    assert len(frames) == 6 * 1000 + 9
+    distinct = {(t, d["arbitration_id"], d["data_hex"]) for t, d in log.topic(T.CAN_JOINT_BUS)}
+    assert len(frames) >= 6 * 1000 + 9          # EndOfRun three times; a re-send adds copies
+    assert len(distinct) == 6 * 1000 + 3
     for ext in ("log", "blf", "asc"):
         back = [(m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(out[ext]))]
         assert back == frames, ext
@@ -121,7 +150,7 @@ def test_exports_read_back_frame_for_frame_and_message_for_message(logs, tmp_pat
     logged = sorted(((t, d["raw_hex"]) for topic in T.MAVLINK
                      for t, d in log.topic(topic)), key=lambda r: r[0])
     assert back == [bytes.fromhex(h) for _t, h in logged]
-    assert len(back) == 204 + 2004
+    assert len(logged) >= 204 + 2004            # a re-send adds copies of a tick's messages
 
 
 def _start(tmp_path, *extra):

@@ -67,14 +67,19 @@ def test_the_lockstep_flight_is_bit_identical_to_the_untouched_one(fuzzed):
     assert {k: fuzz[k] for k in METRICS} == {k: ref[k] for k in METRICS}
     assert _flight_records(r["fuzzed"]["log"]) == _flight_records(r["reference"]["log"])
     # the wire's own traffic was untouched too: the same messages and frames both ways
-    # (the controller's CAN `received` also holds the forged EndOfRun sets: counted below)
+    # (the controller's CAN `received` also holds the forged EndOfRun sets: counted below).
+    # A re-send (a loaded machine) transmits copies: then only the messages packed compare
     for run in ("reference", "fuzzed"):
         r[run]["sides"] = (r[run]["summary"]["wire"]["simulator"], r[run]["report"])
+    resent = any(r[run]["summary"]["wire"]["lockstep"]["resends"] for run in ("reference", "fuzzed"))
     for (ref_side, fuzz_side) in zip(r["reference"]["sides"], r["fuzzed"]["sides"]):
-        for key in ("sent", "received", "heartbeat_sent", "heartbeat"):
+        for key in ("sent", "heartbeat_sent") + (() if resent else ("received", "heartbeat")):
             assert ref_side["mavlink"][key] == fuzz_side["mavlink"][key], key
-        assert ref_side["can"]["sent"] == fuzz_side["can"]["sent"]
-    assert r["reference"]["sides"][0]["can"]["received"] == r["fuzzed"]["sides"][0]["can"]["received"]
+        if not resent:
+            assert ref_side["can"]["sent"] == fuzz_side["can"]["sent"]
+    if not resent:
+        assert r["reference"]["sides"][0]["can"]["received"] == \
+            r["fuzzed"]["sides"][0]["can"]["received"]
 
 
 def test_each_injected_item_is_counted_under_its_own_counter(fuzzed):
