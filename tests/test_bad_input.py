@@ -90,9 +90,11 @@ def test_bad_can_frames_are_counted_and_dropped():
     bus_b.shutdown()
 
 
-def test_nonfinite_setpoints_engage_the_failsafe_and_out_of_range_ones_saturate(pair):
+def test_nonfinite_setpoints_are_the_controllers_failure_and_out_of_range_ones_saturate(pair):
     sim, _ctl, _wire, _bus = pair
-    assert np.all(np.isnan(sim._checked_setpoints([0.1, np.nan, 0.1, 0.1])))
+    sim._checked_setpoints([0.1, np.nan, 0.1, 0.1])
+    assert sim.controller_failure.reason == \
+        "the controller's commands are invalid: rotor_thrust_n[1] is nan"
     f = sim._checked_setpoints([2.0, -3.0, 0.5, 0.0])
     np.testing.assert_allclose(f, [100.0, -100.0, 50.0, 0.0])
     assert sim.input_checks["nonfinite_setpoints"] == 1

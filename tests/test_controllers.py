@@ -143,8 +143,10 @@ def test_a_controller_that_raises_ends_its_flight_through_the_failsafe(tmp_path)
         "class Boom:\n    def __init__(self, vehicle, rates, reference):\n        pass\n"
         "    def step(self, t_s, meas):\n        raise ZeroDivisionError(f'at {t_s}')\n")
     summary, _ee, proc = fly(tmp_path, "boom", "--transport", "inproc",
-                             "--controller", "boom.py:Boom", "--scenario", "builtin:short_hop")
-    assert proc.returncode == 1
-    assert summary["failsafe"]["reason"] == "the controller raised ZeroDivisionError: at 0.0"
+                             "--controller", "boom.py:Boom", "--scenario", "builtin:short_hop",
+                             expect=(4,))
+    assert proc.returncode == 4
+    assert summary["failsafe"]["reason"] == ("the controller raised ZeroDivisionError: at 0.0 "
+                                             "(boom.py:5, in step)")
     assert summary["divergence_reason"].startswith("failsafe: the controller raised")
     assert summary["sim_time_s"] == pytest.approx(0.5, abs=0.01)     # failsafe_hold_s

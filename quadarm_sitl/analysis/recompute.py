@@ -41,14 +41,15 @@ METRIC_KEYS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
                "rotor_limits_n", "rotor_saturated_s",
                "joint_torque_max_nm", "diverged_at_s", "divergence_reason")
 SATURATION_KEYS = ("rotor_limits_n", "rotor_saturated_s")   # not in logs of before them
-RECOMPUTED = (*METRIC_KEYS, "failsafe")
+RECOMPUTED = (*METRIC_KEYS, "failsafe", "controller_failed")
 FROM_RUN_METADATA = ("config", "mode")
 CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
 
 # The keys of a summary, in the run's order, when the log has none to follow (cut short)
 INPROC_KEYS = (METRIC_KEYS[:2] + ("wall_time_s", "rtf") + METRIC_KEYS[2:]
-               + ("config", "failsafe", "interrupted"))
-WIRE_KEYS = INPROC_KEYS[:-2] + ("mode", "wire", "failsafe", "interrupted", "faults")
+               + ("config", "failsafe", "controller_failed", "interrupted"))
+WIRE_KEYS = INPROC_KEYS[:-3] + ("mode", "wire", "failsafe", "controller_failed", "interrupted",
+                                "faults")
 
 
 def rotor_limits(config: dict) -> tuple[float, float] | None:
@@ -73,6 +74,15 @@ def failsafe_record(log: FlightLog) -> dict | None:
     for _t, ev in log.topic(T.WIRE_EVENTS):
         if ev.get("event") == "failsafe":
             return dict(ev["detail"])
+    return None
+
+
+def controller_failure_record(log: FlightLog) -> dict | None:
+    """The summary's `controller_failed` from the log's `controller_failed` event (the
+    tick it failed at, the reason), None when the controller never failed."""
+    for t_ns, ev in log.topic(T.WIRE_EVENTS):
+        if ev.get("event") == "controller_failed":
+            return {"at_s": ev["t_s"], "reason": ev["detail"]["reason"]}
     return None
 
 
@@ -105,6 +115,7 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
         metrics.diverged_at_s = failsafe["engaged_at_s"]
         metrics.divergence_reason = "failsafe: " + failsafe["reason"]
     return metrics, {"sim_time_s": sim_time, "failsafe": failsafe,
+                     "controller_failed": controller_failure_record(log),
                      "rotor_limits_n": list(limits) if limits is not None else None,
                      "rotor_saturated_s": [float(v) for v in saturated_s]}
 
@@ -117,7 +128,7 @@ def recompute_summary(log: FlightLog) -> dict:
     carried = run or {}
     ours = {k: v for k, v in metrics.summary(extra["sim_time_s"], 0.0, log.config).items()
             if k not in CARRIED}
-    for k in ("failsafe", *SATURATION_KEYS):
+    for k in ("failsafe", "controller_failed", *SATURATION_KEYS):
         ours[k] = extra[k]
     if wire:
         mode = log.run_info.get("mode")

@@ -15,11 +15,8 @@ from quadarm_sitl.config.faults import Faults, parse_fault_options
 from quadarm_sitl.config.files import VEHICLES
 from quadarm_sitl.flight.summary import format_summary, write_summary
 
-EXIT_DIVERGED = 1
-EXIT_CONFIG = 2
-EXIT_PROCESS_DIED = 3
-EXIT_INTERRUPTED = 130
-EXIT_BROKEN_PIPE = 141          # 128 + SIGPIPE: what a tool killed by a closed pipe returns
+from quadarm_sitl.exits import (EXIT_BROKEN_PIPE, EXIT_CONFIG, EXIT_CONTROLLER_FAILED,  # noqa: F401
+                                EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_PROCESS_DIED)
 
 
 def _progress(total_s: float, enabled: bool):
@@ -173,9 +170,27 @@ def _end_of_run(summary: dict, args, logged: bool) -> int:
         print(f"  summary written to {args.summary}")
     if logged:
         print(f"  flight log: {args.log} (quadarm-sitl analyze {args.log})")
+    return exit_status(summary)
+
+
+def exit_status(summary: dict) -> int:
+    """A flight's exit status (README, "Exit statuses"): 130 interrupted, 4 the controller
+    failed, 1 diverged (a divergence limit or the failsafe), 0 stable."""
     if summary.get("interrupted"):
         return EXIT_INTERRUPTED
+    if summary.get("controller_failed"):
+        return EXIT_CONTROLLER_FAILED
     return 0 if summary["stable"] else EXIT_DIVERGED
+
+
+def say_controller_failure(failure, args, prog: str) -> None:
+    """The controller's failure on stderr: the reason, and its traceback with --debug."""
+    if getattr(args, "debug", False):
+        print(failure.traceback.rstrip(), file=sys.stderr)
+        print(f"{prog}: {failure.reason}", file=sys.stderr)
+    else:
+        print(f"{prog}: {failure.reason} (the traceback: --debug, or the flight log's "
+              "/wire/events)", file=sys.stderr)
 
 
 def _instance_number(text: str) -> int:
@@ -218,6 +233,9 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
                    help="lockstep: sim time advances when the controller has answered "
                         "(deterministic); realtime: paced by the wall clock")
+    p.add_argument("--debug", action="store_true",
+                   help="a failing controller's full traceback on stderr (the flight log "
+                        "has it in any case)")
     if p.prog.split()[-1] in ("run", "sim"):
         _add_gcs_options(p)
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import sys
 
-from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_DIVERGED, EXIT_INTERRUPTED,
+from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_CONTROLLER_FAILED, EXIT_INTERRUPTED,
                                           EXIT_PROCESS_DIED, _common_argv, _config_error,
                                           _controller, _end_of_run, _load, _on_stop_signals,
                                           _progress, _recorder, _sigterm_interrupts, _wire,
-                                          default_log_path, fault_keys)
+                                          default_log_path, exit_status, fault_keys,
+                                          say_controller_failure)
 from quadarm_sitl.flight.summary import write_summary
 
 
@@ -45,9 +46,7 @@ def cmd_sim(args) -> int:
         recorder.finish(summary)
     if args.summary:
         write_summary(summary, args.summary)
-    if summary["interrupted"]:
-        return EXIT_INTERRUPTED
-    return 0 if summary["stable"] else EXIT_DIVERGED
+    return exit_status(summary)
 
 
 def _final_summary(summary: dict, interface: str, controller_report, controller) -> dict:
@@ -87,6 +86,10 @@ def cmd_controller(args) -> int:
         rc = 0
     finally:
         node.close()
+    if node.failure is not None:
+        say_controller_failure(node.failure, args, "quadarm-sitl controller")
+        report["failure"] = node.failure.reason
+        rc = EXIT_CONTROLLER_FAILED
     if args.report:
         write_summary(report, args.report)
     return EXIT_INTERRUPTED if stopped else rc
@@ -129,7 +132,9 @@ def cmd_run(args) -> int:
         try:
             summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder,
                                  stop_requested=lambda: stop[0] if stop else None,
-                                 controller=controller, reference=reference)
+                                 controller=controller, reference=reference,
+                                 on_failure=lambda f: say_controller_failure(f, args,
+                                                                             "quadarm-sitl"))
         finally:
             if recorder:
                 recorder.finish(summary)
@@ -180,7 +185,8 @@ def _run_wire(cfg, args) -> int:
         _say_gcs(gcs)
     rc, sim, controller = run_pair(common, sim_extra,
                                    progress=not args.quiet and sys.stderr.isatty(),
-                                   sim_fds=sim_fds)
+                                   sim_fds=sim_fds,
+                                   controller_extra=["--debug"] if args.debug else [])
     if sim is None:
         print(f"quadarm-sitl: the simulator left no summary (exit status {rc})", file=sys.stderr)
         return EXIT_PROCESS_DIED

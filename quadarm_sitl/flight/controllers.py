@@ -10,10 +10,14 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import inspect
+import os
 import sys
+import sysconfig
+import traceback
 from pathlib import Path
+from typing import NamedTuple
 
-from quadarm_iface.controller import Rates
+from quadarm_iface.controller import InvalidCommands, Rates
 from quadarm_sim.tomlcheck import ConfigError
 
 from quadarm_sitl.config import RunConfig
@@ -75,3 +79,37 @@ def build_controller(cfg: RunConfig, spec: str | None = None, reference=None):
     except Exception as exc:       # noqa: BLE001 - the user's constructor failed
         raise ConfigError(f"--controller {spec!r}: {cls.__name__}(vehicle, rates, reference) "
                           f"failed: {type(exc).__name__}: {exc}") from None
+
+
+class ControllerFailure(NamedTuple):
+    """Why a controller stopped flying: the one-line reason (the failsafe's, the summary's)
+    and the full traceback (the flight log's, and stderr's with --debug)."""
+    reason: str
+    traceback: str
+
+
+_LIBRARY_DIRS = tuple({os.path.realpath(sysconfig.get_paths()[key]) + os.sep
+                       for key in ("stdlib", "platstdlib", "purelib", "platlib")})
+
+
+def _shown(path: str) -> str:
+    try:
+        rel = os.path.relpath(path)
+    except ValueError:             # another drive
+        return path
+    return path if rel.startswith("..") else rel
+
+
+def failure_of(exc: BaseException) -> ControllerFailure:
+    """The failure a step's exception or invalid answer (`InvalidCommands`) is: the reason
+    names the exception and the place it was raised in the controller's code (the deepest
+    frame outside Python's library and the installed packages; the deepest of all when
+    every frame is in them, as for the paper's controller in a wheel)."""
+    text = "".join(traceback.format_exception(exc))
+    if isinstance(exc, InvalidCommands):
+        return ControllerFailure(f"the controller's commands are invalid: {exc}", text)
+    frames = traceback.extract_tb(exc.__traceback__)
+    own = [f for f in frames if not os.path.realpath(f.filename).startswith(_LIBRARY_DIRS)]
+    where = (own or frames)[-1] if frames else None
+    at = f" ({_shown(where.filename)}:{where.lineno}, in {where.name})" if where else ""
+    return ControllerFailure(f"the controller raised {type(exc).__name__}: {exc}{at}", text)

@@ -16,8 +16,9 @@ from quadarm_sitl.config import RunConfig
 class Failsafe:
     """Which commands fly (SPEC.md, staleness and failsafe): the controller's, saturated to
     the vehicle's limits; the last ones held while none is new; hover share and a limp arm
-    once they are `stale_after_s` old or a rotor setpoint is not finite, flown for
-    `hold_s` before the run ends."""
+    once they are `stale_after_s` old or the controller failed (`engage`), flown for
+    `hold_s` before the run ends. The commands it is given are checked already (finite,
+    4 and 5 of them: quadarm_iface.controller.checked_commands, the simulator's receive)."""
 
     def __init__(self, cfg: RunConfig, start_clock: float, recorder=None):
         v = cfg.vehicle
@@ -60,10 +61,6 @@ class Failsafe:
     def commands(self, t: float, now: float, new: Commands | None) -> tuple[Commands, str]:
         """The commands flown at tick time t (`now` on the staleness clock) and their
         source: "controller", "held" or "failsafe"."""
-        if new is not None and not np.isfinite(new.rotor_thrust_n).all():
-            if self.engaged is None:
-                self.engage(t, 0.0, "non-finite rotor setpoint")
-            new = None
         if new is not None:
             self.held, self.fresh_at = new, now
         else:

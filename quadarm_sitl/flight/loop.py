@@ -25,11 +25,12 @@ from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 
-from quadarm_iface.controller import internals_of
+from quadarm_iface.controller import checked_commands, internals_of
 from quadarm_iface.mavlink_wire import in_layout
 from quadarm_iface.types import Commands, Measurements
 
 from quadarm_sitl.config import RunConfig
+from quadarm_sitl.flight.controllers import ControllerFailure, failure_of
 from quadarm_sitl.flight.failsafe import Failsafe, SensorFaults
 from quadarm_sitl.flight.inputs import build_plant_and_sensors, desired_for_truth
 from quadarm_sitl.flight.metrics import FlightMetrics
@@ -41,7 +42,7 @@ class Answer(NamedTuple):
     tick: int | None = None
     commands: Commands | None = None
     internals: dict | None = None
-    failure: str | None = None     # the controller raised instead of answering
+    failure: ControllerFailure | None = None   # it raised, or answered no valid commands
     lost: str | None = None        # why the controller was given up (lockstep: it is gone)
 
 
@@ -84,9 +85,9 @@ class InProcessLink:
 
     def answer(self, k: int) -> Answer:
         try:
-            cmd = self.controller.step(self._t, self._meas)
+            cmd = checked_commands(self.controller.step(self._t, self._meas))
         except Exception as exc:   # noqa: BLE001 - a controller's error ends its flight, reported
-            return Answer(failure=f"{type(exc).__name__}: {exc}")
+            return Answer(failure=failure_of(exc))
         return Answer(k, cmd, in_layout(internals_of(self.controller)))
 
     def now(self, t: float) -> float:
@@ -115,8 +116,10 @@ class TickRecord(NamedTuple):
 class TickLoop:
     def __init__(self, cfg: RunConfig, link: ControllerLink, recorder=None,
                  stop_requested: Callable[[], str | None] | None = None,
-                 on_tick: Callable[[int, int], None] | None = None, reference=None):
+                 on_tick: Callable[[int, int], None] | None = None, reference=None,
+                 on_failure: Callable[[ControllerFailure], None] | None = None):
         self.cfg, self.link, self.recorder = cfg, link, recorder
+        self.on_failure = on_failure
         self.stop_requested = stop_requested or (lambda: None)
         self.on_tick = on_tick
         self.plant, self.sensors = build_plant_and_sensors(cfg)
@@ -128,6 +131,7 @@ class TickLoop:
         self.sensor_faults = SensorFaults(cfg, self.on_fault)
         self.tick = -1                 # the tick being flown (log time of the wire's events)
         self.failsafe: Failsafe | None = None
+        self.controller_failure: ControllerFailure | None = None
 
     def make_failsafe(self, start_clock: float) -> Failsafe:
         """The run's failsafe, made when the run starts (its clock starts then)."""
@@ -136,6 +140,19 @@ class TickLoop:
     def on_fault(self, stream: str, kind: str) -> None:
         if self.recorder and self.tick >= 0:
             self.recorder.event(self.tick * self.dt, "fault", stream=stream, kind=kind)
+
+    def _controller_failed(self, t: float, failure: ControllerFailure) -> None:
+        """The flight ends through the failsafe with the reason; the traceback goes to the
+        log (event `controller_failed`) and to the caller (stderr with --debug)."""
+        if self.controller_failure is not None:
+            return
+        self.controller_failure = failure
+        if self.recorder:
+            self.recorder.event(t, "controller_failed", reason=failure.reason,
+                                traceback=failure.traceback)
+        self.failsafe.engage(t, 0.0, failure.reason)
+        if self.on_failure:
+            self.on_failure(failure)
 
     def _log(self, record: TickRecord | None, k: int, t: float, truth, x_e_d, x_e_d_dot):
         """The last tick's outcome and this tick's ground truth."""
@@ -182,7 +199,7 @@ class TickLoop:
             if rec and not link.log_while_waiting:      # real time: after the answer
                 self._log(record, k, t, truth, x_e_d, x_e_d_dot)
             if answer.failure is not None:
-                failsafe.engage(t, 0.0, f"the controller raised {answer.failure}")
+                self._controller_failed(t, answer.failure)
             if answer.lost is not None:
                 failsafe.engage(t, link.now(t) - failsafe.fresh_at,
                                 f"the controller is lost: {answer.lost}")
@@ -221,5 +238,8 @@ class TickLoop:
             summary["mode"] = self.link.mode
             summary["wire"] = wire
         summary["failsafe"] = fs.engaged
+        failure = self.controller_failure
+        summary["controller_failed"] = None if failure is None else {
+            "at_s": fs.engaged["engaged_at_s"], "reason": failure.reason}
         summary["interrupted"] = interrupted
         return summary

@@ -45,6 +45,9 @@ def format_summary(s: dict) -> str:
             f"seed {cfg.get('seed', '?')}")
     if s.get("interrupted"):
         verdict = (f"INTERRUPTED ({s['interrupted']['signal']}) at {s['interrupted']['at_s']:.2f} s")
+    elif s.get("controller_failed"):
+        f = s["controller_failed"]
+        verdict = f"CONTROLLER FAILED at {f['at_s']:.3f} s: {f['reason']}"
     elif s["stable"]:
         verdict = f"STABLE: flew {s['sim_time_s']:.2f} s"
     else:

@@ -22,15 +22,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadarm_iface.controller import internals_of
+from quadarm_iface.controller import checked_commands, internals_of
 from quadarm_iface.joint_bus import (FrameAssembler, JointTorque, TICK_MODULO, drain_bus,
                                      ticks_ahead)
 from quadarm_iface.mavlink_wire import NedConversion, internals_message
+from quadarm_iface.status_text import FAILURE_SEVERITY, TRACEBACK_SEVERITY, status_texts
 from quadarm_iface.types import Measurements
 
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
-from quadarm_sitl.flight.controllers import build_controller
+from quadarm_sitl.flight.controllers import ControllerFailure, build_controller, failure_of
 from quadarm_sitl.wire.endpoint import CONTROLLER_TO_SIM, Endpoint
 from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
 from quadarm_sitl.wire.simulator import rate_hz
@@ -38,6 +39,9 @@ from quadarm_sitl.wire.simulator import rate_hz
 
 class SimulatorSilent(RuntimeError):
     pass
+
+
+FAILURE_TEXT_ID, TRACEBACK_TEXT_ID = 1, 2      # STATUSTEXT ids (firmware_iface/SPEC.md)
 
 
 @dataclass
@@ -77,6 +81,7 @@ class ControllerNode(Endpoint):
         self._newest_wall = time.perf_counter()   # when it was heard
         self.forged_end_of_run = 0   # EndOfRun frames of a tick already answered: ignored
         self.finished = False
+        self.failure: ControllerFailure | None = None   # the controller's, once it failed
 
     def _on_mavlink(self, m) -> None:
         stamp = int(m.time_boot_ms)
@@ -160,6 +165,8 @@ class ControllerNode(Endpoint):
             return
         keep = []
         for state in self._pending:
+            if self.failure is not None:
+                return
             if self._ends_the_run(state):
                 self.finished = True
                 return
@@ -191,7 +198,7 @@ class ControllerNode(Endpoint):
             return
         for i, state in enumerate(pending):
             ahead = 1 if self._cache is None else (state.tick - self._cache[0]) % TICK_MODULO
-            if 0 < ahead < TICK_MODULO // 2:
+            if 0 < ahead < TICK_MODULO // 2 and self.failure is None:
                 newest = i == len(pending) - 1
                 self._step(state, answer=newest)
                 self.skipped_ticks += not newest
@@ -206,7 +213,11 @@ class ControllerNode(Endpoint):
             self._joint_stamp = t
         pose_stamp, p, euler = self._pose
         meas = Measurements(t, pose_stamp, p, euler, self._joint_stamp, state.q_joint_rad)
-        cmd = self.controller.step(t, meas)
+        try:
+            cmd = checked_commands(self.controller.step(t, meas))
+        except Exception as exc:   # noqa: BLE001 - a controller's error ends its flight, reported
+            self._fail(failure_of(exc))
+            return
         if self.steps == 0:
             self.restart_accounts()     # the run's accounts start with the first answer
         pack = self.mav.pack if answer else self.mav.encode
@@ -224,6 +235,17 @@ class ControllerNode(Endpoint):
             if self.telemetry and self.realtime:     # real time: after the commands
                 self.udp.send(self._telemetry(k, pack))
         self.steps += 1
+
+    def _fail(self, failure: ControllerFailure) -> None:
+        """Tell the simulator why (STATUSTEXT: the traceback, then the reason) and stop
+        serving: the flight ends through the simulator's failsafe."""
+        self.failure = failure
+        for text, severity, text_id in ((failure.traceback, TRACEBACK_SEVERITY,
+                                         TRACEBACK_TEXT_ID),
+                                        (failure.reason, FAILURE_SEVERITY, FAILURE_TEXT_ID)):
+            for m in status_texts(text, severity, text_id):
+                self.udp.send(self.mav.pack(m))
+        self.finished = True
 
     def _telemetry(self, k: int, pack) -> bytes:
         """The controller's internals of tick k as DEBUG_FLOAT_ARRAY (SPEC.md; array_id 0
@@ -264,7 +286,8 @@ class ControllerNode(Endpoint):
                 raise SimulatorSilent(f"the simulator has been silent for "
                                       f"{self.wire.peer_timeout_s} s (last data at tick "
                                       f"{self._tick_base + (self._last_tick16 or 0)})")
-        self._linger()
+        if self.failure is None:
+            self._linger()
         return self.report()
 
     def _wait_window(self) -> tuple[float, float]:

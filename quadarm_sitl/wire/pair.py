@@ -26,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from quadarm_sitl.exits import EXIT_CONTROLLER_FAILED
+
 NETNS_ENV = "QUADARM_SITL_NETNS"
 NETNS_SETUP = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""
 
@@ -167,14 +169,16 @@ def _python(role: str) -> list[str]:
 
 
 def run_pair(common: list[str], sim_extra: list[str], progress: bool,
-             sim_fds: tuple[int, ...] = ()) -> tuple[int, dict | None, dict | None]:
+             sim_fds: tuple[int, ...] = (), controller_extra: list[str] = ()
+             ) -> tuple[int, dict | None, dict | None]:
     """Start controller and simulator with the same options; wait; return their reports:
     the simulator's is the run's summary, merged already (`merge` of it returns it as it
     is), the controller's as it wrote it. `sim_fds`: descriptors the simulator inherits."""
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-sitl-"))
     sim_json, ctl_json = tmp / "sim.json", tmp / "controller.json"
     controller = subprocess.Popen([*_python("controller"), "controller", *common,
-                                   "--report", str(ctl_json)], preexec_fn=_die_with_parent)
+                                   *controller_extra, "--report", str(ctl_json)],
+                                  preexec_fn=_die_with_parent)
     # the simulator merges the controller's report into the summary it writes (the log's
     # and sim.json), so that the log holds the run's final summary
     sim = subprocess.Popen([*_python("sim"), "sim", *common, *sim_extra,
@@ -196,8 +200,9 @@ def run_pair(common: list[str], sim_extra: list[str], progress: bool,
             if sim.poll() is not None:
                 break
             if controller.poll() is not None and controller.returncode != 0:
-                print(f"quadarm-sitl: the controller exited ({controller.returncode}); "
-                      "waiting for the simulator's failsafe", file=sys.stderr)
+                if controller.returncode != EXIT_CONTROLLER_FAILED:     # it said why already
+                    print(f"quadarm-sitl: the controller exited ({controller.returncode}); "
+                          "waiting for the simulator's failsafe", file=sys.stderr)
                 sim.wait(30)
                 break
             time.sleep(0.05)

@@ -45,6 +45,7 @@ class _WireLink:
         self.stats = ExchangeStats()
         self._sent = ([], [])          # this tick's datagrams and frames (for re-sends)
         self.sent_at = 0.0             # perf_counter when this tick's data went out
+        self._failure_given = False    # the controller's failure handed to the loop
 
     def start(self) -> None:
         self.sim.cpu = pin_to_cpu("simulator", self.wire.instance, self.wire.cpu_affinity)
@@ -59,6 +60,14 @@ class _WireLink:
         self.sent_at = time.perf_counter()
         self.sim.flush_gcs()           # the tick's messages once: re-sends are not copied
         self.stats.ticks += 1
+
+    def failed(self) -> Answer | None:
+        """The controller's failure as an answer, once, when it has told us of one."""
+        failure = self.sim.controller_failure
+        if failure is None or self._failure_given:
+            return None
+        self._failure_given = True
+        return Answer(failure=failure)
 
     def end(self, end_tick, truth, meas) -> None:
         self.sim.end_of_run(end_tick, truth, meas)
@@ -130,6 +139,9 @@ class LockstepLink(_WireLink):
         fds = [sim.udp, sim.bus] + ([watch] if watch is not None and watch.selectable else [])
         while True:
             sim._drain()
+            if (failed := self.failed()) is not None:
+                self.lost = failed.failure.reason      # no answer is waited for again
+                return failed
             reply = self._reply(k)
             if reply is not None:
                 self._answered_at = time.perf_counter()
@@ -200,6 +212,8 @@ class RealtimeLink(_WireLink):
         self._serve_until(until, self._poll_from_now(until),
                           lambda: k in sim._rotor and tick16 in sim._torque)
         answered, reply = self._newest_reply()
+        if (failed := self.failed()) is not None:
+            return failed
         if reply is None:
             return NO_ANSWER
         if self.wire.telemetry:

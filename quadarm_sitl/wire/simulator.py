@@ -21,9 +21,11 @@ import numpy as np
 from quadarm_iface.joint_bus import (FrameAssembler, JointState, TICK_MODULO, drain_bus,
                                      new_bus_counts, read_frames, ticks_ahead)
 from quadarm_iface.mavlink_wire import NedConversion, internals_from, parameter_values
+from quadarm_iface.status_text import FAILURE_SEVERITY, StatusTextAssembler
 
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
+from quadarm_sitl.flight.controllers import ControllerFailure
 from quadarm_sitl.flight.loop import TickLoop
 from quadarm_sitl.flightlog import topics
 from quadarm_sitl.flightlog.recorder import FlightRecorder
@@ -39,7 +41,8 @@ class Simulator(Endpoint):
         UDP to `gcs_port` when set; else no ground station. `controller_watch`: the
         controller's process (quadarm_sitl.wire.reports.ControllerWatch) when known."""
         super().__init__(cfg, wire, can_interface, SIM_TO_CONTROLLER,
-                         ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY", *REQUESTS))
+                         ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY", "STATUSTEXT",
+                          *REQUESTS))
         ids = wire.ids
         self.own_ids = (ids.sim_system, ids.sim_component)
         self.parameters = parameter_values(
@@ -69,6 +72,9 @@ class Simulator(Endpoint):
         self.input_checks = {"nonfinite_setpoints": 0, "saturated_setpoints": 0}
         self._mavlink_to_log = []      # (t_s, topic, message): logged off the critical path
         self.stop_requested = None     # set (to a signal name) by a signal handler
+        self.status_texts = StatusTextAssembler()
+        self._last_text = ""           # the last complete STATUSTEXT below the failure's severity
+        self.controller_failure: ControllerFailure | None = None   # as it told us (SPEC.md)
         self.controller_watch = controller_watch
 
     # -- sending ---------------------------------------------------------------
@@ -112,6 +118,9 @@ class Simulator(Endpoint):
                         self.udp.send(self.mav.pack(reply))
                         self.requests_answered += 1
                     continue
+                if kind == "STATUSTEXT":
+                    self._on_status_text(m)
+                    continue
                 tick, rem = (divmod(m.time_usec, self.dt_us) if kind != "HEARTBEAT"
                              else (self.tick, 0))
                 if self.recorder and self.tick >= 0:
@@ -128,6 +137,22 @@ class Simulator(Endpoint):
             self.arrivals["joint_torque"].append(time.perf_counter())
             self._torque[done.tick] = done.joint_torque_nm
 
+    def _on_status_text(self, m) -> None:
+        """A STATUSTEXT of the controller (logged at the tick flown): a complete one of
+        severity CRITICAL or worse is its failure (SPEC.md, "When the controller fails"),
+        with the text before it (its traceback) when there was one."""
+        if self.recorder and self.tick >= 0:
+            self._mavlink_to_log.append((self.tick * self.dt, topics.MAVLINK_CONTROLLER_TO_SIM, m))
+        done = self.status_texts.add(m)
+        if done is None:
+            return
+        severity, text = done
+        if severity > FAILURE_SEVERITY:
+            self._last_text = text
+        elif self.controller_failure is None:
+            reason = text if text.startswith("the controller") else f"the controller failed: {text}"
+            self.controller_failure = ControllerFailure(reason, self._last_text)
+
     def _tick_flown(self, tick16: int) -> int | None:
         """The tick a frame's 16-bit Tick names when it is one flown: this one, or one at
         most `late_window_ticks` older (SPEC.md); None for any other."""
@@ -142,10 +167,18 @@ class Simulator(Endpoint):
 
     def _checked_setpoints(self, controls) -> np.ndarray:
         """Rotor setpoints from HIL_ACTUATOR_CONTROLS: outside [-1, 1] saturated and counted;
-        NaN or inf counted and kept as NaN, which engages the failsafe."""
+        NaN or inf counted and the controller's failure, as a step's non-finite thrust is
+        in process (SPEC.md, "When the controller fails"): the links hand the failure over
+        before any answer, so these setpoints never fly."""
         c = [float(v) for v in controls]
         if not all(math.isfinite(v) for v in c):
             self.input_checks["nonfinite_setpoints"] += 1
+            if self.controller_failure is None:
+                i = next(i for i, v in enumerate(c) if not math.isfinite(v))
+                self.controller_failure = ControllerFailure(
+                    f"the controller's commands are invalid: rotor_thrust_n[{i}] is {c[i]}",
+                    f"HIL_ACTUATOR_CONTROLS.controls[{i}] = {c[i]} (time_usec of tick "
+                    f"{self.tick})")
             return np.full(4, np.nan)
         if any(abs(v) > 1.0 for v in c):
             self.input_checks["saturated_setpoints"] += 1

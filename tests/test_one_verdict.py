@@ -1,0 +1,96 @@
+"""One verdict on every path: a controller that raises or returns no valid commands
+(a NaN joint torque, three thrusts, a tuple) gets the same reason, the same failsafe
+and exit status 4 in process, in lockstep and in real time; the reason names the
+exception and the user's file and line; the traceback is in the flight log (and on
+stderr with --debug)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from netns import have_netns
+from quadarm_sitl.exits import EXIT_CONTROLLER_FAILED
+from quadarm_sitl.flightlog import topics as T
+from quadarm_sitl.flightlog.reader import read_log
+
+CONTROLLERS = Path(__file__).with_name("failing_controllers.py")
+CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
+FAILS_AT_S = 0.2
+REASONS = {
+    "NanTorque": "the controller's commands are invalid: joint_torque_nm[2] is nan",
+    "ThreeThrusts": "the controller's commands are invalid: rotor_thrust_n has shape (3,), "
+                    "not (4,)",
+    "ATuple": "the controller's commands are invalid: step() returned tuple, not "
+              "quadarm_iface.types.Commands",
+    "Raises": "the controller raised ZeroDivisionError: division by zero "
+              "(failing_controllers.py:47, in failing)",
+}
+PATHS = {"inproc": ["--transport", "inproc"], "lockstep": [],
+         "realtime": ["--mode", "realtime"]}
+needs_netns = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
+
+
+def fly(tmp_path, name: str, path: str, *extra):
+    """Fly the failing controller `name` on `path`, from the tests' folder (so the reason's
+    file is shown relative to it)."""
+    summary, log = tmp_path / f"{name}-{path}.json", tmp_path / f"{name}-{path}.mcap"
+    proc = subprocess.run([*CLI, "run", *PATHS[path], "--controller", f"{CONTROLLERS}:{name}",
+                           "--scenario", "builtin:short_hop", "--quiet", "--log", str(log),
+                           "--summary", str(summary), *extra],
+                          capture_output=True, text=True, timeout=300, cwd=CONTROLLERS.parent)
+    return proc, json.loads(summary.read_text()), log
+
+
+def check_the_verdict(name, path, proc, summary, log):
+    reason = REASONS[name]
+    assert proc.returncode == EXIT_CONTROLLER_FAILED, proc.stdout + proc.stderr
+    assert summary["controller_failed"]["reason"] == reason
+    assert summary["failsafe"]["reason"] == reason
+    assert summary["divergence_reason"] == "failsafe: " + reason
+    at = summary["controller_failed"]["at_s"]
+    tick = 1 / 250
+    # real time answers the tick flown with the newest answer: one tick later at most
+    assert FAILS_AT_S - 1e-9 <= at <= FAILS_AT_S + (tick if path == "realtime" else 0) + 1e-9
+    assert summary["sim_time_s"] == pytest.approx(at + 0.5, abs=1.5 * tick)   # the failsafe's hold
+    assert f"CONTROLLER FAILED at {at:.3f} s: {reason}" in proc.stdout
+    assert reason in proc.stderr
+    events = [ev for _t, ev in read_log(log).topic(T.WIRE_EVENTS)
+              if ev["event"] == "controller_failed"]
+    assert len(events) == 1 and events[0]["detail"]["reason"] == reason
+    trace = events[0]["detail"]["traceback"].rstrip()
+    assert trace.startswith("Traceback (most recent call last):")
+    if name == "Raises":
+        assert 'failing_controllers.py", line 47, in failing' in trace
+        assert trace.splitlines()[-1] == "ZeroDivisionError: division by zero"
+    else:
+        assert trace.splitlines()[-1] == "quadarm_iface.controller.InvalidCommands: " + \
+            reason.partition(": ")[2]
+
+
+@pytest.mark.parametrize("name", sorted(REASONS))
+def test_in_process(tmp_path, name):
+    check_the_verdict(name, "inproc", *fly(tmp_path, name, "inproc"))
+
+
+@needs_netns
+@pytest.mark.parametrize("name", sorted(REASONS))
+def test_in_lockstep_the_same_verdict(tmp_path, name):
+    check_the_verdict(name, "lockstep", *fly(tmp_path, name, "lockstep"))
+
+
+@needs_netns
+@pytest.mark.realtime
+@pytest.mark.parametrize("name", ["NanTorque", "Raises"])
+def test_in_real_time_the_same_verdict(tmp_path, name):
+    check_the_verdict(name, "realtime", *fly(tmp_path, name, "realtime"))
+
+
+@pytest.mark.parametrize("path", ["inproc", pytest.param("lockstep", marks=needs_netns)])
+def test_debug_prints_the_traceback(tmp_path, path):
+    proc, _summary, _log = fly(tmp_path, "Raises", path, "--debug")
+    assert "Traceback (most recent call last)" in proc.stderr
+    assert 'failing_controllers.py", line 47, in failing' in proc.stderr
+    assert proc.stderr.count("Traceback (most recent call last)") == 1
