@@ -283,16 +283,18 @@ def test_fig8_draws_the_limits_and_shades_the_saturated_spans(limited, tmp_path,
     plots_module.plt.close("all")
 
 
-def test_the_papers_vehicle_has_no_limits_and_no_saturation(analysed, tmp_path,
-                                                             monkeypatch):
+def test_the_papers_vehicle_has_far_limits_and_no_saturation(analysed, tmp_path,
+                                                              monkeypatch):
     log, _plots, report = analysed("inproc")
     summary = recompute_summary(log)
-    assert summary["rotor_limits_n"] is None and summary["rotor_saturated_s"] == [0.0] * 4
+    assert summary["rotor_limits_n"] == [-100.0, 100.0]
+    assert summary["rotor_saturated_s"] == [0.0] * 4
     row = next(line for line in report.read_text().splitlines()
                if "time each rotor spent saturated" in line)
-    assert "none (the paper's vehicle)" in row
+    assert "-100 to 100 N; saturated rotors 1-4: 0.000, 0.000, 0.000, 0.000 s" in row
     ax = _fig8(log, tmp_path, monkeypatch)
-    assert "negative thrust allowed" in ax.get_title()
+    assert "limits -100 to 100 N" in ax.get_title()
+    # limits far outside the thrusts flown are not drawn (the curves keep their scale)
     assert not ax.patches and not [line for line in ax.get_lines()
                                    if line.get_linestyle() == "--"]
     plots_module.plt.close("all")

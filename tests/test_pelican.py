@@ -60,8 +60,9 @@ def test_pelican_file_has_the_rotors_simulator_values(pelican, paper):
     # the arm, the sensors and gravity are the paper's
     assert pelican.arm == paper.arm and pelican.sensors == paper.sensors
     assert pelican.gravity_m_s2 == paper.gravity_m_s2
-    # the paper's vehicle: an ideal rotor, no limits
-    assert not paper.rotors.has_limits and not paper.rotors.has_lag
+    # the paper's vehicle: an ideal rotor, limited to what the wire carries
+    assert paper.rotors.has_limits and not paper.rotors.has_lag
+    assert (paper.rotors.thrust_min_n, paper.rotors.thrust_max_n) == (-100.0, 100.0)
     assert paper.body.inertia_diag_kg_m2 == (1.24, 1.24, 2.48)
 
 
@@ -90,8 +91,11 @@ def test_saturated_per_rotor_and_none_without_limits(pelican, paper):
     np.testing.assert_array_equal(saturated(cmd, pelican.rotors), [True, True, False, True])
     cmd = np.array([2e-6, hi - 2e-6, hi + 1.0, 1e-7])
     np.testing.assert_array_equal(saturated(cmd, pelican.rotors), [False, False, True, True])
-    np.testing.assert_array_equal(saturated(np.array([-1e10, 0.0, 1e10, 5.0]), paper.rotors),
+    unlimited = dataclasses.replace(paper.rotors, thrust_min_n=-1e9, thrust_max_n=1e9)
+    np.testing.assert_array_equal(saturated(np.array([-1e10, 0.0, 1e10, 5.0]), unlimited),
                                   [False] * 4)
+    np.testing.assert_array_equal(saturated(np.array([-150.0, 0.0, 100.0, 5.0]), paper.rotors),
+                                  [True, False, True, False])
 
 
 # -- the rotor lag ----------------------------------------------------------------------
@@ -242,14 +246,21 @@ def test_allocation_scales_roll_and_pitch_only_when_no_thrust_fits(allocated, pe
     assert n > 100
 
 
-def test_paper_vehicle_allocation_is_eq32_unchanged(paper):
-    alloc = RotorAllocation(paper.rotors)
-    N_inv = np.linalg.inv(allocation_matrix(paper.rotors.arm_length_m,
-                                            paper.rotors.drag_to_thrust_m))
+@pytest.mark.parametrize("limited", [True, False], ids=["paper", "unlimited"])
+def test_paper_vehicle_allocation_is_eq32_unchanged(paper, limited):
+    """Within the limits (+-100 N for the paper's vehicle) the allocation is eq. (32) as
+    printed, bit for bit; a vehicle without limits always."""
+    rotors = paper.rotors if limited else dataclasses.replace(
+        paper.rotors, thrust_min_n=-1e9, thrust_max_n=1e9)
+    alloc = RotorAllocation(rotors)
+    N_inv = np.linalg.inv(allocation_matrix(rotors.arm_length_m, rotors.drag_to_thrust_m))
     rng = np.random.default_rng(7)
     for _ in range(500):
         f_z, mu = rng.uniform(-100.0, 200.0), rng.normal(scale=50.0, size=3)
-        np.testing.assert_array_equal(alloc(f_z, mu), N_inv @ np.concatenate([[f_z], mu]))
+        f = N_inv @ np.concatenate([[f_z], mu])
+        if limited and np.abs(f).max() > 100.0:
+            continue
+        np.testing.assert_array_equal(alloc(f_z, mu), f)
         assert alloc.last_stage == EXACT and not alloc.last_saturated.any()
 
 
@@ -258,8 +269,8 @@ def test_paper_vehicle_allocation_is_eq32_unchanged(paper):
 def test_paper_vehicle_short_hop_reports_no_saturation():
     s = run_inproc(load_run_config(overrides={"scenario": "builtin:short_hop"}))
     assert s["stable"]
-    assert s["rotor_saturated_s"] == [0.0] * 4 and s["rotor_limits_n"] is None
-    assert "limits" not in format_summary(s)
+    assert s["rotor_saturated_s"] == [0.0] * 4 and s["rotor_limits_n"] == [-100.0, 100.0]
+    assert "(limits -100.0 .. 100.0 N; saturated 0.00, 0.00, 0.00, 0.00 s)" in format_summary(s)
 
 
 def test_pelican_short_hop_through_the_cli(tmp_path):

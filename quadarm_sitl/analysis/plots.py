@@ -269,8 +269,10 @@ def fig8_rotor_thrusts(log: FlightLog, out: Path) -> Path | None:
         what = "negative thrust allowed"
     else:
         f_min, f_max = limits
+        lo, hi = ax.get_ylim()         # the thrusts' own range: a far limit is not drawn
+        span = hi - lo
         for value, name in ((f_min, "min"), (f_max, "max")):
-            if abs(value) < NO_LIMIT_N:
+            if abs(value) < NO_LIMIT_N and lo - span <= value <= hi + span:
                 ax.axhline(value, color="dimgray", ls="--", lw=1.0,
                            label=fr"$f_{{\mathrm{{{name}}}}}$ = {value:g} N")
         for i, spans in enumerate(_saturated_spans(t, f, f_min, f_max, _tick_dt(log))):

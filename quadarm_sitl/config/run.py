@@ -134,6 +134,8 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         _check_plant_rate(plant_rate_hz, conditions)
     with errors_name_source(source_name(files["vehicle"])):
         vehicle = load_vehicle(files["vehicle"])
+    with errors_name_source(source_name(source)):
+        _check_full_scale_carries_the_rotor_limits(run.wire.thrust_full_scale_n, vehicle)
     return RunConfig(
         vehicle=vehicle,
         scenario=load_scenario(files["scenario"]),
@@ -148,6 +150,20 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         faults=run.faults,
         sources={k: str(v) for k, v in run.refs.items()},
     )
+
+
+def _check_full_scale_carries_the_rotor_limits(full_scale_n: float, vehicle) -> None:
+    """The vehicle's rotor limits are the only ones that act (the failsafe's saturation);
+    for them to mean the same in process and over the wire, HIL_ACTUATOR_CONTROLS must
+    carry every thrust up to them (as the joint bus must carry the torque limit)."""
+    r = vehicle.rotors
+    need = max(abs(r.thrust_min_n), abs(r.thrust_max_n))
+    if need > full_scale_n:
+        raise ConfigError(
+            f"run.wire.thrust_full_scale_n: {full_scale_n:g} N does not carry the vehicle's "
+            f"rotor limits [{r.thrust_min_n:g}, {r.thrust_max_n:g}] N (vehicle.rotors."
+            f"thrust_min_n / thrust_max_n): set it to at least {need:g}, or state limits "
+            "within it")
 
 
 def _check_plant_rate(plant_rate_hz: float, conditions: Conditions) -> None:

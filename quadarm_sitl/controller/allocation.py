@@ -61,7 +61,7 @@ class RotorAllocation:
         f = self.N_inv @ np.concatenate([[f_z], mu_b])                    # eq. (32)
         self.last_saturated = np.zeros(4, bool)
         self.last_stage = EXACT
-        if not self.has_limits or not np.all(np.isfinite(f)) or self._fits(f):
+        if not self.has_limits or self._fits(f) or not np.isfinite(f).all():
             return f
         self.last_saturated = (f < self.f_min) | (f > self.f_max)
         yaw = self.yaw_col * mu_b[2]               # each rotor's share of mu_z
@@ -73,7 +73,8 @@ class RotorAllocation:
         return base + self._yaw_fraction(base, yaw) * yaw
 
     def _fits(self, f: np.ndarray) -> bool:
-        return bool(np.all((f >= self.f_min) & (f <= self.f_max)))
+        """Every rotor within the limits (False when one is NaN)."""
+        return bool(f.min() >= self.f_min and f.max() <= self.f_max)
 
     def _yaw_fraction(self, base: np.ndarray, yaw: np.ndarray) -> float:
         """The largest k in [0, 1] with base + k yaw within the limits (base within them):

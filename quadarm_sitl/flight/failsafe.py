@@ -48,12 +48,16 @@ class Failsafe:
             self.recorder.event(t, "failsafe", **self.engaged)
 
     def saturate(self, cmd: Commands) -> Commands:
-        """The vehicle's limits (thrust per rotor, joint torque), counted."""
-        f = cmd.rotor_thrust_n
+        """The vehicle's limits (thrust per rotor, joint torque), counted: the only limits
+        that act on the commands, on every path."""
+        f, tau = cmd.rotor_thrust_n, cmd.joint_torque_nm
         if self.thrust_range is not None:
-            f = f.clip(*self.thrust_range)
-        tau = cmd.joint_torque_nm.clip(-self.torque_limit, self.torque_limit)
-        if (f == cmd.rotor_thrust_n).all() and (tau == cmd.joint_torque_nm).all():
+            lo, hi = self.thrust_range
+            if not (f.min() >= lo and f.max() <= hi):
+                f = f.clip(lo, hi)
+        if not (abs(tau).max() <= self.torque_limit):
+            tau = tau.clip(-self.torque_limit, self.torque_limit)
+        if f is cmd.rotor_thrust_n and tau is cmd.joint_torque_nm:
             return cmd
         self.saturated_commands += 1
         return Commands(f, tau)

@@ -77,7 +77,9 @@ class FlightMetrics:
             self.diverged_at_s, self.divergence_reason = truth.t_s, reason
             return False
         if self.rotors is not None and self.rotors.has_limits:   # the command flies this tick
-            self.rotor_saturated_s += self.tick_s * saturated(f, self.rotors)
+            at_limit = saturated(f, self.rotors)
+            if at_limit.any():             # (adding zeros changes no bit: skipped)
+                self.rotor_saturated_s += self.tick_s * at_limit
         return True
 
     def _divergence(self, truth: PlantTruth, pos_err: float, rot_err: float,
