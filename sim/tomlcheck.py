@@ -167,3 +167,4 @@ class Table:
 
 
 _REQUIRED = object()
+REQUIRED = _REQUIRED               # `Table.raw(key, REQUIRED)`: a missing key is an error

@@ -443,11 +443,21 @@ def test_scenario_waypoints_ok(tmp_path):
     ("3.0", r"scenario\.trajectory\.waypoints: must be a list of rows"),
     ("[[3.0, 0.1, 0, 0, 0, 0]]", r"scenario\.trajectory\.waypoints\.0: must be a list of 7"),
     ("[[3.0, 0, 0, 0, 0, 0, 0], [2.0, 0, 0, 0, 0, 0, 0]]",
-     r"scenario\.trajectory\.waypoints: times must increase"),
-    ("[[0.5, 0, 0, 0, 0, 0, 0]]", r"scenario\.trajectory\.waypoints: times must increase"),
+     r"scenario\.trajectory\.waypoints\.1: t_s 2 is not after the row before's 3: times "
+     r"must increase"),
+    ("[[0.5, 0, 0, 0, 0, 0, 0]]",
+     r"scenario\.trajectory\.waypoints\.0: t_s 0\.5 is not after start_s \(1\)"),
     ("[[3.0, 0, 0, 0, 0, 0, 0], [3.0, 0, 0, 0, 0, 0, 0]]",
-     r"scenario\.trajectory\.waypoints: times must increase"),
-    ("[[12.0, 0, 0, 0, 0, 0, 0]]", r"end by duration_s \(10\.0\)"),
+     r"scenario\.trajectory\.waypoints\.1: .* times must increase"),
+    ("[[12.0, 0, 0, 0, 0, 0, 0]]",
+     r"waypoints\.0: t_s 12 is after duration_s \(10\)"),
+    # degrees where radians belong (a square with yaw): the row named, radians suggested
+    ("[[3.0, 0.3, 0, 0, 90, 0, 0], [6.0, 0.3, 0.3, 0, 180, 0, 0]]",
+     r"waypoints\.0: dyaw_rad 90 is 90 rad from the waypoint before \(0\): consecutive "
+     r"waypoints must be less than pi apart .* 90 degrees is 1\.571 rad"),
+    ("[[3.0, 0.3, 0, 0, 1.5708, 0, 0], [6.0, 0.3, 0.3, 0, 4.8, 0, 0]]",
+     r"waypoints\.1: dyaw_rad 4\.8 is 3\.229 rad from the waypoint before \(1\.5708\)"),
+    ("[[3.0, 0, 0, 0, 0, 0, -3.2]]", r"waypoints\.0: droll_rad -3\.2 is 3\.2 rad"),
     ('[[3.0, "x", 0, 0, 0, 0, 0]]', r"scenario\.trajectory\.waypoints\.0\[1\]"),
 ])
 def test_scenario_bad_waypoints(tmp_path, waypoints, pattern):
@@ -468,6 +478,9 @@ def test_scenario_other_fields(tmp_path):
         (good + 'time_law = "cubic"\n', r"scenario\.trajectory\.time_law: 'cubic'"),
         (good + "move_duration_s = 3.0\n", r"unknown field.*scenario\.trajectory\.move_duration_s"),
         (good.replace('name = "wp"', 'name = "wp"\nduraton_s = 3.0'), r"unknown field.*scenario\.duraton_s"),
+        (good.replace("waypoints = ", "waypionts = "),
+         r"scenario\.trajectory\.waypoints: missing \(required\); unknown field\(s\) "
+         r"scenario\.trajectory\.waypionts: misspelt\?"),
     ]
     for i, (text, pattern) in enumerate(cases):
         path = write(tmp_path / f"s{i}.toml", text)

@@ -94,3 +94,26 @@ def test_debug_prints_the_traceback(tmp_path, path):
     assert "Traceback (most recent call last)" in proc.stderr
     assert 'failing_controllers.py", line 47, in failing' in proc.stderr
     assert proc.stderr.count("Traceback (most recent call last)") == 1
+
+
+def test_the_controller_that_flew_is_recorded(tmp_path):
+    """Provenance: the banner, the summary, the log's config and the report name the
+    controller and its file's SHA-256; no gain profile or paper-gain remark for it."""
+    import hashlib
+    proc, summary, log = fly(tmp_path, "NanTorque", "inproc")
+    sha = hashlib.sha256(CONTROLLERS.read_bytes()).hexdigest()
+    spec = f"{CONTROLLERS}:NanTorque"
+    assert summary["config"]["controller"] == {"spec": spec, "file": str(CONTROLLERS),
+                                               "sha256": sha}
+    assert read_log(log).config["controller"] == summary["config"]["controller"]
+    assert f"short_hop, controller {spec} (sha256 {sha[:12]}), conditions paper" in proc.stdout
+    out = tmp_path / "analysis"
+    subprocess.run([*CLI, "analyze", str(log), "--out", str(out), "--quiet"], check=True,
+                   capture_output=True, timeout=300)
+    report = (out / "report.md").read_text()
+    assert f"controller {spec} (sha256 {sha[:12]})" in report.splitlines()[0]
+    assert sha in report and "Table II" not in report and "gains default" not in report
+    paper = subprocess.run([*CLI, "run", "--transport", "inproc", "--scenario",
+                            "builtin:short_hop", "--quiet", "--no-log"],
+                           capture_output=True, text=True, timeout=300)
+    assert "short_hop, gains default, conditions paper" in paper.stdout

@@ -21,6 +21,7 @@ import numpy as np
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 from quadarm_sitl.flight.metrics import FINAL_WINDOW_S
+from quadarm_sitl.flight.summary import flown_by
 from .recompute import METRIC_KEYS, NO_LIMIT_N, carried_keys, rotor_limits
 
 
@@ -189,7 +190,7 @@ def _run_facts(log: FlightLog, summary: dict) -> list[str]:
         ("outcome", outcome),
         ("scenario", f"{scen.get('name', 'n/a')} ({_num(planned)} s planned; source "
                      f"{(cfg.get('sources') or {}).get('scenario', 'n/a')})"),
-        ("gains", str(cfg.get("gains_name", "n/a"))),
+        ("controller", _controller_fact(cfg)),
         ("conditions", str(cfg.get("conditions_name", "n/a"))
          + (f" (control {_num((cfg.get('conditions') or {}).get('control_rate_hz'))} Hz, "
             f"pose {_num((cfg.get('conditions') or {}).get('pose_rate_hz'))} Hz, noise "
@@ -209,6 +210,19 @@ def _run_facts(log: FlightLog, summary: dict) -> list[str]:
     except (TypeError, ValueError):
         pass
     return ["## Run", ""] + _table(["", ""], [[k, _cell(v)] for k, v in facts]) + [""]
+
+
+def _paper_flew(cfg: dict) -> bool:
+    """The paper's controller flew (a log of before the controller was recorded: it did)."""
+    return (cfg.get("controller") or {"spec": "paper"}).get("spec") == "paper"
+
+
+def _controller_fact(cfg: dict) -> str:
+    if _paper_flew(cfg):
+        return f"the paper's, gains {cfg.get('gains_name', 'n/a')}"
+    ref = cfg["controller"]
+    return (f"`{ref['spec']}`" + (f", file `{ref['file']}` sha256 `{ref['sha256']}`"
+                                  if ref.get("sha256") else " (its file was not found)"))
 
 
 def _paper_table(log: FlightLog, summary: dict) -> list[str]:
@@ -283,6 +297,9 @@ def _paper_table(log: FlightLog, summary: dict) -> list[str]:
     if caveats:
         out += ["Caveats: " + "; ".join(caveats) + ".", ""]
     out += _table(["Fig.", "quantity", "paper", "this run", "ratio"], rows) + [""]
+    if not _paper_flew(cfg):
+        return out + ["Note: a controller of your own flew; the paper's figures are its "
+                      "controller's, for comparison.", ""]
     out += ["Note: the paper's plant was, in effect, fully actuated: its numbers are "
             "reproduced only if the 3-D force u_f is applied straight to the vehicle. Our "
             "plant is the physical, underactuated vehicle (thrust only along z_b, so it must "
@@ -417,7 +434,7 @@ def write_report(log: FlightLog, summary: dict, plots: list[Path], out_dir: Path
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = summary or {}
     scen = (log.config.get("scenario") or {}).get("name", "unknown scenario")
-    lines = [f"# Flight report: {scen}, gains {log.config.get('gains_name', 'n/a')}, "
+    lines = [f"# Flight report: {scen}, {flown_by(log.config)}, "
              f"conditions {log.config.get('conditions_name', 'n/a')}", ""]
     if not log.complete:
         lines += ["> **The log was cut short** (no summary section): everything below covers "

@@ -46,7 +46,8 @@ def _load(args):
             **vehicle_overrides(getattr(args, "vehicle", None), args.gains),
             "conditions": args.conditions, "seed": args.seed,
             "scenario": args.scenario, "faults": parse_fault_options(args.fault),
-            "gains_file": _absolute(getattr(args, "gains_file", None))})
+            "gains_file": _absolute(getattr(args, "gains_file", None)),
+            "controller": _absolute_controller(getattr(args, "controller", None))})
         check_instance(cfg.wire, args.instance or 0)
         return cfg
     except ConfigError as exc:
@@ -60,6 +61,14 @@ def _absolute(path: str | None) -> str | None:
     if path is None or path.startswith("builtin:"):
         return path
     return str(Path(path).absolute())
+
+
+def _absolute_controller(spec: str | None) -> str | None:
+    """--controller path/to/file.py:CLASS with the file made absolute (as _absolute)."""
+    if spec is None:
+        return None
+    where, sep, name = spec.rpartition(":")
+    return f"{_absolute(where)}:{name}" if sep and where.endswith(".py") else spec
 
 
 def _config_error(message) -> None:
@@ -155,7 +164,7 @@ def _controller(cfg, args, reference=None):
     one-line error."""
     from quadarm_sitl.flight.controllers import build_controller
     try:
-        return build_controller(cfg, getattr(args, "controller", None), reference)
+        return build_controller(cfg, reference=reference)
     except ConfigError as exc:
         _config_error(exc)
         return None

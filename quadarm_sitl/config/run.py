@@ -10,6 +10,7 @@ from typing import Any
 from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
 from quadarm_sim.vehicle import VehicleParams, load_vehicle
 
+from .controller import ControllerRef, controller_ref
 from .decisions import model_decisions
 from .faults import Faults, faults_from_table, merge_tables
 from .files import BUILTIN, resolve, source_name
@@ -40,6 +41,7 @@ class RunConfig:
     wire: WireConfig
     faults: Faults
     sources: dict[str, str]
+    controller: ControllerRef = ControllerRef("paper")
 
     def ticks_per(self, rate_hz: float) -> int:
         return round(self.conditions.control_rate_hz / rate_hz)
@@ -59,6 +61,7 @@ class RunConfig:
 class _RunFields:
     """What the run file's own table holds (the files it names are read later)."""
     refs: dict[str, str]
+    controller: str
     gains_name: str
     conditions_name: str
     seed: int
@@ -75,6 +78,7 @@ def _run_fields(root: Table) -> _RunFields:
         "gains_file": root.string("gains_file", "builtin:gains"),
         "conditions_file": root.string("conditions_file", "builtin:conditions"),
     }
+    controller = root.string("controller", "paper")
     gains_name = root.string("gains", "default")
     conditions_name = root.string("conditions", "paper")
     seed = root.integer("seed", 1, lo=0, hi=2**32 - 1)
@@ -93,7 +97,7 @@ def _run_fields(root: Table) -> _RunFields:
     wire = wire_from_table(root.table("wire"))
     faults = faults_from_table(root.table("faults"))
     root.done()
-    return _RunFields(refs, gains_name, conditions_name, seed, plant_rate, divergence, wire,
+    return _RunFields(refs, controller, gains_name, conditions_name, seed, plant_rate, divergence, wire,
                       faults)
 
 
@@ -149,6 +153,7 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         wire=run.wire,
         faults=run.faults,
         sources={k: str(v) for k, v in run.refs.items()},
+        controller=controller_ref(run.controller, base),
     )
 
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
+from quadarm_sim.tomlcheck import REQUIRED, ConfigError, Table, errors_name_source, load_toml
 from quadarm_sim.vehicle import N_JOINTS
 
 from .files import BUILTIN, source_name
@@ -142,19 +142,40 @@ def _unit(t: Table, key: str, default) -> tuple[float, float, float]:
     return tuple(float(x) for x in v / n)
 
 
+ANGLE_NAMES = ("dyaw_rad", "dpitch_rad", "droll_rad")
+
+
 def _waypoints(t: Table, start: float, duration: float) -> Trajectory:
     law = _time_law(t, "waypoints")
-    rows = t.raw("waypoints")
+    rows = t.raw("waypoints", REQUIRED)
     if not isinstance(rows, list) or len(rows) < 1:
         raise ConfigError(f"{t.path}.waypoints: must be a list of rows {WAYPOINT_COLUMNS}")
     wp = t.matrix("waypoints", len(rows), 7)
-    times = [start] + [r[0] for r in wp]
-    if any(b <= a for a, b in zip(times, times[1:])) or times[-1] > duration:
-        raise ConfigError(f"{t.path}.waypoints: times must increase after start_s ({start}) "
-                          f"and end by duration_s ({duration})")
+    previous_t, previous_angles = start, (0.0, 0.0, 0.0)      # the start: offset 0
     for i, row in enumerate(wp):
+        where = f"{t.path}.waypoints.{i}"
+        if row[0] <= previous_t:
+            raise ConfigError(f"{where}: t_s {row[0]:g} is not after "
+                              + (f"the row before's {previous_t:g}" if i else
+                                 f"start_s ({start:g})") + ": times must increase")
+        if row[0] > duration:
+            raise ConfigError(f"{where}: t_s {row[0]:g} is after duration_s ({duration:g})")
         if any(abs(v) > 1e3 for v in row[1:]):
-            raise ConfigError(f"{t.path}.waypoints.{i}: offsets must be within +-1000 "
-                              f"(m, rad), got {list(row[1:])}")
+            raise ConfigError(f"{where}: offsets must be within +-1000 (m, rad), got "
+                              f"{list(row[1:])}")
+        _check_angle_steps(where, row[4:], previous_angles)
+        previous_t, previous_angles = row[0], row[4:]
     return Trajectory(type="waypoints", start_s=start, time_law=law,
-                      move_duration_s=times[-1] - start, waypoints=wp)
+                      move_duration_s=wp[-1][0] - start, waypoints=wp)
+
+
+def _check_angle_steps(where: str, angles, previous) -> None:
+    """The angles are interpolated as numbers: consecutive waypoints (the start's offset 0
+    before the first) less than pi apart in each, or the EE turns the long way round."""
+    for name, a, b in zip(ANGLE_NAMES, angles, previous):
+        if abs(a - b) >= math.pi:
+            hint = (f"; angles are radians: {a:g} degrees is {math.radians(a):.4g} rad"
+                    if abs(a) > 2 * math.pi else "")
+            raise ConfigError(f"{where}: {name} {a:g} is {abs(a - b):.4g} rad from the "
+                              f"waypoint before ({b:g}): consecutive waypoints must be less "
+                              f"than pi apart in each angle (docs/scenarios.md){hint}")

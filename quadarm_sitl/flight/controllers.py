@@ -21,9 +21,9 @@ from quadarm_iface.controller import InvalidCommands, Rates
 from quadarm_sim.tomlcheck import ConfigError
 
 from quadarm_sitl.config import RunConfig
+from quadarm_sitl.config.controller import PAPER
 from quadarm_sitl.flight.inputs import reference_for
 
-PAPER = "paper"
 
 
 def rates_of(cfg: RunConfig) -> Rates:
@@ -64,8 +64,10 @@ def load_controller_class(spec: str):
 
 
 def build_controller(cfg: RunConfig, spec: str | None = None, reference=None):
-    """The controller of the run: `spec` None or "paper" for the paper's; `reference`: the
-    run's desired EE trajectory when the caller has it (default: built here)."""
+    """The controller of the run: `spec` (default: the run's, `cfg.controller`) "paper" for
+    the paper's; `reference`: the run's desired EE trajectory when the caller has it
+    (default: built here)."""
+    spec = cfg.controller.spec if spec is None else spec
     rates = rates_of(cfg)
     reference = reference_for(cfg) if reference is None else reference
     if spec in (None, PAPER):

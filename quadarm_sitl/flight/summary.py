@@ -38,10 +38,21 @@ def write_summary(summary: dict, path: str | Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def flown_by(cfg: dict) -> str:
+    """Who flew, from a run's resolved config: "gains NAME" for the paper's controller (a
+    log of before the controller was recorded included), else "controller SPEC (sha256
+    ...)": the gain profiles are the paper controller's only."""
+    ref = cfg.get("controller") or {"spec": "paper"}
+    if ref.get("spec") == "paper":
+        return f"gains {cfg.get('gains_name', '?')}"
+    sha = ref.get("sha256")
+    return f"controller {ref['spec']}" + (f" (sha256 {sha[:12]})" if sha else "")
+
+
 def format_summary(s: dict) -> str:
     cfg = s.get("config", {})
-    head = (f"quadarm-sitl: {cfg.get('scenario', {}).get('name', '?')}, gains "
-            f"{cfg.get('gains_name', '?')}, conditions {cfg.get('conditions_name', '?')}, "
+    head = (f"quadarm-sitl: {cfg.get('scenario', {}).get('name', '?')}, "
+            f"{flown_by(cfg)}, conditions {cfg.get('conditions_name', '?')}, "
             f"seed {cfg.get('seed', '?')}")
     if s.get("interrupted"):
         verdict = (f"INTERRUPTED ({s['interrupted']['signal']}) at {s['interrupted']['at_s']:.2f} s")
