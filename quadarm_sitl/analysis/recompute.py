@@ -30,12 +30,12 @@ import numpy as np
 
 from quadarm_sim.rotors import saturated_between as saturated  # numpy only, no Pinocchio
 from quadarm_sim.vehicle import NO_LIMIT_N
-from quadarm_sitl.config import Divergence
+from quadarm_sitl.config import Divergence, SettledBand
 from quadarm_sitl.flight.metrics import FlightMetrics
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 
-METRIC_KEYS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
+METRIC_KEYS = ("stable", "settled", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
                "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
                "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
                "rotor_limits_n", "rotor_saturated_s",
@@ -46,7 +46,7 @@ FROM_RUN_METADATA = ("config", "mode")
 CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
 
 # The keys of a summary, in the run's order, when the log has none to follow (cut short)
-INPROC_KEYS = (METRIC_KEYS[:2] + ("wall_time_s", "rtf") + METRIC_KEYS[2:]
+INPROC_KEYS = (METRIC_KEYS[:3] + ("wall_time_s", "rtf") + METRIC_KEYS[3:]
                + ("config", "failsafe", "controller_failed", "interrupted"))
 WIRE_KEYS = INPROC_KEYS[:-3] + ("mode", "wire", "failsafe", "controller_failed", "interrupted",
                                 "faults")
@@ -91,7 +91,8 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
     if "divergence" not in cfg or "conditions" not in cfg:
         raise LogUnreadable(f"{log.path}: no run metadata (not a quadarm-sitl log, or cut "
                             "before its first records)")
-    metrics = FlightMetrics(Divergence(**cfg["divergence"]))
+    metrics = FlightMetrics(Divergence(**cfg["divergence"]),
+                            SettledBand(**cfg.get("settled", {})))
     dt = 1.0 / cfg["conditions"]["control_rate_hz"]
     # every per-tick topic is logged at log time = tick * dt: match on it
     desired = {t: np.array(d["x_e_d"]) for t, d in log.topic(T.DESIRED_EE)}

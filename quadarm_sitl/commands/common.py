@@ -16,7 +16,8 @@ from quadarm_sitl.config.files import VEHICLES
 from quadarm_sitl.flight.summary import format_summary, write_summary
 
 from quadarm_sitl.exits import (EXIT_BROKEN_PIPE, EXIT_CONFIG, EXIT_CONTROLLER_FAILED,  # noqa: F401
-                                EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_PROCESS_DIED)
+                                EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_PROCESS_DIED,
+                                EXIT_UNSETTLED)
 
 
 def _progress(total_s: float, enabled: bool):
@@ -184,12 +185,15 @@ def _end_of_run(summary: dict, args, logged: bool) -> int:
 
 def exit_status(summary: dict) -> int:
     """A flight's exit status (README, "Exit statuses"): 130 interrupted, 4 the controller
-    failed, 1 diverged (a divergence limit or the failsafe), 0 stable."""
+    failed, 1 diverged (a divergence limit or the failsafe), 5 stable but not settled, 0
+    stable and settled."""
     if summary.get("interrupted"):
         return EXIT_INTERRUPTED
     if summary.get("controller_failed"):
         return EXIT_CONTROLLER_FAILED
-    return 0 if summary["stable"] else EXIT_DIVERGED
+    if not summary["stable"]:
+        return EXIT_DIVERGED
+    return 0 if summary.get("settled", True) else EXIT_UNSETTLED
 
 
 def say_controller_failure(failure, args, prog: str) -> None:

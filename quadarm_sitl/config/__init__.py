@@ -21,13 +21,14 @@ from quadarm_sitl.config.faults import Faults, faults_from_table, merge_tables
 from quadarm_sitl.config.files import BUILTIN, DATA, resolve, source_name
 from quadarm_sitl.config.profiles import (Conditions, Gains, gains_from_table, load_conditions,
                                           load_gains)
-from quadarm_sitl.config.run import Divergence, RunConfig, check_instance, load_run_config
+from quadarm_sitl.config.run import (Divergence, RunConfig, SettledBand, check_instance,
+                                     load_run_config)
 from quadarm_sitl.config.scenario import Scenario, Trajectory, load_scenario
 from quadarm_sitl.config.wire import WireConfig, wire_from_table
 
 __all__ = [
     "BUILTIN", "DATA", "DEFAULT_VEHICLE_TOML", "N_JOINTS", "ConfigError", "Conditions",
-    "Divergence", "Faults", "Gains", "RunConfig", "Scenario", "Table", "Trajectory",
+    "Divergence", "Faults", "Gains", "RunConfig", "Scenario", "SettledBand", "Table", "Trajectory",
     "VehicleParams", "WireConfig", "check_instance", "errors_name_source", "faults_from_table",
     "gains_from_table", "load_conditions", "load_gains", "load_run_config", "load_scenario",
     "load_toml", "load_vehicle", "merge_tables", "model_decisions", "resolve", "source_name",

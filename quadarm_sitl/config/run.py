@@ -28,6 +28,14 @@ class Divergence:
 
 
 @dataclass(frozen=True)
+class SettledBand:
+    """A stable flight is *settled* when its final EE errors (means over the last 5 s) are
+    within these: it ended near the reference, not in a sustained oscillation."""
+    ee_pos_err_m: float = 0.05
+    ee_rot_err_rad: float = 0.05
+
+
+@dataclass(frozen=True)
 class RunConfig:
     vehicle: VehicleParams
     scenario: Scenario
@@ -42,6 +50,7 @@ class RunConfig:
     faults: Faults
     sources: dict[str, str]
     controller: ControllerRef = ControllerRef("paper")
+    settled: SettledBand = SettledBand()
 
     def ticks_per(self, rate_hz: float) -> int:
         return round(self.conditions.control_rate_hz / rate_hz)
@@ -67,6 +76,7 @@ class _RunFields:
     seed: int
     plant_rate_hz: float | None        # None: the control rate
     divergence: Divergence
+    settled: SettledBand
     wire: WireConfig
     faults: Faults
 
@@ -94,11 +104,17 @@ def _run_fields(root: Table) -> _RunFields:
         speed_m_s=d.number("speed_m_s", 20.0, lo=0.0, lo_open=True),
     )
     d.done()
+    s = root.table("settled")
+    settled = SettledBand(
+        ee_pos_err_m=s.number("ee_pos_err_m", SettledBand.ee_pos_err_m, lo=0.0, lo_open=True),
+        ee_rot_err_rad=s.number("ee_rot_err_rad", SettledBand.ee_rot_err_rad, lo=0.0,
+                                lo_open=True))
+    s.done()
     wire = wire_from_table(root.table("wire"))
     faults = faults_from_table(root.table("faults"))
     root.done()
-    return _RunFields(refs, controller, gains_name, conditions_name, seed, plant_rate, divergence, wire,
-                      faults)
+    return _RunFields(refs, controller, gains_name, conditions_name, seed, plant_rate, divergence,
+                      settled, wire, faults)
 
 
 def _given(overrides: dict[str, Any]) -> dict[str, Any]:
@@ -150,6 +166,7 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         seed=run.seed,
         plant_rate_hz=plant_rate_hz,
         divergence=run.divergence,
+        settled=run.settled,
         wire=run.wire,
         faults=run.faults,
         sources={k: str(v) for k, v in run.refs.items()},

@@ -127,7 +127,8 @@ class TickLoop:
         # caller hands it over (one evaluation a tick), else anchored here the same way
         self.desired = desired_for_truth(cfg, self.plant) if reference is None else reference
         self.dt = 1.0 / cfg.conditions.control_rate_hz
-        self.metrics = FlightMetrics(cfg.divergence, rotors=cfg.vehicle.rotors, tick_s=self.dt)
+        self.metrics = FlightMetrics(cfg.divergence, cfg.settled, rotors=cfg.vehicle.rotors,
+                                     tick_s=self.dt)
         self.sensor_faults = SensorFaults(cfg, self.on_fault)
         self.tick = -1                 # the tick being flown (log time of the wire's events)
         self.failsafe: Failsafe | None = None

@@ -3,6 +3,8 @@
 EE errors are ground truth against the scenario's desired trajectory: position error is
 ||p_e,d - p_e||, orientation error is the norm of the difference of the ZYX angles
 (paper Fig. 7b). "final" values are means over the last `final_window_s` of the run.
+*Stable*: no divergence limit crossed; *settled*: stable, and the final EE errors within
+the run's `[settled]` band (a sustained oscillation is stable, not settled).
 
 Rotor saturation: given the vehicle's rotors (`rotors`, and the control tick `tick_s`),
 `rotor_saturated_s` is, per rotor, the time during which the command that reaches the
@@ -23,7 +25,7 @@ from quadarm_iface.frames import wrap_angle, zyx_from_rotation
 from quadarm_sim.rotors import saturated
 from quadarm_iface.types import Commands
 
-from quadarm_sitl.config import Divergence
+from quadarm_sitl.config import Divergence, SettledBand
 
 if TYPE_CHECKING:              # the analysis reads logs with these metrics: no Pinocchio there
     from quadarm_sim.plant import PlantTruth
@@ -35,6 +37,7 @@ FINAL_WINDOW_S = 5.0
 @dataclass
 class FlightMetrics:
     divergence: Divergence
+    settled_band: SettledBand = SettledBand()   # final errors of a settled flight
     rotors: RotorParams | None = None      # the vehicle's: for rotor_saturated_s
     tick_s: float = 0.0                    # the control tick: time per saturated command
     t_s: list = field(default_factory=list)
@@ -122,11 +125,19 @@ class FlightMetrics:
         return {"rotor_limits_n": [r.thrust_min_n, r.thrust_max_n] if r.has_limits else None,
                 "rotor_saturated_s": [float(v) for v in self.rotor_saturated_s]}
 
+    def settled(self) -> bool:
+        """Stable, and the final EE errors within the band (not NaN)."""
+        band = self.settled_band
+        return bool(self.diverged_at_s is None
+                    and self._final(self.ee_pos_err_m) <= band.ee_pos_err_m
+                    and self._final(self.ee_rot_err_rad) <= band.ee_rot_err_rad)
+
     def summary(self, sim_time_s: float, wall_time_s: float, config: dict) -> dict:
         stable = self.diverged_at_s is None
         mx = lambda v: float(np.max(v)) if v else math.nan       # noqa: E731
         return {
             "stable": stable,
+            "settled": self.settled(),
             "sim_time_s": sim_time_s,
             "wall_time_s": wall_time_s,
             "rtf": sim_time_s / wall_time_s if wall_time_s > 0 else math.inf,

@@ -59,8 +59,15 @@ def format_summary(s: dict) -> str:
     elif s.get("controller_failed"):
         f = s["controller_failed"]
         verdict = f"CONTROLLER FAILED at {f['at_s']:.3f} s: {f['reason']}"
+    elif s["stable"] and s.get("settled", True):
+        verdict = f"STABLE, SETTLED: flew {s['sim_time_s']:.2f} s"
     elif s["stable"]:
-        verdict = f"STABLE: flew {s['sim_time_s']:.2f} s"
+        band = (s.get("config") or {}).get("settled") or {}
+        verdict = (f"STABLE, NOT SETTLED: flew {s['sim_time_s']:.2f} s; final EE error "
+                   f"{1e3 * s['ee_pos_err_final_m']:.1f} mm / "
+                   f"{1e3 * s['ee_rot_err_final_rad']:.1f} mrad, the settled band "
+                   f"{1e3 * band.get('ee_pos_err_m', math.nan):.0f} mm / "
+                   f"{1e3 * band.get('ee_rot_err_rad', math.nan):.0f} mrad")
     else:
         verdict = (f"DIVERGED at {s['diverged_at_s']:.2f} s: {s['divergence_reason']}")
     tau = ", ".join(f"{v:.1e}" for v in s["joint_torque_max_nm"])

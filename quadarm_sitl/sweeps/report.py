@@ -61,6 +61,11 @@ def status(row: dict) -> str:
     return "stable" if _truthy(row.get("stable")) else "diverged"
 
 
+def settled(row: dict) -> bool:
+    """A stable flight's `settled` (True for a row of before the key)."""
+    return "settled" not in row or _truthy(row["settled"])
+
+
 def value(row: dict, key: str, scale: float = 1.0) -> float:
     """The row's number at `key` (scaled), NaN when missing or not a finite number; a list
     (rotor_saturated_s, also as JSON text) is summed."""
@@ -128,6 +133,7 @@ def _ids(rows: list[dict], n: int = 3) -> str:
 # -- the Markdown sections ----------------------------------------------------------------
 def header(sweep: Sweep, table: list[dict]) -> list[str]:
     groups = {s: [r for r in table if status(r) == s] for s in ("stable", "diverged", "failed")}
+    unsettled = [r for r in groups["stable"] if not settled(r)]
     how = sweep.transport + (f", {sweep.mode}" if sweep.transport == "wire" else "")
     axes = ", ".join(f"`{a.key}` ({a.kind})" for a in sweep.axes) or "none"
     lines = [f"# Sweep report: {sweep.name}", "",
@@ -135,7 +141,8 @@ def header(sweep: Sweep, table: list[dict]) -> list[str]:
              f"- transport: {how}",
              f"- axes: {axes}",
              f"- flights in the table: {len(table)} of {len(sweep.flights())}",
-             f"- stable: {len(groups['stable'])}",
+             f"- stable: {len(groups['stable'])} (settled: "
+             f"{len(groups['stable']) - len(unsettled)}, not settled: {len(unsettled)})",
              f"- diverged: {len(groups['diverged'])}",
              f"- failed: {len(groups['failed'])}",
              "- the table: [results.csv](results.csv), [results.parquet](results.parquet)",
@@ -155,6 +162,13 @@ def header(sweep: Sweep, table: list[dict]) -> list[str]:
             of = [r for r in rows if (_reason(r.get(key)) if key == "divergence_reason"
                                       else str(r.get(key))) == text]
             lines.append(f"- {n} x {text} (e.g. {_ids(of)})")
+        lines.append("")
+    if unsettled:
+        lines += ["## Stable but not settled (final EE errors outside the run's settled band)",
+                  ""]
+        lines += [f"- `{r.get('flight')}`: final EE error "
+                  f"{value(r, 'ee_pos_err_final_m', 1e3):.1f} mm, "
+                  f"{value(r, 'ee_rot_err_final_rad', 1e3):.1f} mrad" for r in unsettled]
         lines.append("")
     return lines
 
