@@ -11,7 +11,9 @@ Axes (table [axes]; dotted keys or nested tables): a list is a grid axis, every 
 flown; `{range = [a, b]}` is the grid of the integers a..b; `{uniform = [lo, hi]}`,
 `{loguniform = [lo, hi]}`, `{randint = [a, b]}` and `{choice = [...]}` are random axes,
 drawn `samples` times from the sweep's own seed. The flights are the grid's product times
-the draws. Keys: `seed`, `scenario`, `vehicle`, `conditions`, `gains` (a profile name),
+the draws. Keys joined by "+" pair their values: `"vehicle+gains" = [["paper", "default"],
+["pelican", "delay_tolerant"]]` flies two flights, not four. A vehicle axis (by name)
+flies each vehicle's own gain profile unless the base sets `gains` or an axis sweeps them. Keys: `seed`, `scenario`, `vehicle`, `conditions`, `gains` (a profile name),
 `plant_rate_hz`, `gains.NAME` (one gain of the profile, or a group: `attitude.kp` sets
 pitch_kp and roll_kp), `faults.KEY` (a `--fault` key), `divergence.KEY`, `wire.KEY`.
 """
@@ -103,6 +105,12 @@ class Sweep:
     base: dict                    # the run file's table, resolved (see base_run)
     axes: tuple[Axis, ...]
     source: str
+    gains_given: bool = False     # the base sets `gains`: a vehicle axis keeps them
+
+    def gains_fixed(self) -> bool:
+        """The gains are set or swept: a vehicle axis does not bring its own profile."""
+        return self.gains_given or any(
+            k == "gains" or k.startswith("gains.") for a in self.axes for k in a.key.split("+"))
 
     def flights(self) -> list[Flight]:
         grid = [a for a in self.axes if a.kind in ("list", "range")]
@@ -116,6 +124,18 @@ class Sweep:
                 values = {**dict(zip((a.key for a in grid), point)), **sample}
                 out.append(flight_for(self, values))
         return out
+
+
+def unpaired(values: dict) -> dict:
+    """A paired axis's value (key "vehicle+gains", value ["pelican", "pelican"]) as one
+    value per key."""
+    out = {}
+    for key, value in values.items():
+        if "+" in key:
+            out.update(zip(key.split("+"), value))
+        else:
+            out[key] = value
+    return out
 
 
 def load_sweep(path) -> Sweep:
@@ -133,10 +153,13 @@ def _sweep_from_file(path: Path) -> Sweep:
     samples = s.integer("samples", 1, lo=1, hi=100000)
     sample_seed = s.integer("sample_seed", 0, lo=0, hi=2**32 - 1)
     s.done()
-    base = base_run(root.table("base"), path.parent)
+    base_table = root.table("base")
+    gains_given = base_table.has("gains")
+    base = base_run(base_table, path.parent)
     axes = tuple(_axes(root.raw("axes", {}), "sweep.axes"))
     root.done()
-    sweep = Sweep(name, transport, mode, log, samples, sample_seed, base, axes, str(path))
+    sweep = Sweep(name, transport, mode, log, samples, sample_seed, base, axes, str(path),
+                  gains_given)
     _check_flights(sweep)
     return sweep
 
@@ -173,6 +196,8 @@ def _axes(node, where: str):
         if isinstance(value, list):
             if not value:
                 raise ConfigError(f"{name}: an empty list flies nothing")
+            if "+" in axis_key:
+                _check_pairs(name, axis_key, value)
             yield Axis(axis_key, "list", tuple(value))
         elif isinstance(value, dict) and len(value) == 1 and next(iter(value)) in RANDOM + GRID:
             kind, spec = next(iter(value.items()))
@@ -182,6 +207,16 @@ def _axes(node, where: str):
         else:
             raise ConfigError(f"{name}: must be a list of values or a table with one of "
                               f"{', '.join(GRID + RANDOM)}, got {value!r}")
+
+
+def _check_pairs(name: str, key: str, values: list) -> None:
+    """A paired axis ("vehicle+gains" = [["paper", "default"], ["pelican", "pelican"]]):
+    each value a list of one value per key."""
+    n = len(key.split("+"))
+    for i, v in enumerate(values):
+        if not isinstance(v, list) or len(v) != n:
+            raise ConfigError(f"{name}[{i}]: must be a list of {n} values, one for each of "
+                              f"{', '.join(key.split('+'))}; got {v!r}")
 
 
 def _axis_spec(name: str, kind: str, spec):
@@ -205,11 +240,13 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
     """The flight of the sweep's base with `values` (axis key -> value)."""
     run = {k: v for k, v in sweep.base.items() if k != "folder"}
     gain_values = {}
-    for key, value in values.items():
+    for key, value in unpaired(values).items():
         if key.startswith("gains."):
             gain_values[key.removeprefix("gains.")] = value
         elif key == "vehicle" and value in VEHICLES:
-            run["vehicle"] = VEHICLES[value][0]
+            run["vehicle"], profile = VEHICLES[value]
+            if not sweep.gains_fixed():        # each vehicle flies its own profile
+                run["gains"] = profile or "default"
         else:
             _set(run, key, value)
     files = {}
