@@ -162,8 +162,11 @@ class Table:
     def done(self) -> None:
         unknown = sorted(set(self._data) - self._used)
         if unknown:
-            raise ConfigError(f"{self.path or 'config'}: unknown field(s) "
-                              f"{', '.join(self._name(k) for k in unknown)}")
+            hints = {k: difflib.get_close_matches(k, sorted(self._used), n=1, cutoff=0.6)
+                     for k in unknown}
+            named = ", ".join(self._name(k) + (f" (misspelt? {self._name(hints[k][0])})"
+                                               if hints[k] else "") for k in unknown)
+            raise ConfigError(f"{self.path or 'config'}: unknown field(s) {named}")
 
 
 _REQUIRED = object()

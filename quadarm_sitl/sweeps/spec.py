@@ -21,6 +21,7 @@ pitch_kp and roll_kp), `faults.KEY` (a `--fault` key), `divergence.KEY`, `wire.K
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import hashlib
 import itertools
 import json
@@ -106,6 +107,7 @@ class Sweep:
     axes: tuple[Axis, ...]
     source: str
     gains_given: bool = False     # the base sets `gains`: a vehicle axis keeps them
+    gains_where: str = "sweep.axes.gains."   # how an error names a swept gain (tune: its own)
 
     def gains_fixed(self) -> bool:
         """The gains are set or swept: a vehicle axis does not bring its own profile."""
@@ -145,7 +147,7 @@ def load_sweep(path) -> Sweep:
 
 def _sweep_from_file(path: Path) -> Sweep:
     root = Table(load_toml(path), "sweep")
-    s = root.table("sweep")
+    s = Table(root.raw("sweep", {}), "sweep")       # its keys are sweep.KEY, as the file's
     name = s.string("name", path.stem)
     transport = s.string("transport", "inproc", choices=TRANSPORTS)
     mode = s.string("mode", "lockstep", choices=MODES)
@@ -166,18 +168,22 @@ def _sweep_from_file(path: Path) -> Sweep:
 
 def base_run(t: Table, folder: Path) -> dict:
     """The base run: a run file's keys (vehicle also by name: paper, pelican), with the
-    files it names read in, so that every flight carries them."""
+    files it names read in, so that every flight carries them. Errors name the keys by
+    the table's own path (sweep.base, tune.base)."""
     data = t.contents()
-    unknown = sorted(set(data) - set(RUN_KEYS) - set(RUN_TABLES) - {"gains_file"})
+    known = RUN_KEYS + RUN_TABLES + ("gains_file",)
+    unknown = sorted(set(data) - set(known))
     if unknown:
-        raise ConfigError(f"sweep.base: unknown field(s) {', '.join('sweep.base.' + k for k in unknown)}"
-                          f" (a run file's keys: {', '.join(RUN_KEYS + RUN_TABLES)}, gains_file)")
+        raise ConfigError(f"{t.path}: unknown field(s) "
+                          f"{', '.join(f'{t.path}.{k}{misspelt(k, known)}' for k in unknown)}"
+                          f" (a run file's keys: {', '.join(known)})")
     data.setdefault("scenario", "builtin:paper_helix")
     data.setdefault("vehicle", "paper")
     data.setdefault("gains_file", "builtin:gains")
     for key in ("scenario", "vehicle", "gains_file"):
         if not isinstance(data[key], str):
-            raise ConfigError(f"sweep.base.{key}: must be a string, got {data[key]!r}")
+            raise ConfigError(f"{t.path}.{key}: must be a string, got {data[key]!r}")
+    _check_vehicle_name(f"{t.path}.vehicle", data["vehicle"], folder)
     if data["vehicle"] in VEHICLES:
         ref, profile = VEHICLES[data["vehicle"]]
         data["vehicle"] = ref
@@ -185,6 +191,24 @@ def base_run(t: Table, folder: Path) -> dict:
     data.setdefault("gains", "default")
     data["folder"] = str(folder)
     return data
+
+
+def misspelt(word: str, known) -> str:
+    """" (misspelt? NAME)" for the known name nearest `word`, else ""."""
+    near = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
+    return f" (misspelt? {near[0]})" if near else ""
+
+
+def _check_vehicle_name(where: str, vehicle, folder: Path) -> None:
+    """A vehicle is a name (paper, pelican), builtin:NAME or a file: a word that is none of
+    them is a name misspelt, not a path that cannot be read."""
+    if not isinstance(vehicle, str) or vehicle in VEHICLES or vehicle.startswith("builtin:"):
+        return
+    path = Path(vehicle) if Path(vehicle).is_absolute() else folder / vehicle
+    if not path.exists() and "/" not in vehicle and not vehicle.endswith(".toml"):
+        raise ConfigError(f"{where}: {vehicle!r} is not a vehicle: a name "
+                          f"({', '.join(VEHICLES)}){misspelt(vehicle, VEHICLES)}, "
+                          "builtin:NAME or a vehicle file")
 
 
 def _axes(node, where: str):
@@ -243,7 +267,10 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
     for key, value in unpaired(values).items():
         if key.startswith("gains."):
             gain_values[key.removeprefix("gains.")] = value
-        elif key == "vehicle" and value in VEHICLES:
+        elif key == "vehicle" and value not in VEHICLES:
+            _check_vehicle_name("sweep.axes.vehicle", value, Path(sweep.base["folder"]))
+            _set(run, key, value)
+        elif key == "vehicle":
             run["vehicle"], profile = VEHICLES[value]
             if not sweep.gains_fixed():        # each vehicle flies its own profile
                 run["gains"] = profile or "default"
@@ -260,7 +287,7 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
             except OSError as exc:
                 raise ConfigError(f"sweep: {key} {ref!r}: cannot be read ({exc.strerror})") from None
             run[key] = name
-    gains = profile_with(run, folder, gain_values)
+    gains = profile_with(run, folder, gain_values, sweep.gains_where)
     run["gains_file"], run["gains"] = "gains.toml", FLIGHT_PROFILE
     if sweep.transport == "wire":
         run.setdefault("wire", {})
@@ -274,8 +301,9 @@ def _set(run: dict, key: str, value) -> None:
     parts = key.split(".")
     if parts[0] not in RUN_KEYS + RUN_TABLES or (parts[0] in RUN_KEYS and len(parts) > 1) \
             or (parts[0] in RUN_TABLES and len(parts) == 1):
-        raise ConfigError(f"sweep.axes.{key}: not a swept key (seed, scenario, vehicle, "
-                          "conditions, gains, plant_rate_hz, gains.NAME, faults.KEY, "
+        raise ConfigError(f"sweep.axes.{key}: not a swept key"
+                          f"{misspelt(parts[0], RUN_KEYS + RUN_TABLES)} (seed, scenario, "
+                          "vehicle, conditions, gains, plant_rate_hz, gains.NAME, faults.KEY, "
                           "divergence.KEY, wire.KEY)")
     node = run
     for p in parts[:-1]:
@@ -289,18 +317,22 @@ def base_profile(run: dict, folder: Path) -> dict:
     return dataclasses.asdict(load_gains(run["gains"], resolve(run["gains_file"], folder)))
 
 
-def profile_with(run: dict, folder: Path, values: dict) -> Gains:
+def profile_with(run: dict, folder: Path, values: dict,
+                 where: str = "sweep.axes.gains.") -> Gains:
     """The run's profile with `values` (gain or group -> value), checked as a gains file's
-    profile."""
+    profile; an unknown gain is named `where` + its key."""
     gains = base_profile(run, folder)
     for key, value in values.items():
         for name in GAIN_GROUPS.get(key, (key,)):
             if name not in gains:
-                raise ConfigError(f"sweep.axes.gains.{key}: not a gain (gains: "
+                raise ConfigError(f"{where}{key}: not a gain"
+                                  f"{misspelt(key, [*gains, *GAIN_GROUPS])} (gains: "
                                   f"{', '.join(gains)}; groups: {', '.join(GAIN_GROUPS)})")
             gains[name] = value
-    with errors_name_source("sweep.axes"):
+    try:
         return gains_from_table(Table(gains, "gains"))
+    except ConfigError as exc:     # named as the sweep (or tune) file names the gain
+        raise ConfigError(where + str(exc).removeprefix("gains."), exc.source) from None
 
 
 def _check_flights(sweep: Sweep) -> None:

@@ -73,7 +73,7 @@ def load_tune(path) -> Tune:
 
 def _tune_from_file(path: Path) -> Tune:
     root = Table(load_toml(path), "tune")
-    t = root.table("tune")
+    t = Table(root.raw("tune", {}), "tune")         # its keys are tune.KEY, as the file's
     name = t.string("name", path.stem)
     trials = t.integer("trials", 50, lo=1, hi=100000)
     parallel = t.integer("parallel", 2, lo=1, hi=1000)
@@ -83,7 +83,7 @@ def _tune_from_file(path: Path) -> Tune:
     seeds = _seeds(t, "seeds", [1, 2, 3, 4, 5])
     fresh = _seeds(t, "fresh_seeds", [101, 102, 103, 104, 105])
     if set(seeds) & set(fresh):
-        raise ConfigError(f"tune.tune.fresh_seeds: {sorted(set(seeds) & set(fresh))} are "
+        raise ConfigError(f"tune.fresh_seeds: {sorted(set(seeds) & set(fresh))} are "
                           "also tuning seeds: fresh seeds must be new to the search")
     profile = t.string("profile", "tuned")
     start_from_base = t.boolean("start_from_base", True)
@@ -99,11 +99,11 @@ def _tune_from_file(path: Path) -> Tune:
     o.done()
     params = tuple(_params(root.table("params")))
     root.done()
-    sweep = Sweep(name, transport, mode, False, 1, 0, base, (), str(path))
+    sweep = Sweep(name, transport, mode, False, 1, 0, base, (), str(path),
+                  gains_where="tune.params.")
     tune = Tune(name, trials, parallel, sampler, sampler_seed, pruner, start_from_base, seeds,
                 fresh, profile, objective, params, sweep)
-    with errors_name_source("tune.params"):
-        tune.flights({p.name: p.lo for p in params}, seeds[:1])     # every name is a gain
+    tune.flights({p.name: p.lo for p in params}, seeds[:1])     # every name is a gain
     return tune
 
 
