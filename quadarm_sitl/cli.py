@@ -61,6 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
     an.add_argument("log", help="the flight log (.mcap)")
     an.add_argument("--out", help="output folder (default: the log's name without .mcap)")
     an.add_argument("--quiet", action="store_true")
+    an.add_argument("--plot-internals", nargs="+", metavar="NAME",
+                    help="plot these of the controller's internals (analyze lists the names)")
     an.set_defaults(func=cmd_analyze)
     ex = sub.add_parser("export", help="the log's wire traffic to tlog / candump / BLF / ASC")
     ex.add_argument("log", help="the flight log (.mcap)")

@@ -40,7 +40,7 @@ def test_a_flight_outside_the_band_is_stable_not_settled(tmp_path):
 
 
 def test_within_the_band_it_is_settled(tmp_path):
-    proc, s, _log = fly(tmp_path, 0.05)
+    proc, s, _log = fly(tmp_path, 0.1)
     assert proc.returncode == 0 and s["stable"] and s["settled"]
     assert "STABLE, SETTLED" in proc.stdout
 

@@ -35,6 +35,8 @@ from quadarm_sim.rotors import saturated_between as saturated  # noqa: E402
 from quadarm_sitl.flightlog import topics as T  # noqa: E402
 from quadarm_sitl.flightlog.reader import FlightLog  # noqa: E402
 
+from quadarm_sitl.flight.summary import flown_by  # noqa: E402
+
 from .recompute import NO_LIMIT_N, rotor_limits  # noqa: E402
 
 DPI = 110
@@ -125,7 +127,7 @@ def _time_axes(ax, t: np.ndarray) -> None:
 def _title(log: FlightLog) -> str:
     cfg = log.config
     scen = (cfg.get("scenario") or {}).get("name", "?")
-    parts = [scen, f"gains {cfg.get('gains_name', '?')}",
+    parts = [scen, flown_by(cfg),
              f"conditions {cfg.get('conditions_name', '?')}",
              f"seed {log.metadata.get('run', {}).get('seed', cfg.get('seed', '?'))}"]
     if not log.complete:
@@ -484,6 +486,36 @@ def wire_health(log: FlightLog, out: Path) -> Path | None:
 FIGURES = (fig4_path3d, fig5_clik_errors, fig6_ee_position, fig6_ee_orientation,
            fig7_tracking_errors, fig8_rotor_thrusts, fig9_joint_torques, fig10_inertia_norm,
            wire_health)
+
+
+def internals_names(log: FlightLog) -> dict[str, int | None]:
+    """The controller's internals the log holds: name -> size (None for one float), in
+    the order of their first appearance."""
+    names: dict[str, int | None] = {}
+    for _t, d in log.topic(T.INTERNALS):
+        if isinstance(d, dict):
+            for k, v in d.items():
+                if k != "t_s" and k not in names:
+                    names[k] = len(v) if isinstance(v, list) else None
+    return names
+
+
+def plot_internals(log: FlightLog, names: list[str], out_dir: Path) -> list[Path]:
+    """One figure a name: the internal's values (each component of an array) over time,
+    `internals_NAME.png`."""
+    out = []
+    for name in names:
+        _tn, t, v = _series(log, T.INTERNALS, name)
+        v = v.reshape(len(t), -1)
+        fig, ax = plt.subplots(figsize=(8.0, 4.0))
+        for j in range(v.shape[1]):
+            ax.plot(t, v[:, j], lw=0.8, color=_COLORS[j % len(_COLORS)],
+                    label=name if v.shape[1] == 1 else f"{name}[{j}]")
+        _time_axes(ax, t)
+        ax.legend(loc="best", fontsize=8, ncol=2)
+        ax.set_title(f"the controller's `{name}` (internals)\n" + _title(log), fontsize=10)
+        out.append(_finish(fig, Path(out_dir) / f"internals_{name}.png"))
+    return out
 
 
 def write_plots(log: FlightLog, out_dir: Path) -> list[Path]:

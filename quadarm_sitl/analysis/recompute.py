@@ -97,7 +97,7 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
     # every per-tick topic is logged at log time = tick * dt: match on it
     desired = {t: np.array(d["x_e_d"]) for t, d in log.topic(T.DESIRED_EE)}
     commands = dict(zip((t for t, _d in log.topic(T.COMMANDS)), log.commands()))
-    clik = {t: np.array(d["clik_error"]) for t, d in log.topic(T.INTERNALS)}
+    clik = {t: np.array(d["clik_error"]) for t, d in log.topic(T.INTERNALS) if "clik_error" in d}
     limits = rotor_limits(cfg)
     saturated_s = np.zeros(4)          # the ticks' durations added one by one, as the run
     sim_time = 0.0

@@ -212,6 +212,20 @@ def _run_facts(log: FlightLog, summary: dict) -> list[str]:
     return ["## Run", ""] + _table(["", ""], [[k, _cell(v)] for k, v in facts]) + [""]
 
 
+def _internals_section(log: FlightLog) -> list[str]:
+    """The controller's internals in the log (`/controller/internals`), by name."""
+    from quadarm_sitl.analysis.plots import internals_names
+    names = internals_names(log)
+    if not names:
+        return []
+    rows = [[f"`{n}`", "1 float" if size is None else f"{size} floats"]
+            for n, size in names.items()]
+    return (["## Controller internals", "",
+             f"Logged on `{T.INTERNALS}` at each answered tick "
+             "(`quadarm-sitl analyze LOG --plot-internals NAME ...` plots them):", ""]
+            + _table(["name", "size"], rows) + [""])
+
+
 def _paper_flew(cfg: dict) -> bool:
     """The paper's controller flew (a log of before the controller was recorded: it did)."""
     return (cfg.get("controller") or {"spec": "paper"}).get("spec") == "paper"
@@ -442,6 +456,7 @@ def write_report(log: FlightLog, summary: dict, plots: list[Path], out_dir: Path
     lines += _run_facts(log, summary)
     lines += _paper_table(log, summary)
     lines += _metrics_table(log, summary)
+    lines += _internals_section(log)
     lines += _wire_section(log)
     lines += _figures(plots, out_dir)
     path = out_dir / "report.md"

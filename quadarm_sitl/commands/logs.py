@@ -35,14 +35,24 @@ def cmd_analyze(args) -> int:
         print(f"quadarm-sitl: {args.log} was cut short (no summary section); analysing what "
               f"it holds; `quadarm-sitl recover {args.log}` writes an indexed copy",
               file=sys.stderr)
-    write_summary(summary, out / "summary.json")
-    from quadarm_sitl.analysis.plots import write_plots
+    from quadarm_sitl.analysis.plots import internals_names, plot_internals, write_plots
     from quadarm_sitl.analysis.report import write_report
+    names = internals_names(log)
+    unknown = [n for n in args.plot_internals or [] if n not in names]
+    if unknown:
+        print(f"quadarm-sitl analyze: --plot-internals {' '.join(unknown)}: not in the log's "
+              f"internals ({', '.join(names) or 'none logged'})", file=sys.stderr)
+        return EXIT_CONFIG
+    write_summary(summary, out / "summary.json")
     with _bar(args, "plots") as bar:
-        plots = write_plots(log, out)
+        plots = write_plots(log, out) + plot_internals(log, args.plot_internals or [], out)
         bar.update(1)
     report = write_report(log, summary, plots, out)
     print(format_summary(summary))
+    if names:
+        print("  controller internals: " + ", ".join(
+            n if size is None else f"{n} ({size})" for n, size in names.items())
+            + ("" if args.plot_internals else " (plot them: --plot-internals NAME ...)"))
     print(f"  analysis written to {out}/ (report: {report})")
     return 0
 

@@ -62,11 +62,18 @@ JSON_CHANNELS = {
     T.COMMANDS: ("quadarm.Commands", _object({
         "t_s": {"type": "number"}, "rotor_thrust_n": _vec(4), "joint_torque_nm": _vec(5),
         "source": {"type": "string", "enum": ["controller", "held", "failsafe"]}})),
-    T.INTERNALS: ("quadarm.ControllerInternals", _object({
-        "t_s": {"type": "number"}, "x_e_d": _vec(6), "zeta_r": _vec(9), "zeta_r_dot": _vec(9),
-        "clik_error": _vec(6), "f_z_n": {"type": "number"}, "theta_r_rad": {"type": "number"},
-        "phi_r_rad": {"type": "number"}, "alpha": _vec(11),
-        "M_norm": {"type": "number"}, "M0_norm": {"type": "number"}})),
+    # the paper controller's layout, typed; any other controller's names: floats or lists
+    # of floats (null: a value that was not a number, NaN)
+    T.INTERNALS: ("quadarm.ControllerInternals", {
+        "type": "object", "required": ["t_s"],
+        "properties": {
+            "t_s": {"type": "number"}, "x_e_d": _vec(6), "zeta_r": _vec(9),
+            "zeta_r_dot": _vec(9), "clik_error": _vec(6), "f_z_n": {"type": "number"},
+            "theta_r_rad": {"type": "number"}, "phi_r_rad": {"type": "number"},
+            "alpha": _vec(11), "M_norm": {"type": "number"}, "M0_norm": {"type": "number"}},
+        "additionalProperties": {"oneOf": [
+            {"type": ["number", "null"]},
+            {"type": "array", "items": {"type": ["number", "null"]}}]}}),
     T.MAVLINK_SIM_TO_CONTROLLER: ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
     T.MAVLINK_CONTROLLER_TO_SIM: ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
     T.CAN_JOINT_BUS: ("quadarm.CanFrame", _object({

@@ -25,8 +25,10 @@ import numpy as np
 from quadarm_iface.controller import checked_commands, internals_of
 from quadarm_iface.joint_bus import (FrameAssembler, JointTorque, TICK_MODULO, drain_bus,
                                      ticks_ahead)
-from quadarm_iface.mavlink_wire import NedConversion, internals_message
+from quadarm_iface.mavlink_wire import NedConversion, in_layout, internals_message
 from quadarm_iface.status_text import FAILURE_SEVERITY, TRACEBACK_SEVERITY, status_texts
+from quadarm_iface.telemetry import (LAYOUT_SEVERITY, LAYOUT_TEXT_ID, layout_of, layout_text,
+                                     named_message, named_values)
 from quadarm_iface.types import Measurements
 
 from quadarm_sitl.config import RunConfig
@@ -82,6 +84,7 @@ class ControllerNode(Endpoint):
         self.forged_end_of_run = 0   # EndOfRun frames of a tick already answered: ignored
         self.finished = False
         self.failure: ControllerFailure | None = None   # the controller's, once it failed
+        self._layout = None          # its own internals' layout, announced with the first
 
     def _on_mavlink(self, m) -> None:
         stamp = int(m.time_boot_ms)
@@ -225,7 +228,7 @@ class ControllerNode(Endpoint):
         if not self.realtime and k % round(self.cfg.conditions.control_rate_hz) == 0:
             datagrams.append(pack(self.mav.heartbeat(vehicle=False)))   # 1 Hz of sim time
         if self.telemetry and not self.realtime:
-            datagrams.append(self._telemetry(k, pack))     # lockstep: part of the answer
+            datagrams += self._telemetry(k, pack)          # lockstep: part of the answer
         datagrams.append(pack(self.mav.actuator_controls(
             k * self.dt_us, cmd.rotor_thrust_n, self.wire.thrust_full_scale_n)))
         frames = self.joints.encode_torque(JointTorque(k, cmd.joint_torque_nm, 0))
@@ -233,7 +236,8 @@ class ControllerNode(Endpoint):
         if answer:
             self.transmit(datagrams, frames)
             if self.telemetry and self.realtime:     # real time: after the commands
-                self.udp.send(self._telemetry(k, pack))
+                for datagram in self._telemetry(k, pack):
+                    self.udp.send(datagram)
         self.steps += 1
 
     def _fail(self, failure: ControllerFailure) -> None:
@@ -247,10 +251,20 @@ class ControllerNode(Endpoint):
                 self.udp.send(self.mav.pack(m))
         self.finished = True
 
-    def _telemetry(self, k: int, pack) -> bytes:
-        """The controller's internals of tick k as DEBUG_FLOAT_ARRAY (SPEC.md; array_id 0
-        when the controller has none in the telemetry's layout)."""
-        return pack(internals_message(k * self.dt_us, internals_of(self.controller)))
+    def _telemetry(self, k: int, pack) -> list[bytes]:
+        """The controller's internals of tick k as DEBUG_FLOAT_ARRAY (SPEC.md): the paper's
+        layout (array_id 1), none (array_id 0), or its own names (array_id 2, their
+        layout announced before the first by STATUSTEXT)."""
+        values = internals_of(self.controller)
+        if not values or in_layout(values) is not None:
+            return [pack(internals_message(k * self.dt_us, values))]
+        named = named_values(values)
+        out = []
+        if self._layout is None:
+            self._layout = layout_of(named)
+            out = [pack(m) for m in status_texts(layout_text(self._layout), LAYOUT_SEVERITY,
+                                                 LAYOUT_TEXT_ID)]
+        return out + [pack(named_message(k * self.dt_us, named, self._layout))]
 
     def serve(self, startup_timeout_s: float = 60.0) -> dict:
         """Answer ticks until EndOfRun. Raises SimulatorSilent when the simulator goes

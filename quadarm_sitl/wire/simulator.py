@@ -22,6 +22,7 @@ from quadarm_iface.joint_bus import (FrameAssembler, JointState, TICK_MODULO, dr
                                      new_bus_counts, read_frames, ticks_ahead)
 from quadarm_iface.mavlink_wire import NedConversion, internals_from, parameter_values
 from quadarm_iface.status_text import FAILURE_SEVERITY, StatusTextAssembler
+from quadarm_iface.telemetry import NAMED_ARRAY_ID, named_from, parse_layout
 
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
@@ -75,6 +76,7 @@ class Simulator(Endpoint):
         self.status_texts = StatusTextAssembler()
         self._last_text = ""           # the last complete STATUSTEXT below the failure's severity
         self.controller_failure: ControllerFailure | None = None   # as it told us (SPEC.md)
+        self.internals_layout = None   # a controller's own internals' layout, as announced
         self.controller_watch = controller_watch
 
     # -- sending ---------------------------------------------------------------
@@ -131,11 +133,18 @@ class Simulator(Endpoint):
                     self.arrivals["actuator_controls"].append(time.perf_counter())
                     self._rotor[tick] = self._checked_setpoints(m.controls[:4])
                 elif kind == "DEBUG_FLOAT_ARRAY" and m.name == "CTRL":
-                    self._internals[tick] = internals_from(m)
+                    self._internals[tick] = self._internals_of(m)
         for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts,
                               self._torque_in_window):
             self.arrivals["joint_torque"].append(time.perf_counter())
             self._torque[done.tick] = done.joint_torque_nm
+
+    def _internals_of(self, m) -> dict | None:
+        """The internals a telemetry message carries: the paper's layout, none, or a
+        controller's own names by the layout it announced (None before it did)."""
+        if m.array_id != NAMED_ARRAY_ID:
+            return internals_from(m)
+        return named_from(m, self.internals_layout) if self.internals_layout else None
 
     def _on_status_text(self, m) -> None:
         """A STATUSTEXT of the controller (logged at the tick flown): a complete one of
@@ -147,7 +156,9 @@ class Simulator(Endpoint):
         if done is None:
             return
         severity, text = done
-        if severity > FAILURE_SEVERITY:
+        if (layout := parse_layout(text)) is not None:
+            self.internals_layout = layout
+        elif severity > FAILURE_SEVERITY:
             self._last_text = text
         elif self.controller_failure is None:
             reason = text if text.startswith("the controller") else f"the controller failed: {text}"

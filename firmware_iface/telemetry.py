@@ -1,0 +1,106 @@
+"""A controller's own internals on the wire (SPEC.md, DEBUG_FLOAT_ARRAY): any named floats
+and arrays its `internals()` returns, when they are not the paper controller's layout
+(array_id 1, mavlink_wire.INTERNALS_LAYOUT).
+
+The layout, the names in the order of the controller's first answer and their sizes, goes
+once, before the first array, as a STATUSTEXT of severity MAV_SEVERITY_INFO and id 3:
+`internals: f_z a_cmd:3 err:6` (a name alone is one float, `name:n` an array of n). Each
+answer then carries DEBUG_FLOAT_ARRAY name "CTRL", array_id 2, the values flattened in
+that order, float32; at most 58 values (the message's size): names past that are not sent.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+NAMED_ARRAY_ID = 2
+LAYOUT_TEXT_ID = 3
+LAYOUT_SEVERITY = mavlink2.MAV_SEVERITY_INFO
+LAYOUT_PREFIX = "internals:"
+MAX_VALUES = 58                   # DEBUG_FLOAT_ARRAY.data
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_.]*$")
+
+
+def named_values(values: dict | None) -> dict[str, float | list[float]]:
+    """A controller's internals as the log keeps them: each name a float or a list of
+    floats; values that are not numbers (or arrays of them), or names that are not
+    identifiers, are left out."""
+    out = {}
+    for name, value in (values or {}).items():
+        if not isinstance(name, str) or not _NAME.match(name):
+            continue
+        try:
+            a = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            continue
+        if a.ndim == 0:
+            out[name] = float(a)
+        elif a.ndim == 1:
+            out[name] = [float(v) for v in a]
+    return out
+
+
+Layout = tuple[tuple[str, int | None], ...]     # (name, n), n None for one float
+
+
+def layout_of(values: dict[str, float | list[float]]) -> Layout:
+    """The names and sizes of `values` (named_values), as many as fit in MAX_VALUES."""
+    layout, used = [], 0
+    for name, v in values.items():
+        n = None if isinstance(v, float) else len(v)
+        if used + (n or 1) > MAX_VALUES:
+            break
+        layout.append((name, n))
+        used += n or 1
+    return tuple(layout)
+
+
+def layout_text(layout: Layout) -> str:
+    return LAYOUT_PREFIX + "".join(f" {name}" if n is None else f" {name}:{n}"
+                                   for name, n in layout)
+
+
+def parse_layout(text: str) -> Layout | None:
+    """The layout a STATUSTEXT announces, None when the text is not one (or is malformed)."""
+    if not text.startswith(LAYOUT_PREFIX):
+        return None
+    layout, used = [], 0
+    for item in text[len(LAYOUT_PREFIX):].split():
+        name, sep, n = item.partition(":")
+        if not _NAME.match(name) or (sep and not n.isdigit()) or (sep and int(n) < 1):
+            return None
+        size = int(n) if sep else None
+        used += size or 1
+        layout.append((name, size))
+    return tuple(layout) if used <= MAX_VALUES else None
+
+
+def named_message(time_usec: int, values: dict[str, float | list[float]], layout: Layout):
+    """DEBUG_FLOAT_ARRAY array_id 2 with `values` in `layout` (a name missing: NaN)."""
+    data = []
+    for name, n in layout:
+        v = values.get(name)
+        if n is None:
+            data.append(float(v) if isinstance(v, float) else math.nan)
+        else:
+            row = list(v) if isinstance(v, list) and len(v) == n else [math.nan] * n
+            data += row
+    data += [0.0] * (MAX_VALUES - len(data))
+    return mavlink2.MAVLink_debug_float_array_message(time_usec, b"CTRL", NAMED_ARRAY_ID, data)
+
+
+def named_from(msg, layout: Layout) -> dict[str, float | list[float]]:
+    """The values an array_id 2 message carries, by the layout."""
+    out, i = {}, 0
+    for name, n in layout:
+        if n is None:
+            out[name] = float(msg.data[i])
+            i += 1
+        else:
+            out[name] = [float(x) for x in msg.data[i:i + n]]
+            i += n
+    return out
