@@ -1,10 +1,16 @@
-"""Stable is not settled: a flight that crosses no divergence limit but ends outside the
-run's [settled] band (its final EE errors) says so in the summary, the banner, the exit
-status (5) and the sweep report; `analyze` recomputes it from the log."""
+"""Stable is not settled (issue 18, item 5): a flight that crosses no divergence limit but
+ends outside the run's [settled] band (its final EE errors) says so in the summary, the
+banner, the exit status (5) and the sweep report; `analyze` recomputes it from the log.
+And where a sweep fails (item 9): the report's table of the flights that went wrong, and
+the stability figure's axes."""
 
 import json
 import subprocess
 import sys
+
+import pytest
+
+from quadarm_sim.tomlcheck import ConfigError
 
 from quadarm_sitl.exits import EXIT_UNSETTLED
 from quadarm_sitl.sweeps.report import header
@@ -56,4 +62,40 @@ def test_the_sweep_report_counts_and_lists_the_unsettled(tmp_path):
             {"flight": "c", "stable": False, "divergence_reason": "EE position error"}]
     text = "\n".join(header(sweep, rows))
     assert "- stable: 2 (settled: 1, not settled: 1)" in text
-    assert "- `b`: final EE error 300.0 mm, 10.0 mrad" in text
+    assert "| `b` | `seed` = None | not settled | n/a | final EE error 300.0 mm, 10.0 mrad |" \
+        in text
+
+
+def test_where_it_fails_and_the_stability_figure_pools_the_seeds(tmp_path):
+    """The report lists each diverged, failed or unsettled flight with its swept values,
+    when and why (issue 18, item 9); the stability figure is over the two axes other than
+    the seed unless the sweep file names them."""
+    from quadarm_sitl.sweeps.report import stability_axes, where_it_fails, _swept
+    sweep_file = tmp_path / "s.toml"
+    sweep_file.write_text('[sweep]\nname = "s"\n[base]\nscenario = "builtin:short_hop"\n'
+                          '[axes]\nseed = [1, 2]\n"gains.attitude.kp" = [30.0, 50.0]\n'
+                          '"gains.position.kp" = [2.0, 4.0]\n')
+    sweep = load_sweep(sweep_file)
+    rows = [{"flight": "d", "seed": 2, "gains.attitude.kp": 50.0, "gains.position.kp": 4.0,
+             "stable": False, "diverged_at_s": 2.5, "divergence_reason": "EE position error "
+             "0.512 m > 0.5 m"},
+            {"flight": "f", "seed": 1, "gains.attitude.kp": 30.0, "gains.position.kp": 2.0,
+             "error": "the flight's process died"},
+            {"flight": "ok", "seed": 1, "gains.attitude.kp": 30.0, "gains.position.kp": 4.0,
+             "stable": True, "settled": True}]
+    text = "\n".join(where_it_fails(sweep, rows))
+    assert ("| `d` | `seed` = 2, `gains.attitude.kp` = 50.0, `gains.position.kp` = 4.0 | "
+            "diverged | 2.5 | EE position error 0.512 m > 0.5 m |") in text
+    assert "| `f` | `seed` = 1," in text and "| failed | n/a | the flight's process died |" in text
+    assert "`ok`" not in text
+    pair = stability_axes(sweep, _swept(sweep, rows))
+    assert [k for k, _v in pair] == ["gains.attitude.kp", "gains.position.kp"]
+    sweep_file.write_text(sweep_file.read_text().replace(
+        'name = "s"', 'name = "s"\nstability_axes = ["seed", "gains.position.kp"]'))
+    named = load_sweep(sweep_file)
+    assert [k for k, _v in stability_axes(named, _swept(named, rows))] == \
+        ["seed", "gains.position.kp"]
+    sweep_file.write_text(sweep_file.read_text().replace('"seed", "gains.position.kp"',
+                                                         '"sed", "gains.position.kp"'))
+    with pytest.raises(ConfigError, match=r"sweep\.stability_axes: must be two of the axes"):
+        load_sweep(sweep_file)

@@ -163,14 +163,34 @@ def header(sweep: Sweep, table: list[dict]) -> list[str]:
                                       else str(r.get(key))) == text]
             lines.append(f"- {n} x {text} (e.g. {_ids(of)})")
         lines.append("")
-    if unsettled:
-        lines += ["## Stable but not settled (final EE errors outside the run's settled band)",
-                  ""]
-        lines += [f"- `{r.get('flight')}`: final EE error "
-                  f"{value(r, 'ee_pos_err_final_m', 1e3):.1f} mm, "
-                  f"{value(r, 'ee_rot_err_final_rad', 1e3):.1f} mrad" for r in unsettled]
-        lines.append("")
+    lines += where_it_fails(sweep, table)
     return lines
+
+
+def where_it_fails(sweep: Sweep, table: list[dict]) -> list[str]:
+    """Every flight that diverged, failed or did not settle, with its swept values: where
+    in the sweep it went wrong, when, and why."""
+    rows = []
+    for r in table:
+        st = status(r)
+        if st == "stable" and settled(r):
+            continue
+        if st == "diverged":
+            outcome, at, why = "diverged", _fmt(value(r, "diverged_at_s")), \
+                str(r.get("divergence_reason"))
+        elif st == "failed":
+            outcome, at, why = "failed", "n/a", str(r.get("error"))
+        else:
+            outcome, at = "not settled", "n/a"
+            why = (f"final EE error {value(r, 'ee_pos_err_final_m', 1e3):.1f} mm, "
+                   f"{value(r, 'ee_rot_err_final_rad', 1e3):.1f} mrad")
+        swept = ", ".join(f"`{a.key}` = {_hashable(r.get(a.key))}" for a in sweep.axes)
+        rows.append(f"| `{r.get('flight')}` | {swept or 'n/a'} | {outcome} | {at} | {why} |")
+    if not rows:
+        return []
+    return (["## Where it fails", "",
+             "| flight | swept values | outcome | at (s) | reason |",
+             "| --- | --- | --- | --- | --- |"] + rows + [""])
 
 
 def metrics_table(table: list[dict], out: Path) -> list[str]:
@@ -343,6 +363,17 @@ def _slug(key: str) -> str:
     return re.sub(r"[^A-Za-z0-9._-]+", "_", key)
 
 
+def stability_axes(sweep: Sweep, swept: list[tuple[str, list]]) -> tuple | None:
+    """The two axes of the stability figure: the sweep file's `stability_axes`, else the
+    first two swept ones other than `seed` (the seeds are pooled); None with fewer."""
+    if sweep.stability_axes:
+        by_key = dict(swept)
+        pair = [(k, by_key[k]) for k in sweep.stability_axes if k in by_key]
+    else:
+        pair = [(k, v) for k, v in swept if k != "seed"][:2]
+    return tuple(pair) if len(pair) == 2 else None
+
+
 def figures(sweep: Sweep, table: list[dict], out: Path) -> list[tuple[Path, str, str]]:
     """Draw the figures: (path, caption, how to read it) of each one drawn."""
     swept = _swept(sweep, table)
@@ -355,10 +386,12 @@ def figures(sweep: Sweep, table: list[dict], out: Path) -> list[tuple[Path, str,
                      f"Each dot is a stable flight at its `{key}` value; red x at the top "
                      "are the diverged flights (grey triangles: failed). A trend shows how "
                      f"`{key}` drives the error; red marks show where it stops flying."))
-    if len(swept) >= 2:
-        todo.append((fig_stability, (swept[0], swept[1]),
-                     f"Stability region over `{swept[0][0]}` and `{swept[1][0]}`",
-                     "Each point is one combination of the two axes: a coloured dot if a "
+    pair = stability_axes(sweep, swept)
+    if pair:
+        todo.append((fig_stability, pair,
+                     f"Stability region over `{pair[0][0]}` and `{pair[1][0]}`",
+                     "Each point is one combination of the two axes, the flights of the "
+                     "other axes there pooled (the seeds, unless named): a coloured dot if a "
                      "flight there was stable (the colour is its worst peak EE position "
                      "error, yellow is worse), a red x if any diverged (k/n: how many of "
                      "the flights there). The stable region is where the dots are."))

@@ -108,6 +108,7 @@ class Sweep:
     source: str
     gains_given: bool = False     # the base sets `gains`: a vehicle axis keeps them
     gains_where: str = "sweep.axes.gains."   # how an error names a swept gain (tune: its own)
+    stability_axes: tuple[str, ...] = ()    # the report's stability figure: these two axes
 
     def gains_fixed(self) -> bool:
         """The gains are set or swept: a vehicle axis does not bring its own profile."""
@@ -154,14 +155,20 @@ def _sweep_from_file(path: Path) -> Sweep:
     log = s.boolean("log", False)
     samples = s.integer("samples", 1, lo=1, hi=100000)
     sample_seed = s.integer("sample_seed", 0, lo=0, hi=2**32 - 1)
+    stability = s.raw("stability_axes", [])
     s.done()
     base_table = root.table("base")
     gains_given = base_table.has("gains")
     base = base_run(base_table, path.parent)
     axes = tuple(_axes(root.raw("axes", {}), "sweep.axes"))
     root.done()
+    keys = [a.key for a in axes]
+    if not (isinstance(stability, list) and (not stability or (
+            len(stability) == 2 and all(k in keys for k in stability)))):
+        raise ConfigError(f"sweep.stability_axes: must be two of the axes ({', '.join(keys)}), "
+                          f"got {stability!r}")
     sweep = Sweep(name, transport, mode, log, samples, sample_seed, base, axes, str(path),
-                  gains_given)
+                  gains_given, stability_axes=tuple(stability))
     _check_flights(sweep)
     return sweep
 

@@ -294,8 +294,10 @@ def tune_and_report(tune: Tune, out: Path, address: str | None, progress: bool):
     gains_path = write_gains_file(tune, gains, out)
     fresh_best = tune.flights(study.best_params, tune.fresh_seeds)
     fresh_base = tune.flights({}, tune.fresh_seeds)
-    summaries = run_flights(fresh_best + fresh_base, out, address, progress)
+    tuning_base = tune.flights({}, tune.seeds)       # the base's own score, as a trial's
+    summaries = run_flights(fresh_best + fresh_base + tuning_base, out, address, progress)
+    base_score = score([summaries[f.id] for f in tuning_base], tune.objective)
     report = write_tune_report(tune, study, gains, gains_path,
                                [summaries[f.id] for f in fresh_best],
-                               [summaries[f.id] for f in fresh_base], out)
+                               [summaries[f.id] for f in fresh_base], out, base_score)
     return study, gains_path, report

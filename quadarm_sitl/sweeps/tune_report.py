@@ -58,7 +58,10 @@ def _cell(summaries: list[dict], key: str, scale: float) -> str:
 
 
 def write_tune_report(tune, study, gains: dict, gains_path: Path, fresh_best: list[dict],
-                      fresh_base: list[dict], out: Path) -> Path:
+                      fresh_base: list[dict], out: Path, base_score: float | None = None
+                      ) -> Path:
+    """The report; `base_score`: the base profile's score on the tuning seeds (the same
+    score a trial gets), for the best trial's to be read against."""
     import optuna
     states = [t.state for t in study.trials]
     count = {s.name.lower(): states.count(s) for s in optuna.trial.TrialState}
@@ -76,7 +79,9 @@ def write_tune_report(tune, study, gains: dict, gains_path: Path, fresh_best: li
         "Score of a trial: the worst over its seeds of "
         + ", ".join(f"{k} / {v:g}" for k, v in tune.objective.items())
         + f"; a diverged flight scores 100. Best: trial {study.best_trial.number}, score "
-        f"{study.best_value:.4f}.",
+        f"{study.best_value:.4f}"
+        + (f"; the base profile `{tune.sweep.base['gains']}` on the same seeds scores "
+           f"{base_score:.4f}" if base_score is not None else "") + ".",
         "",
         f"![optimisation history]({history.name})",
         "",
