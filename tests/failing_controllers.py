@@ -45,3 +45,9 @@ class ATuple(_FailsLater):
 class Raises(_FailsLater):
     def failing(self, cmd):
         return 1 / 0
+
+
+class Overdrive(_FailsLater):
+    """From FAILS_AT_S on, 150 N on every rotor: beyond the paper vehicle's +-100 N."""
+    def failing(self, cmd):
+        return Commands(np.full(4, 150.0), cmd.joint_torque_nm)

@@ -117,3 +117,39 @@ def test_the_controller_that_flew_is_recorded(tmp_path):
                             "builtin:short_hop", "--quiet", "--no-log"],
                            capture_output=True, text=True, timeout=300)
     assert "short_hop, gains default, conditions paper" in paper.stdout
+
+
+@pytest.mark.parametrize("path", ["inproc", pytest.param("lockstep", marks=needs_netns)])
+def test_the_vehicles_limits_are_the_ones_that_act_on_every_path(tmp_path, path):
+    """150 N asked of every rotor: the paper vehicle's 100 N flies, in process as over the
+    wire (whose full scale is 100 N), and the flight climbs away the same way."""
+    proc, s, _log = fly(tmp_path, "Overdrive", path)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert s["rotor_thrust_max_n"] == pytest.approx(100.0, abs=1e-4)
+    assert s["rotor_limits_n"] == [-100.0, 100.0] and s["rotor_saturated_s"][0] > 0
+    assert s["divergence_reason"].startswith("EE position error")
+    assert s["diverged_at_s"] == pytest.approx(0.28, abs=0.0045)     # both paths alike
+
+
+def test_a_full_scale_that_cannot_carry_the_vehicles_limits_is_refused():
+    from quadarm_sim.tomlcheck import ConfigError
+    from quadarm_sitl.config import load_run_config
+    with pytest.raises(ConfigError, match=r"run\.wire\.thrust_full_scale_n: 50 N does not carry "
+                                          r"the vehicle's rotor limits \[-100, 100\] N"):
+        load_run_config(overrides={"wire": {"thrust_full_scale_n": 50.0}})
+
+
+def test_a_square_with_yaw_in_degrees_is_refused_naming_the_row(tmp_path):
+    (tmp_path / "square.toml").write_text(
+        'name = "square_yaw"\nduration_s = 12.0\n[initial]\np_world_m = [0.0, 0.0, 0.0]\n'
+        'euler_zyx_rad = [0.0, 0.0, 0.0]\nq_joint_rad = [-1.5707963267948966, '
+        '-1.5707963267948966, 1.5707963267948966, 0.0, 0.0]\n[trajectory]\n'
+        'type = "waypoints"\nwaypoints = [[2.0, 0.3, 0.0, 0.0, 90, 0, 0], '
+        '[4.0, 0.3, 0.3, 0.0, 180, 0, 0], [6.0, 0.0, 0.3, 0.0, 270, 0, 0], '
+        '[8.0, 0.0, 0.0, 0.0, 360, 0, 0]]\n')
+    proc = subprocess.run([*CLI, "run", "--transport", "inproc", "--scenario",
+                           str(tmp_path / "square.toml"), "--no-log", "--quiet"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert "scenario.trajectory.waypoints.0: dyaw_rad 90 is 90 rad from the waypoint " \
+           "before (0)" in proc.stderr and "90 degrees is 1.571 rad" in proc.stderr
