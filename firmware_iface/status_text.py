@@ -14,6 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 CHUNK_BYTES = 50                     # STATUSTEXT.text
 FAILURE_SEVERITY = mavlink2.MAV_SEVERITY_CRITICAL
 TRACEBACK_SEVERITY = mavlink2.MAV_SEVERITY_DEBUG
+FAILURE_TEXT_ID, TRACEBACK_TEXT_ID = 1, 2          # STATUSTEXT.id (the layout's: telemetry)
 MAX_CHUNKS = 256                     # chunk_seq is a uint8: 12,800 bytes at most
 
 
