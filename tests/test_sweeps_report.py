@@ -30,6 +30,7 @@ SWEEP = """\
 [sweep]
 name = "report-test"
 transport = "inproc"
+stability_axes = ["gains.attitude.kp", "seed"]   # (without: the seeds pooled, one axis left)
 
 [base]
 scenario = "builtin:short_hop"
@@ -109,7 +110,7 @@ def test_every_linked_figure_is_a_png(flown):
         path = out / name
         assert path.is_file(), name
         assert path.read_bytes()[:8] == PNG, name
-    # one histogram figure, one per swept axis, and the stability region (two axes swept)
+    # one histogram figure, one per swept axis, and the stability region (the two named)
     assert "sweep_error_hist.png" in names
     assert "sweep_axis_seed.png" in names
     assert "sweep_axis_gains.attitude.kp.png" in names
@@ -180,8 +181,9 @@ def test_failed_and_missing_values(sweep, tmp_path):
     assert "`bbb`" in line and "| 20 |" in line
     assert not any(ln.startswith("| EE orientation error, peak") for ln in report.splitlines())
     names = _figures(report)
-    assert {"sweep_error_hist.png", "sweep_axis_seed.png", "sweep_axis_conditions.png",
-            "sweep_stability.png"} <= set(names)
+    assert {"sweep_error_hist.png", "sweep_axis_seed.png", "sweep_axis_conditions.png"} \
+        <= set(names)
+    assert "sweep_stability.png" not in names      # seeds pooled: one axis left, no region
     for name in names:
         assert (out / name).read_bytes()[:8] == PNG
 

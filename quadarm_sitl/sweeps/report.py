@@ -141,8 +141,9 @@ def header(sweep: Sweep, table: list[dict]) -> list[str]:
              f"- transport: {how}",
              f"- axes: {axes}",
              f"- flights in the table: {len(table)} of {len(sweep.flights())}",
-             f"- stable: {len(groups['stable'])} (settled: "
-             f"{len(groups['stable']) - len(unsettled)}, not settled: {len(unsettled)})",
+             f"- stable: {len(groups['stable'])}",
+             f"- of the stable, settled: {len(groups['stable']) - len(unsettled)}, not "
+             f"settled: {len(unsettled)}",
              f"- diverged: {len(groups['diverged'])}",
              f"- failed: {len(groups['failed'])}",
              "- the table: [results.csv](results.csv), [results.parquet](results.parquet)",
