@@ -270,10 +270,6 @@ class MavlinkCodec:
             controls[i] = float(f) / full_scale_n
         return mavlink2.MAVLink_hil_actuator_controls_message(time_usec, controls, 0, 0)
 
-    @staticmethod
-    def rotor_thrust_from(msg, full_scale_n: float) -> np.ndarray:
-        return np.array(msg.controls[:4], float) * full_scale_n
-
 
 # Controller -> simulator telemetry (SITL only, for the flight log): the controller's
 # internals of each tick in one DEBUG_FLOAT_ARRAY, name "CTRL", array_id 1,

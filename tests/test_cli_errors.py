@@ -1,6 +1,6 @@
 """Bad input on the command line ends with one line and exit status 2, never a traceback;
 options that would be ignored are refused; a log cut by a kill is recovered into a
-complete, indexed MCAP (issue 9, items 10-12)."""
+complete, indexed MCAP."""
 
 import json
 import os

@@ -172,8 +172,8 @@ def test_vehicle_other_ranges(vehicle_data):
 
 
 def test_sensor_rates_have_one_source_the_conditions(vehicle_data, tmp_path):
-    """The rates are the conditions' (conditions.toml); the vehicle file no longer has
-    them, and a vehicle file that still sets one is refused, saying where rates live."""
+    """The rates are the conditions' (conditions.toml), not the vehicle file's: a vehicle
+    file that sets one is refused, saying where rates live."""
     assert {"pose_rate_hz", "joint_rate_hz"}.isdisjoint(vehicle_data["sensors"])
     assert not hasattr(load_vehicle().sensors, "pose_rate_hz")
     for key in ("pose_rate_hz", "joint_rate_hz"):
@@ -290,7 +290,7 @@ def test_run_relative_paths_resolve_against_run_file(tmp_path):
 
 def test_model_decisions_describe_the_run_flown(tmp_path):
     """config.model_decisions is built from the run: its scenario, conditions, vehicle and
-    plant rate (it used to be a constant that named the paper's helix for every run)."""
+    plant rate (not the paper's helix whatever flew)."""
     paper = load_run_config().to_dict()["model_decisions"]
     assert paper["task"].startswith("paper_helix: helix about world z, 2.5 turns")
     assert "radius 1.5 m" in paper["task"] and "31 s on a quintic" in paper["task"]

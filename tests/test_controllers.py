@@ -1,4 +1,4 @@
-"""Your controller in the loop (issue 10): the contract, `--controller`, one tick loop.
+"""Your controller in the loop: the contract, `--controller`, one tick loop.
 
 A controller written from docs/controllers.md alone (the page's own code, written to a
 fresh file outside the repository) flies a hover and the paper task in process and in

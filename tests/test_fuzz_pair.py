@@ -1,4 +1,4 @@
-"""A fuzzer at a running pair (issue 9's acceptance): every category of bad input at once,
+"""A fuzzer at a running pair: every category of bad input at once,
 in lockstep and in real time, from an attacker node inside the pair's namespace
 (tests/fuzz_jobs.py): random bytes from a foreign address and, through a raw socket, from
 the peer's own address (junk, truncated and bit-flipped MAVLink 2, MAVLink 1, NaN / inf /

@@ -1,4 +1,4 @@
-"""One summary (issue 10, item 6): the run's `--summary` JSON, the `summary` metadata of its
+"""One summary: the run's `--summary` JSON, the `summary` metadata of its
 MCAP and `quadarm-sitl analyze`'s summary.json are one and the same, key for key, for a
 finished, a failsafe (diverged, in process) and an interrupted run, over the wire and in
 process; the keys no record holds (wall clock, the processes' counters, the signal) are

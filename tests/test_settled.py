@@ -1,7 +1,7 @@
-"""Stable is not settled (issue 18, item 5): a flight that crosses no divergence limit but
+"""Stable is not settled: a flight that crosses no divergence limit but
 ends outside the run's [settled] band (its final EE errors) says so in the summary, the
 banner, the exit status (5) and the sweep report; `analyze` recomputes it from the log.
-And where a sweep fails (item 9): the report's table of the flights that went wrong, and
+And where a sweep fails: the report's table of the flights that went wrong, and
 the stability figure's axes."""
 
 import json
@@ -68,7 +68,7 @@ def test_the_sweep_report_counts_and_lists_the_unsettled(tmp_path):
 
 def test_where_it_fails_and_the_stability_figure_pools_the_seeds(tmp_path):
     """The report lists each diverged, failed or unsettled flight with its swept values,
-    when and why (issue 18, item 9); the stability figure is over the two axes other than
+    when and why; the stability figure is over the two axes other than
     the seed unless the sweep file names them."""
     from quadarm_sitl.sweeps.report import stability_axes, where_it_fails, _swept
     sweep_file = tmp_path / "s.toml"

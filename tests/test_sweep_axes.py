@@ -1,4 +1,4 @@
-"""Sweep axes that bring a vehicle (issue 18, item 8): a vehicle axis flies each vehicle's
+"""Sweep axes that bring a vehicle: a vehicle axis flies each vehicle's
 own gain profile unless the base sets the gains or an axis sweeps them; keys joined by
 "+" pair their values. Checked on the flights' files, no flight flown."""
 

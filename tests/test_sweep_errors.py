@@ -1,4 +1,4 @@
-"""Sweep and tune files speak one dialect (issue 18, item 7): an error names the file and
+"""Sweep and tune files speak one dialect: an error names the file and
 the key as the file has it (no doubled prefix), a misspelt key or vehicle name gets its
 nearest known name, a vehicle typo is not taken for a path, and tune's errors name tune's
 own keys. Loaded only: nothing flies."""

@@ -222,7 +222,7 @@ def test_tune_writes_a_gains_file_a_study_and_a_report_and_resumes(tmp_path):
     assert gains.pitch_kp == gains.roll_kp == pytest.approx(study.best_params["attitude.kp"])
     report = (out / "report.md").read_text()
     assert "Fresh seeds: 9" in report and (out / "history.png").exists()
-    # the base's score on the tuning seeds, beside the best trial's (issue 18, item 9)
+    # the base's score on the tuning seeds, beside the best trial's
     assert re.search(r"Best: trial \d+, score [\d.]+; the base profile `default` on the same "
                      r"seeds scores [\d.]+\.", report)
     run = subprocess.run([*CLI, "run", "--transport", "inproc", "--scenario", "builtin:short_hop",

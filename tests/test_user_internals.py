@@ -1,4 +1,4 @@
-"""A controller's own internals (issue 18, item 3): any named floats and arrays its
+"""A controller's own internals: any named floats and arrays its
 `internals()` returns are logged in process and over the wire (SPEC.md: DEBUG_FLOAT_ARRAY
 array_id 2, its layout announced by STATUSTEXT), listed by `analyze` and plotted with
 --plot-internals; values that are not numbers, and names that are not identifiers, are

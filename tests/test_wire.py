@@ -95,7 +95,7 @@ def test_mavlink_round_trip_float32_and_bad_input_counted():
     data = tx.pack(tx.actuator_controls(123 * 4000, f, 100.0))
     (msg,) = rx.parse(data)
     assert msg.time_usec == 492000
-    np.testing.assert_allclose(rx.rotor_thrust_from(msg, 100.0), f, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(np.array(msg.controls[:4]) * 100.0, f, rtol=1e-6, atol=1e-6)
     bad = bytearray(data)
     bad[-1] ^= 0xFF
     assert rx.parse(bytes(bad)) == []

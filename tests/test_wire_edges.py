@@ -1,6 +1,6 @@
 """The wire's edges: single foreign frames, datagrams and early ends that once crashed a
-process, ended a flight, blinded a time-out or mis-stamped the log (issue 9, items 1-5, 8,
-9). Real processes in a private namespace (tests/fuzz_jobs.py), real sockets and buses."""
+process, ended a flight, blinded a time-out or mis-stamped the log. Real processes in a
+private namespace (tests/fuzz_jobs.py), real sockets and buses."""
 
 import json
 import socket

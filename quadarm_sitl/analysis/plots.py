@@ -6,10 +6,6 @@ give shorter curves, not errors; a missing topic skips the figures that need it;
 figure that fails for any other reason is skipped with a warning, so one bad figure does
 not cost the others. The wire figure is drawn only for logs with MAVLink or CAN traffic.
 
-Over ~250 lines because it draws eight figures: one function of ~30-50 lines each, in
-the paper's order, over a few shared panel helpers; one module a figure would repeat the
-helpers' imports and scatter the figure set.
-
 Conventions (those of the metrics, `quadarm_sitl.flight.metrics`): time is the sim time `t_s`
 carried by each message; the EE orientation is the ZYX angles [psi, theta, phi]
 (yaw, pitch, roll); the orientation error is the norm of the wrapped difference of the

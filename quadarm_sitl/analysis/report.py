@@ -1,9 +1,6 @@
 """The flight report (Markdown), from the log alone: run facts, our numbers beside the
 paper's (read from the paper's Figs. 5-10), the summary metrics, wire health when the
 log has wire traffic, and the figures of `plots.write_plots` linked relative to the report.
-
-Over ~250 lines because the report is one document of six sections, each a function
-building its Markdown; they share the table helpers and the paper's reference values.
 """
 
 from __future__ import annotations

@@ -3,6 +3,8 @@ limits, signing; checked on load (every error names the field)."""
 
 from __future__ import annotations
 
+import ipaddress
+
 from dataclasses import dataclass
 
 from quadarm_iface.mavlink_wire import MavlinkIds
@@ -102,8 +104,13 @@ def wire_from_table(t: Table) -> WireConfig:
         signing_key=_signing_key(t, t.string("signing_key_file", "")),
     )
     t.done()
-    if not w.can_group.startswith(("224.", "225.", "226.", "227.", "228.", "229.", "23")):
-        raise ConfigError(f"{t.path}.can_group: {w.can_group!r} is not an IPv4 multicast group")
+    try:
+        multicast = ipaddress.IPv4Address(w.can_group).is_multicast
+    except ValueError:
+        multicast = False
+    if not multicast:
+        raise ConfigError(f"{t.path}.can_group: {w.can_group!r} is not an IPv4 multicast group "
+                          "(224.0.0.0 .. 239.255.255.255)")
     return w
 
 

@@ -101,12 +101,6 @@ class FlightLog:
     def truths(self) -> list[LoggedTruth]:
         return [LoggedTruth.from_record(d) for _t, d in self.topic(T.TRUTH)]
 
-    def series(self, topic: str, key: str) -> tuple[np.ndarray, np.ndarray]:
-        """(t_s, values) of one field of a JSON topic."""
-        rows = self.topic(topic)
-        return (np.array([d["t_s"] for _t, d in rows]),
-                np.array([d[key] for _t, d in rows], dtype=float))
-
     def commands(self) -> list[Commands]:
         return [Commands(np.array(d["rotor_thrust_n"]), np.array(d["joint_torque_nm"]))
                 for _t, d in self.topic(T.COMMANDS)]

@@ -6,10 +6,6 @@ count they announce has arrived, it steps its controller once (the paper's, or a
 the contract, quadarm_iface.controller) and answers tick k
 with HIL_ACTUATOR_CONTROLS (time_usec = k * dt) and JointTorque A/B/C (Tick = k). A tick
 sent again (a re-send) is answered again from the cache, without stepping again.
-
-Over ~250 lines because it is the whole firmware side of SPEC.md in one place: pairing the
-pose sample, the tick window and the EndOfRun rule, lockstep and real-time serving, and
-the lost-peer rule; split, each part would need the others' state.
 """
 
 from __future__ import annotations
@@ -44,6 +40,9 @@ class SimulatorSilent(RuntimeError):
     pass
 
 
+STARTUP_TIMEOUT_S = 60.0     # the simulator's first data (SPEC.md, staleness and failsafe)
+
+
 @dataclass
 class _Pose:
     stamp_ms: int
@@ -53,7 +52,7 @@ class _Pose:
 
 class ControllerNode(Endpoint):
     def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
-                 mode: str = "lockstep", telemetry: bool = True, controller=None):
+                 mode: str = "lockstep", controller=None):
         """`controller`: any object of the contract (quadarm_iface.controller); default the
         paper's controller for cfg."""
         super().__init__(cfg, wire, can_interface, CONTROLLER_TO_SIM,
@@ -62,7 +61,7 @@ class ControllerNode(Endpoint):
         self.states = FrameAssembler("state")
         self.ned = NedConversion(wire.world_frame)
         self.realtime = mode == "realtime"
-        self.telemetry = telemetry and wire.telemetry
+        self.telemetry = wire.telemetry
         self.skipped_ticks = 0
         self.pose_arrivals = []      # wall times of complete pose samples
         self.joint_arrivals = []     # wall times of complete joint-state ticks
@@ -264,9 +263,9 @@ class ControllerNode(Endpoint):
                                                  LAYOUT_TEXT_ID)]
         return out + [pack(named_message(k * self.dt_us, named, self._layout))]
 
-    def serve(self, startup_timeout_s: float = 60.0) -> dict:
+    def serve(self) -> dict:
         """Answer ticks until EndOfRun. Raises SimulatorSilent when the simulator goes
-        quiet for `peer_timeout_s` (or never starts within `startup_timeout_s`)."""
+        quiet for `peer_timeout_s` (or never starts within STARTUP_TIMEOUT_S)."""
         last_rx = None
         started = time.monotonic()
         self.cpu = pin_to_cpu("controller", self.wire.instance, self.wire.cpu_affinity)
@@ -288,8 +287,8 @@ class ControllerNode(Endpoint):
                 if self._drain():            # only the simulator's own messages count
                     last_rx = now
                 self._serve_pending()
-            if last_rx is None and now - started > startup_timeout_s:
-                raise SimulatorSilent(f"no data from the simulator within {startup_timeout_s} s")
+            if last_rx is None and now - started > STARTUP_TIMEOUT_S:
+                raise SimulatorSilent(f"no data from the simulator within {STARTUP_TIMEOUT_S} s")
             elif last_rx is not None and now - last_rx > self.wire.peer_timeout_s:
                 if self._drain():            # a last look first: a process stopped and
                     last_rx = now            # continued between its wait and its clock

@@ -73,6 +73,7 @@ class Endpoint:
     def accounts(self) -> dict:
         return {"mavlink": self.mav.counters.as_dict(), "can": dict(self.can_counts),
                 "foreign_datagrams": self.udp.foreign, "datagrams_sent": self.udp.sent,
+                "datagram_send_errors": self.udp.send_errors,
                 "cpu": self.cpu,
                 "faults_injected": {k: o.counts for k, o in self.outputs.items()}}
 

@@ -56,6 +56,7 @@ class UdpLink:
         self.to_peer = faults(self._send_peer) if faults else self._send_peer
         self.foreign = 0          # datagrams from any address but the peer's: dropped
         self.sent = 0             # datagrams handed to the peer (re-sends included)
+        self.send_errors = 0      # of those, refused by the socket (nobody listening yet)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -64,7 +65,7 @@ class UdpLink:
         try:
             self.sock.sendto(data, addr)
         except OSError:          # nobody listening (ECONNREFUSED on loopback): a lost datagram
-            pass
+            self.send_errors += 1
 
     def _send_peer(self, data: bytes) -> None:
         self._sendto(data, self.peer)
@@ -74,7 +75,7 @@ class UdpLink:
         self.to_peer(data)
 
     def reset_sent(self) -> None:
-        self.sent = 0
+        self.sent = self.send_errors = 0
 
     def recv_all(self) -> list[tuple[bytes, tuple]]:
         """Datagrams from the peer's address; others are counted (`foreign`) and dropped."""
