@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
-TICK_S = 0.004
+TICK_S = 0.004                 # the pacing loop's period: the paper conditions' tick
 
 
 def stats(values) -> dict:
@@ -111,8 +111,9 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
     from quadarm_sitl.flightlog.recorder import FlightRecorder
 
     cfg = load_run_config(overrides=vehicle_overrides(vehicle, None))
+    dt = cfg.dt_s
     plant, sensors = build_plant_and_sensors(cfg)
-    hover_n = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2 / 4
+    hover_n = cfg.vehicle.hover_thrust_n
     ctl = build_controller(cfg, controller)
     out = {}
 
@@ -127,12 +128,12 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
     state = {"k": 0}
 
     def plant_step():
-        plant.step(np.full(4, hover_n), np.zeros(5), TICK_S)
+        plant.step(np.full(4, hover_n), np.zeros(5), dt)
 
     def controller_step():
         truth = plant.truth()
         meas, _, _ = sensors.sample(state["k"], truth)
-        ctl.step(state["k"] * TICK_S, meas)
+        ctl.step(state["k"] * dt, meas)
         state["k"] += 1
 
     timed("plant_step", plant_step)
@@ -176,11 +177,11 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
 
         def log_tick():
             k = state["k"]
-            rec.truth(k, k * TICK_S, truth, tree, x, x)
-            rec.commands(k * TICK_S, cmd, "controller")
+            rec.truth(k, k * dt, truth, tree, x, x)
+            rec.commands(k * dt, cmd, "controller")
             internals = ctl.internals() if hasattr(ctl, "internals") else None
             if internals is not None:
-                rec.internals(k * TICK_S, internals)
+                rec.internals(k * dt, internals)
             state["k"] += 1
         timed("logging_per_tick", log_tick)
         rec.finish()

@@ -57,8 +57,8 @@ class Plant:
         self.t_s = 0.0
         # The flight starts at rest in hover: the rotors already give the weight's share
         # (with a motor lag, rotors starting from 0 N would drop the vehicle first).
-        hover_n = self.params.total_mass_kg * self.params.gravity_m_s2 / 4.0
-        self.rotors.reset(np.full(4, hover_n) if rotor_thrust_n is None else rotor_thrust_n)
+        self.rotors.reset(np.full(4, self.params.hover_thrust_n) if rotor_thrust_n is None
+                          else rotor_thrust_n)
 
     def _accel(self, q: np.ndarray, v: np.ndarray, wrench_body: np.ndarray) -> np.ndarray:
         """Forward dynamics (Pinocchio's ABA) with the body wrench [0, 0, f_z; mu_b] of eq.

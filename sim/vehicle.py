@@ -93,6 +93,11 @@ class VehicleParams:
     def total_mass_kg(self) -> float:
         return self.body.mass_kg + sum(self.arm.link_mass_kg)
 
+    @property
+    def hover_thrust_n(self) -> float:
+        """Each rotor's share of the weight, m g / 4 (the start's, the failsafe's)."""
+        return self.total_mass_kg * self.gravity_m_s2 / 4.0
+
 
 _RATES_OF_THE_CONDITIONS = ("pose_rate_hz", "joint_rate_hz")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from quadarm_sim.tomlcheck import ConfigError
@@ -50,7 +50,7 @@ def _load(args):
             "gains_file": _absolute(getattr(args, "gains_file", None)),
             "controller": _absolute_controller(getattr(args, "controller", None))})
         check_instance(cfg.wire, args.instance or 0)
-        return cfg
+        return replace(cfg, wire=_flown_wire(cfg.wire, args))
     except ConfigError as exc:
         _config_error(exc)
         return None
@@ -114,17 +114,25 @@ def _common_argv(args) -> list[str]:
     return out
 
 
-def _wire(cfg, args):
-    from quadarm_sitl.wire.links import resolve_can_interface
-    from dataclasses import replace
-    wire = cfg.wire.for_instance(args.instance or 0)
-    if args.can_interface:
+def _flown_wire(wire, args):
+    """The run file's [wire] with the command line's --instance, --can-interface,
+    --no-telemetry and --gcs: applied when the configuration loads, so that what the
+    summary, the failsafe and the log record is what flew."""
+    wire = wire.for_instance(args.instance or 0)
+    if getattr(args, "can_interface", None):
         wire = replace(wire, can_interface=args.can_interface)
     if getattr(args, "no_telemetry", False):
         wire = replace(wire, telemetry=False)
     if getattr(args, "gcs", None):
         wire = replace(wire, gcs_port=args.gcs)       # as given: --instance does not shift it
-    return wire, resolve_can_interface(wire)
+    return wire
+
+
+def _wire(cfg, args):
+    """The wire that flies (cfg.wire, the command line applied by _load) and the joint
+    bus's interface resolved."""
+    from quadarm_sitl.wire.links import resolve_can_interface
+    return cfg.wire, resolve_can_interface(cfg.wire)
 
 
 def _recorder(args, cfg, transport: str):

@@ -118,7 +118,7 @@ def cmd_run(args) -> int:
     controller = _controller(cfg, args, reference)
     if controller is None:
         return EXIT_CONFIG
-    dt = 1.0 / cfg.conditions.control_rate_hz
+    dt = cfg.dt_s
     every = max(1, round(0.5 / dt))
     with _progress(cfg.scenario.duration_s, not args.quiet and sys.stderr.isatty()) as bar:
         def on_tick(k: int, n: int) -> None:

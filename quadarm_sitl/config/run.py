@@ -52,6 +52,11 @@ class RunConfig:
     controller: ControllerRef = ControllerRef("paper")
     settled: SettledBand = SettledBand()
 
+    @property
+    def dt_s(self) -> float:
+        """The control tick (s), stated once: 1 / the conditions' control rate."""
+        return 1.0 / self.conditions.control_rate_hz
+
     def ticks_per(self, rate_hz: float) -> int:
         return round(self.conditions.control_rate_hz / rate_hz)
 

@@ -23,8 +23,7 @@ class Failsafe:
     def __init__(self, cfg: RunConfig, start_clock: float, recorder=None):
         v = cfg.vehicle
         self.stale_after_s, self.hold_s = cfg.wire.stale_after_s, cfg.wire.failsafe_hold_s
-        weight = v.total_mass_kg * v.gravity_m_s2
-        self.hover = Commands(np.full(4, weight / 4.0), np.zeros(5))
+        self.hover = Commands(np.full(4, v.hover_thrust_n), np.zeros(5))
         self.thrust_range = ((v.rotors.thrust_min_n, v.rotors.thrust_max_n)
                              if v.rotors.has_limits else None)      # the paper's: none
         self.torque_limit = v.arm.joint_torque_limit_nm

@@ -131,7 +131,7 @@ class TickLoop:
         # the desired EE trajectory of the metrics and the log: the controller's own when the
         # caller hands it over (one evaluation a tick), else anchored here the same way
         self.desired = desired_for_truth(cfg, self.plant) if reference is None else reference
-        self.dt = 1.0 / cfg.conditions.control_rate_hz
+        self.dt = cfg.dt_s
         self.metrics = FlightMetrics(cfg.divergence, cfg.settled, rotors=cfg.vehicle.rotors,
                                      tick_s=self.dt)
         self.sensor_faults = SensorFaults(cfg, self.on_fault)

@@ -75,7 +75,6 @@ class ControllerNode(Endpoint):
         self._tick_base = 0          # unwrapping of the 16-bit tick
         self._last_tick16 = None
         self.steps = 0
-        self.late_window_ticks = round(cfg.conditions.control_rate_hz)   # 1 s, as the sim's
         self._newest16 = TICK_MODULO - 1   # the newest tick heard from the simulator (-1)
         self._newest_wall = time.perf_counter()   # when it was heard
         self.forged_end_of_run = 0   # EndOfRun frames of a tick already answered: ignored

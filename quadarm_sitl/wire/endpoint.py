@@ -22,8 +22,11 @@ class Endpoint:
         """`direction`: what this side sends (SIM_TO_CONTROLLER or CONTROLLER_TO_SIM);
         `accept`: the MAVLink messages it consumes."""
         self.cfg, self.wire = cfg, wire
-        self.dt = 1.0 / cfg.conditions.control_rate_hz
+        self.dt = cfg.dt_s
         self.dt_us = round(self.dt * 1e6)
+        # both sides' tick window (SPEC.md): frames of ticks up to a second old are late but
+        # real (re-sends, delays); older ones, or ticks not yet flown, are dropped
+        self.late_window_ticks = round(cfg.conditions.control_rate_hz)
         ids = wire.ids
         is_sim = direction == SIM_TO_CONTROLLER
         own = (ids.sim_system, ids.sim_component) if is_sim else \

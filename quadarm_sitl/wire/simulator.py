@@ -60,9 +60,6 @@ class Simulator(Endpoint):
         # the log's view of the joint bus: a second node on it, as a sniffer would be
         self.sniffer = open_joint_bus(wire, can_interface) if recorder else None
         self.sniffer_counts = new_bus_counts()    # the log's node: only `unreadable` is used
-        # answers to ticks up to a second old are late but real (re-sends, delays); frames
-        # for older ticks, or for ticks not yet flown, are out of the window and dropped
-        self.late_window_ticks = round(cfg.conditions.control_rate_hz)
         self.tick = -1                 # the tick being flown (log time of what has no stamp)
         self.torques = FrameAssembler("torque")
         self.ned = NedConversion(wire.world_frame)
