@@ -119,8 +119,8 @@ def test_fuzz_every_receiver_of_both_processes(pair, datagrams, frames):
             attacker_bus.send(can.Message(arbitration_id=can_id, data=data,
                                           is_extended_id=ext and can_id < 0x800))
         for _ in range(3):
-            sim._drain()
-            ctl._drain()
+            sim.receive()
+            ctl.receive()
             ctl._serve_pending()
     finally:
         to_sim.close()
@@ -136,7 +136,7 @@ def test_spoofed_actuator_controls_have_no_effect_with_signing_and_are_detected_
     try:
         spoofer.sendto(fake.pack(_hil(fake, [0.9] * 4)), ("127.0.0.1", wire.sim_port))
         _settle(sim)
-        assert sim._rotor == {} and sim.udp.foreign == 1          # detected, no effect
+        assert sim.answers.rotors_waiting() == {} and sim.udp.foreign == 1          # detected, no effect
     finally:
         spoofer.close()
         sim.close()
@@ -154,12 +154,13 @@ def test_spoofed_actuator_controls_have_no_effect_with_signing_and_are_detected_
                      wrong_key.pack(_hil(wrong_key, [0.9] * 4))):
             ctl.udp.sock.sendto(data, ("127.0.0.1", wire.sim_port))
         _settle(sim)
-        assert sim._rotor == {} and sim.mav.counters.bad_signature == 2
+        assert sim.answers.rotors_waiting() == {} and sim.mav.counters.bad_signature == 2
         ctl.udp.sock.sendto(signed, ("127.0.0.1", wire.sim_port))
         ctl.udp.sock.sendto(signed, ("127.0.0.1", wire.sim_port))      # a replay
         _settle(sim)
-        assert list(sim._rotor) == [0]
-        np.testing.assert_allclose(sim._rotor[0], [30.0] * 4, rtol=1e-6)
+        waiting = sim.answers.rotors_waiting()
+        assert list(waiting) == [0]
+        np.testing.assert_allclose(waiting[0], [30.0] * 4, rtol=1e-6)
         assert sim.mav.counters.bad_signature == 3 and sim.mav.counters.received == 1
     finally:
         sim.close()
@@ -170,5 +171,5 @@ def _settle(sim):
     import time
     end = time.monotonic() + 0.3
     while time.monotonic() < end:
-        sim._drain()
+        sim.receive()
         time.sleep(0.01)

@@ -205,7 +205,7 @@ def test_the_controller_that_asks_is_answered_on_its_own_port():
             ctl.sendto(msg.pack(mav), ("127.0.0.1", sim_port))
             mav.seq = (mav.seq + 1) % 256
         time.sleep(0.05)
-        sim._drain()
+        sim.receive()
         got = _recv_all(ctl, mavlink2.MAVLink(None))
     finally:
         ctl.close()

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from netns import have_netns
+from realtime_pace import PaceProbe, skip_if_the_machine_lags
 from quadarm_sitl.exits import EXIT_CONTROLLER_FAILED
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import read_log
@@ -85,7 +86,10 @@ def test_in_lockstep_the_same_verdict(tmp_path, name):
 @pytest.mark.realtime
 @pytest.mark.parametrize("name", ["NanTorque", "Raises"])
 def test_in_real_time_the_same_verdict(tmp_path, name):
-    check_the_verdict(name, "realtime", *fly(tmp_path, name, "realtime"))
+    with PaceProbe() as probe:
+        proc, summary, log = fly(tmp_path, name, "realtime")
+    with skip_if_the_machine_lags(summary, probe):   # stale first when the machine lags
+        check_the_verdict(name, "realtime", proc, summary, log)
 
 
 @pytest.mark.parametrize("path", ["inproc", pytest.param("lockstep", marks=needs_netns)])

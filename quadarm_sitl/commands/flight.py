@@ -18,7 +18,9 @@ def cmd_sim(args) -> int:
     cfg = _load(args)
     if cfg is None:
         return EXIT_CONFIG
+    from quadarm_sitl.flight.loop import TickLoop
     from quadarm_sitl.wire.reports import ControllerWatch
+    from quadarm_sitl.wire.sim_links import LockstepLink, RealtimeLink
     from quadarm_sitl.wire.simulator import Simulator
     controller = ControllerWatch(args.controller_pid) if args.controller_pid else None
     wire, interface = _wire(cfg, args)
@@ -34,7 +36,10 @@ def cmd_sim(args) -> int:
                 if (k + 1) % every == 0 or k + 1 == n:
                     bar.n = round((k + 1) * dt, 2)
                     bar.refresh()
-            summary = sim.run(args.mode, on_tick, trace_path=args.trace)
+            link = (RealtimeLink if args.mode == "realtime" else LockstepLink)(sim)
+            loop = TickLoop(cfg, link, recorder, lambda: sim.stop_requested, on_tick)
+            sim.on_fault = loop.on_fault   # injected faults are events of the flight log
+            summary = loop.run(args.trace)
     except BaseException:
         if recorder:
             recorder.finish()

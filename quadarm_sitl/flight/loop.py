@@ -138,6 +138,7 @@ class TickLoop:
         self.tick = -1                 # the tick being flown (log time of the wire's events)
         self.failsafe: Failsafe | None = None
         self.controller_failure: ControllerFailure | None = None
+        self.controller_failed_at: float | None = None
 
     def make_failsafe(self, start_clock: float) -> Failsafe:
         """The run's failsafe, made when the run starts (its clock starts then)."""
@@ -152,7 +153,7 @@ class TickLoop:
         log (event `controller_failed`) and to the caller (stderr with --debug)."""
         if self.controller_failure is not None:
             return
-        self.controller_failure = failure
+        self.controller_failure, self.controller_failed_at = failure, t
         if self.recorder:
             self.recorder.event(t, "controller_failed", reason=failure.reason,
                                 traceback=failure.traceback)
@@ -246,6 +247,6 @@ class TickLoop:
         summary["failsafe"] = fs.engaged
         failure = self.controller_failure
         summary["controller_failed"] = None if failure is None else {
-            "at_s": fs.engaged["engaged_at_s"], "reason": failure.reason}
+            "at_s": self.controller_failed_at, "reason": failure.reason}
         summary["interrupted"] = interrupted
         return summary

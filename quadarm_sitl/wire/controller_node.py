@@ -33,7 +33,7 @@ from quadarm_sitl.config.wire import WireConfig
 from quadarm_sitl.flight.controllers import ControllerFailure, build_controller, failure_of
 from quadarm_sitl.wire.endpoint import CONTROLLER_TO_SIM, Endpoint
 from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
-from quadarm_sitl.wire.simulator import rate_hz
+from quadarm_sitl.wire.stats import rate_hz
 
 
 class SimulatorSilent(RuntimeError):
@@ -101,7 +101,7 @@ class ControllerNode(Endpoint):
             self._pose = (stamp * 1e-3, self.ned.position_from_ned(p_ned),
                           self.ned.euler_from_ned(euler_ned))
 
-    def _drain(self) -> bool:
+    def receive(self) -> bool:
         """Read what has arrived; True when it held a valid message of the simulator (a
         MAVLink message of its ids, or a joint-state frame in the tick window)."""
         heard = False
@@ -283,13 +283,13 @@ class ControllerNode(Endpoint):
                 ready = wait_readable(fds, until, poll_from)
             now = time.monotonic()
             if ready:
-                if self._drain():            # only the simulator's own messages count
+                if self.receive():            # only the simulator's own messages count
                     last_rx = now
                 self._serve_pending()
             if last_rx is None and now - started > STARTUP_TIMEOUT_S:
                 raise SimulatorSilent(f"no data from the simulator within {STARTUP_TIMEOUT_S} s")
             elif last_rx is not None and now - last_rx > self.wire.peer_timeout_s:
-                if self._drain():            # a last look first: a process stopped and
+                if self.receive():            # a last look first: a process stopped and
                     last_rx = now            # continued between its wait and its clock
                     self._serve_pending()    # has the simulator's data waiting
                     continue
@@ -319,7 +319,7 @@ class ControllerNode(Endpoint):
         end = time.monotonic() + seconds
         while (left := end - time.monotonic()) > 0:
             if select.select([self.udp, self.bus], [], [], left)[0]:
-                self._drain()
+                self.receive()
 
     def report(self) -> dict:
         return {"steps": self.steps, "skipped_ticks": self.skipped_ticks,

@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from quadarm_iface.joint_bus import TICK_MODULO
 from quadarm_iface.types import Commands
 
 from quadarm_sitl.flight.loop import NO_ANSWER, Answer
 from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
-from quadarm_sitl.wire.simulator import Simulator, percentiles, rate_hz
+from quadarm_sitl.wire.simulator import Simulator
+from quadarm_sitl.wire.stats import percentiles, rate_hz
 
 TELEMETRY_GRACE_S = 0.001     # real time: how long the telemetry may trail the commands
 
@@ -104,14 +104,6 @@ class LockstepLink(_WireLink):
     def now(self, t: float) -> float:
         return t                   # staleness on sim time
 
-    def _reply(self, k: int) -> Commands | None:
-        """The complete answer to tick k (controls, torques, and the telemetry if expected)."""
-        sim, tick16 = self.sim, k % TICK_MODULO
-        if k in sim._rotor and tick16 in sim._torque and \
-                (k in sim._internals or not self.wire.telemetry):
-            return Commands(sim._rotor.pop(k), sim._torque.pop(tick16))
-        return None
-
     def _resend(self, k: int) -> None:
         self.sim.transmit(*self._sent)
         if self.sim.recorder:
@@ -138,15 +130,14 @@ class LockstepLink(_WireLink):
         watch = sim.controller_watch
         fds = [sim.udp, sim.bus] + ([watch] if watch is not None and watch.selectable else [])
         while True:
-            sim._drain()
+            sim.receive()
             if (failed := self.failed()) is not None:
                 self.lost = failed.failure.reason      # no answer is waited for again
                 return failed
-            reply = self._reply(k)
-            if reply is not None:
+            if sim.answers.complete(k):    # controls, torques, and the telemetry if expected
                 self._answered_at = time.perf_counter()
                 self.stats.latency_s.append(self._answered_at - self.sent_at)
-                return Answer(k, reply, sim._internals.pop(k, None))
+                return Answer(k, *sim.answers.take(k))
             if self.lost is not None:
                 return NO_ANSWER
             now = time.perf_counter()
@@ -198,7 +189,7 @@ class RealtimeLink(_WireLink):
         sim = self.sim
         while not done() and time.perf_counter() < until:
             wait_readable([sim.udp, sim.bus], until, poll_from)
-            sim._drain()
+            sim.receive()
 
     def _poll_from_now(self, until: float) -> float:
         return time.perf_counter() if self.wire.realtime_spin_s > 0 else until
@@ -207,10 +198,10 @@ class RealtimeLink(_WireLink):
         """Give the answer to tick k until the reply window closes, then take the newest
         complete answer (any tick; older ones discarded) and its telemetry, which may
         trail the commands by TELEMETRY_GRACE_S."""
-        sim, tick16 = self.sim, k % TICK_MODULO
+        sim = self.sim
         until = self.wall0 + k * sim.dt + self.wire.realtime_reply_window * sim.dt
         self._serve_until(until, self._poll_from_now(until),
-                          lambda: k in sim._rotor and tick16 in sim._torque)
+                          lambda: sim.answers.has_commands(k))
         answered, reply = self._newest_reply()
         if (failed := self.failed()) is not None:
             return failed
@@ -219,27 +210,18 @@ class RealtimeLink(_WireLink):
         if self.wire.telemetry:
             until = time.perf_counter() + TELEMETRY_GRACE_S
             self._serve_until(until, self._poll_from_now(until),
-                              lambda: answered in sim._internals)
-        internals = sim._internals.pop(answered, None)
-        for old in [t for t in sim._internals if t < answered]:
-            del sim._internals[old]
-        return Answer(answered, reply, internals)
+                              lambda: sim.answers.has_internals(answered))
+        return Answer(answered, reply, sim.answers.take_internals(answered))
 
     def _newest_reply(self) -> tuple[int | None, Commands | None]:
-        sim = self.sim
-        sim._drain()
-        ticks = [k for k in sim._rotor if k % TICK_MODULO in sim._torque]
-        if not ticks:
+        self.sim.receive()
+        newest = self.sim.answers.newest()
+        if newest is None:
             return None, None
-        k = max(ticks)
+        k, reply = newest
         sent = self._sent_wall.pop(k, None)
         if sent is not None:
             self.stats.latency_s.append(time.perf_counter() - sent)
-        reply = Commands(sim._rotor[k], sim._torque[k % TICK_MODULO])
-        for old in [t for t in sim._rotor if t <= k]:
-            del sim._rotor[old]
-        for old in [t for t in sim._torque if (k - t) % TICK_MODULO < TICK_MODULO // 2]:
-            del sim._torque[old]
         for old in [t for t in self._sent_wall if t < k]:
             del self._sent_wall[old]
         return k, reply

@@ -3,9 +3,10 @@
 `Simulator` is the endpoint (firmware_iface/SPEC.md): at tick k it emits the tick's sensor
 data (MAVLink pose on pose ticks, JointState A/B/C every tick) and collects the
 controller's answers (HIL_ACTUATOR_CONTROLS, JointTorque A/B/C, the telemetry), checking
-what it receives. `run()` flies the tick loop (quadarm_sitl.flight.loop) over the
-lockstep or real-time link (quadarm_sitl.wire.sim_links), which decide when to send, how
-long to wait and which answer counts. `GroundStation` is its MAVLink output to a ground
+what it receives into its `answers` (quadarm_sitl.wire.answers). `quadarm-sitl sim` flies
+the tick loop (quadarm_sitl.flight.loop) over the lockstep or real-time link
+(quadarm_sitl.wire.sim_links), which decide when to send, how long to wait and which
+answer counts, through `receive()` and `answers` only. `GroundStation` is its MAVLink output to a ground
 station (each message once, re-sends never) and the answers to what a ground station, or
 the controller, asks: the read-only parameters and AUTOPILOT_VERSION (docs/ground-station.md).
 """
@@ -27,9 +28,9 @@ from quadarm_iface.telemetry import NAMED_ARRAY_ID, named_from, parse_layout
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
 from quadarm_sitl.flight.controllers import ControllerFailure
-from quadarm_sitl.flight.loop import TickLoop
 from quadarm_sitl.flightlog import topics
 from quadarm_sitl.flightlog.recorder import FlightRecorder
+from quadarm_sitl.wire.answers import AnswerStore
 from quadarm_sitl.wire.endpoint import SIM_TO_CONTROLLER, Endpoint
 from quadarm_sitl.wire.ground_station import REQUESTS, GroundStation, answers
 from quadarm_sitl.wire.links import GroundStationLink, open_joint_bus
@@ -63,9 +64,7 @@ class Simulator(Endpoint):
         self.tick = -1                 # the tick being flown (log time of what has no stamp)
         self.torques = FrameAssembler("torque")
         self.ned = NedConversion(wire.world_frame)
-        self._rotor = {}               # tick -> rotor thrusts
-        self._torque = {}              # tick mod 65536 -> joint torques
-        self._internals = {}           # tick -> the controller's internals (telemetry)
+        self.answers = AnswerStore(wire.telemetry)   # the controller's, by tick
         self.arrivals = {"actuator_controls": [], "joint_torque": []}   # wall times
         self.input_checks = {"nonfinite_setpoints": 0, "saturated_setpoints": 0}
         self._mavlink_to_log = []      # (t_s, topic, message): logged off the critical path
@@ -106,7 +105,9 @@ class Simulator(Endpoint):
             self.gcs.flush()
 
     # -- receiving -------------------------------------------------------------
-    def _drain(self) -> None:
+    def receive(self) -> None:
+        """Everything that has arrived: the controller's answers into `answers` (checked
+        and counted), its requests answered, the ground station served."""
         if self.gcs is not None:
             self.gcs.serve()
         for data, _addr in self.udp.recv_all():
@@ -128,13 +129,13 @@ class Simulator(Endpoint):
                     continue
                 if kind == "HIL_ACTUATOR_CONTROLS":
                     self.arrivals["actuator_controls"].append(time.perf_counter())
-                    self._rotor[tick] = self._checked_setpoints(m.controls[:4])
+                    self.answers.put_rotors(tick, self._checked_setpoints(m.controls[:4]))
                 elif kind == "DEBUG_FLOAT_ARRAY" and m.name == "CTRL":
-                    self._internals[tick] = self._internals_of(m)
+                    self.answers.put_internals(tick, self._internals_of(m))
         for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts,
                               self._torque_in_window):
             self.arrivals["joint_torque"].append(time.perf_counter())
-            self._torque[done.tick] = done.joint_torque_nm
+            self.answers.put_torques(self._tick_flown(done.tick), done.joint_torque_nm)
 
     def _internals_of(self, m) -> dict | None:
         """The internals a telemetry message carries: the paper's layout, none, or a
@@ -200,7 +201,7 @@ class Simulator(Endpoint):
         end = time.perf_counter() + self.wire.discovery_timeout_s
         while self.mav.counters.heartbeat == 0 and time.perf_counter() < end:
             select.select([self.udp], [], [], 0.1)
-            self._drain()
+            self.receive()
         self.mav.counters.heartbeat = 0
 
     # -- the flight log ------------------------------------------------------------
@@ -235,7 +236,7 @@ class Simulator(Endpoint):
             self.transmit([], frames)
         end = time.perf_counter() + 0.05
         while time.perf_counter() < end:
-            self._drain()
+            self.receive()
             if self.recorder:
                 self.log_traffic(self.recorder)
             time.sleep(0.005)
@@ -254,26 +255,3 @@ class Simulator(Endpoint):
             self.gcs.close()
         if self.sniffer is not None:
             self.sniffer.shutdown()
-
-    # -- the run ---------------------------------------------------------------
-    def run(self, mode: str = "lockstep", on_tick=None, trace_path=None) -> dict:
-        """Fly the scenario; `mode` is "lockstep" or "realtime"."""
-        from quadarm_sitl.wire.sim_links import LockstepLink, RealtimeLink
-        link = (RealtimeLink if mode == "realtime" else LockstepLink)(self)
-        loop = TickLoop(self.cfg, link, self.recorder, lambda: self.stop_requested, on_tick)
-        self.on_fault = loop.on_fault
-        return loop.run(trace_path)
-
-
-def percentiles(values_ms) -> dict:
-    v = np.asarray(values_ms, float)
-    if not v.size:
-        return {}
-    return {f"p{p}": float(np.percentile(v, p)) for p in (50, 90, 99)} | {"max": float(v.max())}
-
-
-def rate_hz(times_s) -> float | None:
-    """Mean arrival rate over a series of wall-clock arrival times."""
-    if len(times_s) < 2:
-        return None
-    return (len(times_s) - 1) / (times_s[-1] - times_s[0])
