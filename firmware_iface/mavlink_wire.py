@@ -4,7 +4,8 @@ Simulator -> controller: ATTITUDE and LOCAL_POSITION_NED on each pose sample (25
 HEARTBEAT at 1 Hz (MAV_TYPE_QUADROTOR, GUIDED and armed); PARAM_VALUE (the run's read-only
 PARAMETERS) and AUTOPILOT_VERSION when asked. Controller -> simulator: HIL_ACTUATOR_CONTROLS
 each control tick, rotor i thrust = controls[i-1] * thrust_full_scale_n (eq. 15 numbering),
-time_usec = the sim time of the tick it answers; and its own HEARTBEAT.
+time_usec = the sim time of the tick it answers; and its own HEARTBEAT. (Its telemetry,
+DEBUG_FLOAT_ARRAY: quadarm_iface.telemetry; its failure, STATUSTEXT: quadarm_iface.status_text.)
 On the wire the frames are MAVLink's: NED world, FRD body. Internally the world is z-up
 (ENU: x east, y north, z up; or NWU) and the body FLU; conversions below.
 """
@@ -269,46 +270,3 @@ class MavlinkCodec:
         for i, f in enumerate(rotor_thrust_n):
             controls[i] = float(f) / full_scale_n
         return mavlink2.MAVLink_hil_actuator_controls_message(time_usec, controls, 0, 0)
-
-
-# Controller -> simulator telemetry (SITL only, for the flight log): the controller's
-# internals of each tick in one DEBUG_FLOAT_ARRAY, name "CTRL", array_id 1,
-# time_usec = the tick answered, sent just before that tick's HIL_ACTUATOR_CONTROLS.
-INTERNALS_NAME = b"CTRL"
-INTERNALS_LAYOUT = (("x_e_d", 6), ("zeta_r", 9), ("zeta_r_dot", 9), ("clik_error", 6),
-                    ("f_z_n", 1), ("theta_r_rad", 1), ("phi_r_rad", 1), ("alpha", 11),
-                    ("M_norm", 1), ("M0_norm", 1))
-
-
-def in_layout(values: dict | None) -> dict | None:
-    """`values` when it holds every name of INTERNALS_LAYOUT (the telemetry and the log
-    carry that layout), else None."""
-    if values is None or any(name not in values for name, _n in INTERNALS_LAYOUT):
-        return None
-    return values
-
-
-def internals_message(time_usec: int, values: dict | None):
-    """The telemetry of one answer: array_id 1 with the internals in INTERNALS_LAYOUT, or
-    array_id 0 (all zeros) when the controller has none in that layout."""
-    values = in_layout(values)
-    data = []
-    if values is not None:
-        for name, n in INTERNALS_LAYOUT:
-            v = values[name]
-            data += [float(v)] if n == 1 else [float(x) for x in v]
-    data += [0.0] * (58 - len(data))
-    return mavlink2.MAVLink_debug_float_array_message(time_usec, INTERNALS_NAME,
-                                                      0 if values is None else 1, data)
-
-
-def internals_from(msg) -> dict | None:
-    """The internals a telemetry message carries (None for array_id 0: none)."""
-    if msg.array_id != 1:
-        return None
-    out, i = {}, 0
-    for name, n in INTERNALS_LAYOUT:
-        chunk = [float(x) for x in msg.data[i:i + n]]
-        out[name] = chunk[0] if n == 1 else chunk
-        i += n
-    return out

@@ -1,6 +1,6 @@
-"""A controller's own internals on the wire (SPEC.md, DEBUG_FLOAT_ARRAY): any named floats
-and arrays its `internals()` returns, when they are not the paper controller's layout
-(array_id 1, mavlink_wire.INTERNALS_LAYOUT).
+"""The controller's internals on the wire (SPEC.md, DEBUG_FLOAT_ARRAY "CTRL"): the paper
+controller's layout (array_id 1, INTERNALS_LAYOUT), none (array_id 0), or any named floats
+and arrays a controller's `internals()` returns (array_id 2).
 
 The layout, the names in the order of the controller's first answer and their sizes, goes
 once, before the first array, as a STATUSTEXT of severity MAV_SEVERITY_INFO and id 3:
@@ -17,6 +17,7 @@ import re
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+INTERNALS_NAME = b"CTRL"          # DEBUG_FLOAT_ARRAY.name of every telemetry message
 NAMED_ARRAY_ID = 2
 LAYOUT_TEXT_ID = 3
 LAYOUT_SEVERITY = mavlink2.MAV_SEVERITY_INFO
@@ -90,7 +91,8 @@ def named_message(time_usec: int, values: dict[str, float | list[float]], layout
             row = list(v) if isinstance(v, list) and len(v) == n else [math.nan] * n
             data += row
     data += [0.0] * (MAX_VALUES - len(data))
-    return mavlink2.MAVLink_debug_float_array_message(time_usec, b"CTRL", NAMED_ARRAY_ID, data)
+    return mavlink2.MAVLink_debug_float_array_message(time_usec, INTERNALS_NAME,
+                                                      NAMED_ARRAY_ID, data)
 
 
 def named_from(msg, layout: Layout) -> dict[str, float | list[float]]:
@@ -103,4 +105,46 @@ def named_from(msg, layout: Layout) -> dict[str, float | list[float]]:
         else:
             out[name] = [float(x) for x in msg.data[i:i + n]]
             i += n
+    return out
+
+
+# Controller -> simulator telemetry (SITL only, for the flight log): the controller's
+# internals of each tick in one DEBUG_FLOAT_ARRAY, name "CTRL", array_id 1,
+# time_usec = the tick answered, sent just before that tick's HIL_ACTUATOR_CONTROLS.
+INTERNALS_LAYOUT = (("x_e_d", 6), ("zeta_r", 9), ("zeta_r_dot", 9), ("clik_error", 6),
+                    ("f_z_n", 1), ("theta_r_rad", 1), ("phi_r_rad", 1), ("alpha", 11),
+                    ("M_norm", 1), ("M0_norm", 1))
+
+
+def in_layout(values: dict | None) -> dict | None:
+    """`values` when it holds every name of INTERNALS_LAYOUT (the telemetry and the log
+    carry that layout), else None."""
+    if values is None or any(name not in values for name, _n in INTERNALS_LAYOUT):
+        return None
+    return values
+
+
+def internals_message(time_usec: int, values: dict | None):
+    """The telemetry of one answer: array_id 1 with the internals in INTERNALS_LAYOUT, or
+    array_id 0 (all zeros) when the controller has none in that layout."""
+    values = in_layout(values)
+    data = []
+    if values is not None:
+        for name, n in INTERNALS_LAYOUT:
+            v = values[name]
+            data += [float(v)] if n == 1 else [float(x) for x in v]
+    data += [0.0] * (58 - len(data))
+    return mavlink2.MAVLink_debug_float_array_message(time_usec, INTERNALS_NAME,
+                                                      0 if values is None else 1, data)
+
+
+def internals_from(msg) -> dict | None:
+    """The internals a telemetry message carries (None for array_id 0: none)."""
+    if msg.array_id != 1:
+        return None
+    out, i = {}, 0
+    for name, n in INTERNALS_LAYOUT:
+        chunk = [float(x) for x in msg.data[i:i + n]]
+        out[name] = chunk[0] if n == 1 else chunk
+        i += n
     return out

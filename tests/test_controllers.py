@@ -16,7 +16,7 @@ import pytest
 
 from netns import have_netns
 from quadarm_iface.controller import Controller, Rates
-from quadarm_iface.mavlink_wire import INTERNALS_LAYOUT
+from quadarm_iface.telemetry import INTERNALS_LAYOUT
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.flight.controllers import build_controller, rates_of
 from realtime_pace import PaceProbe, skip_if_the_machine_lags

@@ -26,8 +26,7 @@ from typing import Callable, NamedTuple, Protocol
 import numpy as np
 
 from quadarm_iface.controller import checked_commands, internals_of
-from quadarm_iface.mavlink_wire import in_layout
-from quadarm_iface.telemetry import named_values
+from quadarm_iface.telemetry import in_layout, named_values
 from quadarm_iface.types import Commands, Measurements
 
 from quadarm_sitl.config import RunConfig

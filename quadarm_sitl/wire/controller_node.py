@@ -21,11 +21,12 @@ import numpy as np
 from quadarm_iface.controller import checked_commands, internals_of
 from quadarm_iface.joint_bus import (FrameAssembler, JointTorque, TICK_MODULO, drain_bus,
                                      ticks_ahead)
-from quadarm_iface.mavlink_wire import NedConversion, in_layout, internals_message
+from quadarm_iface.mavlink_wire import NedConversion
 from quadarm_iface.status_text import (FAILURE_SEVERITY, FAILURE_TEXT_ID, TRACEBACK_SEVERITY,
                                        TRACEBACK_TEXT_ID, status_texts)
-from quadarm_iface.telemetry import (LAYOUT_SEVERITY, LAYOUT_TEXT_ID, layout_of, layout_text,
-                                     named_message, named_values)
+from quadarm_iface.telemetry import (LAYOUT_SEVERITY, LAYOUT_TEXT_ID, in_layout,
+                                     internals_message, layout_of, layout_text, named_message,
+                                     named_values)
 from quadarm_iface.types import Measurements
 
 from quadarm_sitl.config import RunConfig

@@ -80,6 +80,7 @@ class _WireLink:
         s = self.stats
         return {"simulator": self.sim.accounts() | {
                     "sensor_faults": dict(sensor_faults.counts),
+                    # what the simulator checked of the answers, and the vehicle's limits
                     "input_checks": dict(self.sim.input_checks,
                                          saturated_commands=failsafe.saturated_commands)},
                 "max_command_age_s": failsafe.max_command_age_s,

@@ -21,9 +21,9 @@ import numpy as np
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointState, TICK_MODULO, drain_bus,
                                      new_bus_counts, read_frames, ticks_ahead)
-from quadarm_iface.mavlink_wire import NedConversion, internals_from, parameter_values
+from quadarm_iface.mavlink_wire import NedConversion, parameter_values
 from quadarm_iface.status_text import FAILURE_SEVERITY, StatusTextAssembler
-from quadarm_iface.telemetry import NAMED_ARRAY_ID, named_from, parse_layout
+from quadarm_iface.telemetry import NAMED_ARRAY_ID, internals_from, named_from, parse_layout
 
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
@@ -242,7 +242,7 @@ class Simulator(Endpoint):
             time.sleep(0.005)
 
     def accounts(self) -> dict:
-        out = super().accounts() | {"input_checks": dict(self.input_checks)}
+        out = super().accounts()      # (its input_checks: the link's report, one account)
         if self.requests_answered:
             out["requests_answered"] = self.requests_answered
         if self.gcs is not None:
