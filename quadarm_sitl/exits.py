@@ -2,7 +2,8 @@
 
 EXIT_DIVERGED = 1               # a divergence limit crossed, or the failsafe ended the flight
 EXIT_CONFIG = 2                 # bad configuration or usage: nothing flew
-EXIT_PROCESS_DIED = 3           # a process of the wire run ended without its report
+EXIT_PROCESS_DIED = 3           # a process of the wire run ended without its report (the
+                                # controller process: the simulator went silent)
 EXIT_CONTROLLER_FAILED = 4      # the controller's step raised or returned no valid commands
 EXIT_UNSETTLED = 5              # stable, but the final EE errors outside the [settled] band
 EXIT_INTERRUPTED = 130          # SIGINT / SIGTERM: the run ended at the next tick

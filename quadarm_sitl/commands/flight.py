@@ -3,6 +3,7 @@ of the wire (alone, or as a pair that `run` starts)."""
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_CONTROLLER_FAILED, EXIT_INTERRUPTED,
@@ -25,13 +26,14 @@ def cmd_sim(args) -> int:
     controller = ControllerWatch(args.controller_pid) if args.controller_pid else None
     wire, interface = _wire(cfg, args)
     recorder = _recorder(args, cfg, "wire")
-    sim = Simulator(cfg, wire, interface, recorder, gcs_fd=getattr(args, "gcs_fd", None),
-                    controller_watch=controller)
-    _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
-    dt = sim.dt
+    dt = cfg.dt_s
     every = max(1, round(0.5 / dt))
-    try:
-        with _progress(cfg.scenario.duration_s, args.progress) as bar:
+    with recorder or contextlib.nullcontext():       # finished however the run ends
+        with Simulator(cfg, wire, interface, recorder, gcs_fd=getattr(args, "gcs_fd", None),
+                       controller_watch=controller) as sim, \
+                _progress(cfg.scenario.duration_s, args.progress) as bar:
+            _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
+
             def on_tick(k: int, n: int) -> None:
                 if (k + 1) % every == 0 or k + 1 == n:
                     bar.n = round((k + 1) * dt, 2)
@@ -40,15 +42,9 @@ def cmd_sim(args) -> int:
             loop = TickLoop(cfg, link, recorder, lambda: sim.stop_requested, on_tick)
             sim.on_fault = loop.on_fault   # injected faults are events of the flight log
             summary = loop.run(args.trace)
-    except BaseException:
+        summary = _final_summary(summary, interface, args.controller_report, controller)
         if recorder:
-            recorder.finish()
-        raise
-    finally:
-        sim.close()
-    summary = _final_summary(summary, interface, args.controller_report, controller)
-    if recorder:
-        recorder.finish(summary)
+            recorder.finish(summary)
     if args.summary:
         write_summary(summary, args.summary)
     return exit_status(summary)
@@ -79,18 +75,14 @@ def cmd_controller(args) -> int:
     if controller is None:
         return EXIT_CONFIG
     wire, interface = _wire(cfg, args)
-    node = ControllerNode(cfg, wire, interface, mode=args.mode, controller=controller)
     stopped = []
-    _on_stop_signals(lambda name: (stopped.append(name), setattr(node, "finished", True)))
-    try:
-        report = node.serve()
-    except SimulatorSilent as exc:
-        print(f"quadarm-sitl controller: {exc}; exiting", file=sys.stderr)
-        report, rc = node.report(), 3
-    else:
-        rc = 0
-    finally:
-        node.close()
+    with ControllerNode(cfg, wire, interface, mode=args.mode, controller=controller) as node:
+        _on_stop_signals(lambda name: (stopped.append(name), setattr(node, "finished", True)))
+        try:
+            report, rc = node.serve(), 0
+        except SimulatorSilent as exc:
+            print(f"quadarm-sitl controller: {exc}; exiting", file=sys.stderr)
+            report, rc = node.report(), EXIT_PROCESS_DIED
     if node.failure is not None:
         say_controller_failure(node.failure, args, "quadarm-sitl controller")
         report["failure"] = node.failure.reason

@@ -248,6 +248,14 @@ class FlightRecorder:
     def event(self, t_s: float, event: str, **detail) -> None:
         self._json(T.WIRE_EVENTS, t_s, {"event": event, "detail": detail})
 
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        """However the run ends (an exception included), the file is finished: readable
+        by an indexed reader; with no `summary` metadata unless finish(summary) came first."""
+        self.finish()
+
     def finish(self, summary: dict | None = None) -> None:
         """Write the `summary` metadata (the run's final summary, as its --summary file
         has it; none when the run ended without one) and the summary section."""

@@ -85,3 +85,9 @@ class Endpoint:
             out.close()
         self.udp.close()
         self.bus.shutdown()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
