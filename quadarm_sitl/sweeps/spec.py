@@ -13,7 +13,8 @@ flown; `{range = [a, b]}` is the grid of the integers a..b; `{uniform = [lo, hi]
 drawn `samples` times from the sweep's own seed. The flights are the grid's product times
 the draws. Keys joined by "+" pair their values: `"vehicle+gains" = [["paper", "default"],
 ["pelican", "delay_tolerant"]]` flies two flights, not four. A vehicle axis (by name)
-flies each vehicle's own gain profile unless the base sets `gains` or an axis sweeps them. Keys: `seed`, `scenario`, `vehicle`, `conditions`, `gains` (a profile name),
+flies each vehicle's own gain profile unless the base sets `gains` or an axis sweeps
+them. Keys: `seed`, `scenario`, `vehicle`, `conditions`, `gains` (a profile name),
 `plant_rate_hz`, `gains.NAME` (one gain of the profile, or a group: `attitude.kp` sets
 pitch_kp and roll_kp), `faults.KEY` (a `--fault` key), `divergence.KEY`, `wire.KEY`.
 """
