@@ -17,16 +17,7 @@ class ControllerRef:
     spec: str                  # "paper", "MODULE:CLASS" or "path/to/file.py:CLASS"
     file: str | None = None    # the file that defines it (None for the paper's: the package's)
     sha256: str | None = None  # of that file, when it could be read
-
-    @property
-    def is_paper(self) -> bool:
-        return self.spec == PAPER
-
-    def label(self) -> str:
-        """How a banner or a report names it: "paper", or the spec and a short hash."""
-        if self.is_paper:
-            return PAPER
-        return f"{self.spec} (sha256 {self.sha256[:12]})" if self.sha256 else self.spec
+    # (how a banner or a report names it, from a summary's config: flight.summary.flown_by)
 
 
 def controller_ref(spec: str, base: Path | None) -> ControllerRef:
