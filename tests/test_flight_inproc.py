@@ -88,6 +88,8 @@ def test_table2_divergence_is_detected_and_reported_by_the_cli(tmp_path):
     assert 0.0 < s["diverged_at_s"] < 36.0
     assert s["sim_time_s"] < 36.0
     assert s["divergence_reason"]
+    from quadarm_sitl.flight.metrics import DivergenceKind
+    assert s["divergence_kind"] in {k.value for k in DivergenceKind} - {"failsafe"}
 
 
 @pytest.mark.slow

@@ -51,6 +51,7 @@ def check_the_verdict(name, path, proc, summary, log):
     assert summary["controller_failed"]["reason"] == reason
     assert summary["failsafe"]["reason"] == reason
     assert summary["divergence_reason"] == "failsafe: " + reason
+    assert summary["divergence_kind"] == "failsafe"
     at = summary["controller_failed"]["at_s"]
     tick = 1 / 250
     # real time answers the tick flown with the newest answer: one tick later at most
@@ -132,6 +133,7 @@ def test_the_vehicles_limits_are_the_ones_that_act_on_every_path(tmp_path, path)
     assert s["rotor_thrust_max_n"] == pytest.approx(100.0, abs=1e-4)
     assert s["rotor_limits_n"] == [-100.0, 100.0] and s["rotor_saturated_s"][0] > 0
     assert s["divergence_reason"].startswith("EE position error")
+    assert s["divergence_kind"] == "ee_position"
     assert s["diverged_at_s"] == pytest.approx(0.28, abs=0.0045)     # both paths alike
 
 

@@ -39,7 +39,7 @@ METRIC_KEYS = ("stable", "settled", "sim_time_s", "ee_pos_err_max_m", "ee_rot_er
                "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
                "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
                "rotor_limits_n", "rotor_saturated_s",
-               "joint_torque_max_nm", "diverged_at_s", "divergence_reason")
+               "joint_torque_max_nm", "diverged_at_s", "divergence_reason", "divergence_kind")
 SATURATION_KEYS = ("rotor_limits_n", "rotor_saturated_s")   # not in logs of before them
 RECOMPUTED = (*METRIC_KEYS, "failsafe", "controller_failed")
 FROM_RUN_METADATA = ("config", "mode")
@@ -112,9 +112,8 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
             saturated_s = saturated_s + dt * saturated(commands[t_ns].rotor_thrust_n, *limits)
         sim_time = t + dt
     failsafe = failsafe_record(log)
-    if failsafe is not None and metrics.diverged_at_s is None:
-        metrics.diverged_at_s = failsafe["engaged_at_s"]
-        metrics.divergence_reason = "failsafe: " + failsafe["reason"]
+    if failsafe is not None:
+        metrics.failsafe_ended(failsafe["engaged_at_s"], failsafe["reason"])
     return metrics, {"sim_time_s": sim_time, "failsafe": failsafe,
                      "controller_failed": controller_failure_record(log),
                      "rotor_limits_n": list(limits) if limits is not None else None,

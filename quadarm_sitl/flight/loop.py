@@ -235,9 +235,8 @@ class TickLoop:
 
     def _summary(self, sim_time: float, wall: float, interrupted) -> dict:
         fs, m = self.failsafe, self.metrics
-        if fs.engaged is not None and m.diverged_at_s is None:
-            m.diverged_at_s = fs.engaged["engaged_at_s"]
-            m.divergence_reason = "failsafe: " + fs.engaged["reason"]
+        if fs.engaged is not None:
+            m.failsafe_ended(fs.engaged["engaged_at_s"], fs.engaged["reason"])
         summary = m.summary(sim_time, wall, self.cfg.to_dict())
         wire = self.link.report(fs, self.sensor_faults)
         if wire is not None:

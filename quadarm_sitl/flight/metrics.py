@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -32,6 +33,17 @@ if TYPE_CHECKING:              # the analysis reads logs with these metrics: no 
     from quadarm_sim.vehicle import RotorParams
 
 FINAL_WINDOW_S = 5.0
+
+
+class DivergenceKind(str, Enum):
+    """Why a run ended early (the summary's `divergence_kind`; `divergence_reason` says it
+    with the measured value and the limit)."""
+    NONFINITE = "nonfinite"            # a non-finite state or command (NaN / inf)
+    EE_POSITION = "ee_position"        # EE position error past [divergence] ee_pos_err_m
+    EE_ORIENTATION = "ee_orientation"  # EE orientation error past ee_rot_err_rad
+    TILT = "tilt"                      # the vehicle's |pitch| or |roll| past tilt_rad
+    SPEED = "speed"                    # the vehicle's speed past speed_m_s
+    FAILSAFE = "failsafe"              # the failsafe ended it (stale, lost or failed controller)
 
 
 @dataclass
@@ -53,6 +65,7 @@ class FlightMetrics:
     vehicle_trace: list = field(default_factory=list)  # (t, p_b (3), phi_b (3)) per tick
     diverged_at_s: float | None = None
     divergence_reason: str | None = None
+    divergence_kind: DivergenceKind | None = None
 
     def record(self, truth: PlantTruth, x_e_d: np.ndarray, clik_error: np.ndarray | None,
                commands: Commands) -> bool:
@@ -75,9 +88,10 @@ class FlightMetrics:
         tau = np.abs(commands.joint_torque_nm)
         if np.isfinite(tau).all():
             self.joint_torque_max_nm = np.maximum(self.joint_torque_max_nm, tau)
-        reason = self._divergence(truth, pos_err, rot_err, commands)
-        if reason:
-            self.diverged_at_s, self.divergence_reason = truth.t_s, reason
+        diverged = self._divergence(truth, pos_err, rot_err, commands)
+        if diverged:
+            self.diverged_at_s = truth.t_s
+            self.divergence_kind, self.divergence_reason = diverged
             return False
         if self.rotors is not None and self.rotors.has_limits:   # the command flies this tick
             at_limit = saturated(f, self.rotors)
@@ -85,24 +99,31 @@ class FlightMetrics:
                 self.rotor_saturated_s += self.tick_s * at_limit
         return True
 
+    def failsafe_ended(self, at_s: float, reason: str) -> None:
+        """The failsafe ended the run (no divergence limit crossed before)."""
+        if self.diverged_at_s is None:
+            self.diverged_at_s, self.divergence_kind = at_s, DivergenceKind.FAILSAFE
+            self.divergence_reason = "failsafe: " + reason
+
     def _divergence(self, truth: PlantTruth, pos_err: float, rot_err: float,
-                    commands: Commands) -> str | None:
-        d = self.divergence
+                    commands: Commands) -> tuple[DivergenceKind, str] | None:
+        d, kind = self.divergence, DivergenceKind
         state = np.concatenate([truth.p_world_m, truth.euler_zyx_rad, truth.v_world_m_s,
                                 truth.q_joint_rad, commands.rotor_thrust_n,
                                 commands.joint_torque_nm])
         if not np.isfinite(state).all():
-            return "non-finite state or command (NaN/inf)"
+            return kind.NONFINITE, "non-finite state or command (NaN/inf)"
         if pos_err > d.ee_pos_err_m:
-            return f"EE position error {pos_err:.3f} m > {d.ee_pos_err_m} m"
+            return kind.EE_POSITION, f"EE position error {pos_err:.3f} m > {d.ee_pos_err_m} m"
         if rot_err > d.ee_rot_err_rad:
-            return f"EE orientation error {rot_err:.3f} rad > {d.ee_rot_err_rad} rad"
+            return (kind.EE_ORIENTATION,
+                    f"EE orientation error {rot_err:.3f} rad > {d.ee_rot_err_rad} rad")
         tilt = max(abs(truth.euler_zyx_rad[1]), abs(truth.euler_zyx_rad[2]))
         if tilt > d.tilt_rad:
-            return f"vehicle tilt {tilt:.3f} rad > {d.tilt_rad} rad"
+            return kind.TILT, f"vehicle tilt {tilt:.3f} rad > {d.tilt_rad} rad"
         speed = math.hypot(*truth.v_world_m_s)
         if speed > d.speed_m_s:
-            return f"vehicle speed {speed:.2f} m/s > {d.speed_m_s} m/s"
+            return kind.SPEED, f"vehicle speed {speed:.2f} m/s > {d.speed_m_s} m/s"
         return None
 
     def save_trace(self, path) -> None:
@@ -153,5 +174,7 @@ class FlightMetrics:
             "joint_torque_max_nm": [float(v) for v in self.joint_torque_max_nm],
             "diverged_at_s": self.diverged_at_s,
             "divergence_reason": self.divergence_reason,
+            "divergence_kind": (None if self.divergence_kind is None
+                                else self.divergence_kind.value),
             "config": config,
         }
