@@ -5,6 +5,7 @@ conformance | scenarios | sweep | tune`
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import sys
 
@@ -92,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    # the modules' loggers (what they fall back to, and why) on stderr: warnings always,
+    # the details with --debug
+    logging.basicConfig(level=logging.DEBUG if getattr(args, "debug", False) else logging.WARNING,
+                        format="quadarm-sitl: %(name)s: %(message)s", stream=sys.stderr)
     try:
         status = args.func(args)
         sys.stdout.flush()           # a closed pipe shows here at the latest, not at exit

@@ -38,8 +38,8 @@ def _die_with_parent() -> None:
     import ctypes
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)   # PR_SET_PDEATHSIG
-    except OSError:
-        pass
+    except OSError:            # no glibc: a child of a killed run may then outlive it
+        pass                   # (in the child before exec: nothing may be printed here)
 
 
 def in_private_netns() -> bool:

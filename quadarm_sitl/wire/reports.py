@@ -6,10 +6,13 @@ summary"): the simulator waits, bounded, for the controller's report (`Controlle
 from __future__ import annotations
 
 import json
+import logging
 import os
 import select
 import time
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 REPORT_WAIT_S = 3.0        # the controller ends ~0.3 s after EndOfRun: a bound, not a pause
 
@@ -29,8 +32,8 @@ class ControllerWatch:
             self._fd = os.pidfd_open(pid)
         except ProcessLookupError:
             self._gone = True
-        except OSError:
-            pass
+        except OSError as exc:
+            log.debug("pidfd_open(%d): %s; the controller's end is polled instead", pid, exc)
 
     @property
     def selectable(self) -> bool:
