@@ -76,6 +76,10 @@ WIRE_WALL_CLOCK = {
 # compared only when neither flight re-sent a tick. The flight itself, its ticks, misses
 # and failsafe ticks, is compared always: lockstep does not move on before the answer
 # is in. (A re-send is rare on an idle machine, and was seen on this busy one.)
+# where a wire flight flew, not what: the sweep gives each flight an --instance of its
+# own, and the config records the wire as it flew
+WIRE_PLACE = ("instance", "sim_port", "controller_port", "gcs_port", "can_channel",
+              "can_group", "can_port")
 RESENT_TRAFFIC = re.compile(r"wire\.(mavlink_[a-z_]+|can_joint_[a-z]+)\."
                             r"|faults\.(injected|observed)\.(udp|can)\.")
 
@@ -333,8 +337,15 @@ class FlightWatch(threading.Thread):
 
 
 # -- the comparison ------------------------------------------------------------------------
+def _without_the_place(summary: dict) -> dict:
+    config = dict(summary.get("config") or {})
+    config["wire"] = {k: v for k, v in (config.get("wire") or {}).items()
+                      if k not in WIRE_PLACE}
+    return {**summary, "config": config}
+
+
 def differences(swept: dict, alone: dict, transport: str) -> list[str]:
-    a, b = flatten(swept), flatten(alone)
+    a, b = flatten(_without_the_place(swept)), flatten(_without_the_place(alone))
     skip = set(WALL_CLOCK)
     if transport == "wire":
         skip |= set(WIRE_WALL_CLOCK)
