@@ -134,6 +134,7 @@ def pytest_configure(config):
 MODULE_MARKS = {
     "test_analysis_plots": ("slow", "netns"),
     "test_bench": ("slow", "netns", "ray"),
+    "test_config_flown": ("slow", "netns"),
     "test_conformance": ("slow", "netns"),
     "test_conformance_broken": ("slow", "netns"),
     "test_controllers": ("slow", "netns"),
@@ -144,10 +145,12 @@ MODULE_MARKS = {
     "test_guard": ("slow", "netns"),
     "test_lockstep_load": ("slow", "netns"),
     "test_one_summary": ("slow", "netns"),
+    "test_one_verdict": ("slow", "netns"),
     "test_sitl_processes": ("slow", "netns"),
     "test_spec_recipes": ("slow", "netns"),
     "test_sweeps": ("slow", "netns", "ray"),
     "test_sweeps_cluster": ("slow", "netns", "ray"),
+    "test_user_internals": ("slow", "netns"),
     "test_vcan_vm": ("slow", "vm"),
     "test_wire": ("slow", "netns"),
     "test_wire_edges": ("slow", "netns"),
@@ -164,6 +167,8 @@ MODULE_SECONDS = {
     "test_sweeps_cluster": 45, "test_one_summary": 45, "test_flight_inproc": 45,
     "test_fuzz_pair": 30, "test_guard": 26, "test_scenarios": 25, "test_sitl_processes": 25,
     "test_spec_recipes": 16, "test_wire_edges": 15, "test_cli_errors": 15,
+    "test_one_verdict": 60, "test_user_internals": 40, "test_settled": 10,
+    "test_config_flown": 6,
 }
 
 
