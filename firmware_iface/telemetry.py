@@ -133,9 +133,17 @@ def internals_message(time_usec: int, values: dict | None):
         for name, n in INTERNALS_LAYOUT:
             v = values[name]
             data += [float(v)] if n == 1 else [float(x) for x in v]
-    data += [0.0] * (58 - len(data))
+    data += [0.0] * (MAX_VALUES - len(data))
     return mavlink2.MAVLink_debug_float_array_message(time_usec, INTERNALS_NAME,
                                                       0 if values is None else 1, data)
+
+
+def loggable(values: dict | None) -> dict | None:
+    """A controller's `internals()` as the log and the telemetry take them: the paper's
+    layout as it is, any other names as `named_values`, None when there are none."""
+    if values is None or in_layout(values) is not None:
+        return values
+    return named_values(values) or None
 
 
 def internals_from(msg) -> dict | None:

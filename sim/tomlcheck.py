@@ -162,11 +162,16 @@ class Table:
     def done(self) -> None:
         unknown = sorted(set(self._data) - self._used)
         if unknown:
-            hints = {k: difflib.get_close_matches(k, sorted(self._used), n=1, cutoff=0.6)
-                     for k in unknown}
-            named = ", ".join(self._name(k) + (f" (misspelt? {self._name(hints[k][0])})"
+            hints = {k: nearest(k, sorted(self._used)) for k in unknown}
+            named = ", ".join(self._name(k) + (f" (misspelt? {self._name(hints[k])})"
                                                if hints[k] else "") for k in unknown)
             raise ConfigError(f"{self.path or 'config'}: unknown field(s) {named}")
+
+
+def nearest(word: str, known) -> str | None:
+    """The known name a misspelt `word` most looks like, or None."""
+    near = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
+    return near[0] if near else None
 
 
 _REQUIRED = object()

@@ -18,7 +18,7 @@ import numpy as np
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 from quadarm_sitl.flight.metrics import FINAL_WINDOW_S
-from quadarm_sitl.flight.summary import flown_by
+from quadarm_sitl.flight.summary import flown_by, paper_flew
 from .recompute import METRIC_KEYS, NO_LIMIT_N, carried_keys, rotor_limits
 
 
@@ -223,13 +223,8 @@ def _internals_section(log: FlightLog) -> list[str]:
             + _table(["name", "size"], rows) + [""])
 
 
-def _paper_flew(cfg: dict) -> bool:
-    """The paper's controller flew (a log of before the controller was recorded: it did)."""
-    return (cfg.get("controller") or {"spec": "paper"}).get("spec") == "paper"
-
-
 def _controller_fact(cfg: dict) -> str:
-    if _paper_flew(cfg):
+    if paper_flew(cfg):
         return f"the paper's, gains {cfg.get('gains_name', 'n/a')}"
     ref = cfg["controller"]
     return (f"`{ref['spec']}`" + (f", file `{ref['file']}` sha256 `{ref['sha256']}`"
@@ -308,7 +303,7 @@ def _paper_table(log: FlightLog, summary: dict) -> list[str]:
     if caveats:
         out += ["Caveats: " + "; ".join(caveats) + ".", ""]
     out += _table(["Fig.", "quantity", "paper", "this run", "ratio"], rows) + [""]
-    if not _paper_flew(cfg):
+    if not paper_flew(cfg):
         return out + ["Note: a controller of your own flew; the paper's figures are its "
                       "controller's, for comparison.", ""]
     out += ["Note: the paper's plant was, in effect, fully actuated: its numbers are "

@@ -128,7 +128,7 @@ def _flown_wire(wire, args):
     return wire
 
 
-def _wire(cfg, args):
+def _wire(cfg):
     """The wire that flies (cfg.wire, the command line applied by _load) and the joint
     bus's interface resolved."""
     from quadarm_sitl.wire.links import resolve_can_interface

@@ -24,7 +24,7 @@ def cmd_sim(args) -> int:
     from quadarm_sitl.wire.sim_links import LockstepLink, RealtimeLink
     from quadarm_sitl.wire.simulator import Simulator
     controller = ControllerWatch(args.controller_pid) if args.controller_pid else None
-    wire, interface = _wire(cfg, args)
+    wire, interface = _wire(cfg)
     recorder = _recorder(args, cfg, "wire")
     dt = cfg.dt_s
     every = max(1, round(0.5 / dt))
@@ -74,7 +74,7 @@ def cmd_controller(args) -> int:
     controller = _controller(cfg, args)
     if controller is None:
         return EXIT_CONFIG
-    wire, interface = _wire(cfg, args)
+    wire, interface = _wire(cfg)
     stopped = []
     with ControllerNode(cfg, wire, interface, mode=args.mode, controller=controller) as node:
         _on_stop_signals(lambda name: (stopped.append(name), setattr(node, "finished", True)))
@@ -163,7 +163,7 @@ def _run_wire(cfg, args) -> int:
     _sigterm_interrupts()
     if args.controller and _controller(cfg, args) is None:     # fail before anything starts
         return EXIT_CONFIG
-    _wire_cfg, interface = _wire(cfg, args)
+    _wire_cfg, interface = _wire(cfg)
     gcs, gcs_fd = getattr(args, "gcs", None), getattr(args, "gcs_fd", None)
     if interface == "udp_multicast" and not in_private_netns():
         argv = sys.argv[1:] if args.argv is None else args.argv

@@ -26,7 +26,9 @@ TRAJECTORY_KEYS = {
               "ee_euler_change_rad", "axis_world", "start_direction_world"),
     "waypoints": ("time_law", "waypoints"),
 }
-WAYPOINT_COLUMNS = "[t_s, dx_m, dy_m, dz_m, dyaw_rad, dpitch_rad, droll_rad]"
+WAYPOINT_FIELDS = ("t_s", "dx_m", "dy_m", "dz_m", "dyaw_rad", "dpitch_rad", "droll_rad")
+WAYPOINT_COLUMNS = f"[{', '.join(WAYPOINT_FIELDS)}]"
+ANGLE_NAMES = WAYPOINT_FIELDS[4:]         # interpolated as numbers (_check_angle_steps)
 
 
 @dataclass(frozen=True)
@@ -140,9 +142,6 @@ def _unit(t: Table, key: str, default) -> tuple[float, float, float]:
     if n < 1e-9:
         raise ConfigError(f"{t.path}.{key}: must be a non-zero vector, got {list(v)}")
     return tuple(float(x) for x in v / n)
-
-
-ANGLE_NAMES = ("dyaw_rad", "dpitch_rad", "droll_rad")
 
 
 def _waypoints(t: Table, start: float, duration: float) -> Trajectory:

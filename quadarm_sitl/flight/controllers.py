@@ -102,6 +102,12 @@ def _shown(path: str) -> str:
     return path if rel.startswith("..") else rel
 
 
+def invalid_commands(detail: str, traceback_text: str) -> ControllerFailure:
+    """The failure of an answer that is no valid commands (`detail` names the field), on
+    every path: in process, in the controller process, at the simulator's receive."""
+    return ControllerFailure(f"the controller's commands are invalid: {detail}", traceback_text)
+
+
 def failure_of(exc: BaseException) -> ControllerFailure:
     """The failure a step's exception or invalid answer (`InvalidCommands`) is: the reason
     names the exception and the place it was raised in the controller's code (the deepest
@@ -109,7 +115,7 @@ def failure_of(exc: BaseException) -> ControllerFailure:
     every frame is in them, as for the paper's controller in a wheel)."""
     text = "".join(traceback.format_exception(exc))
     if isinstance(exc, InvalidCommands):
-        return ControllerFailure(f"the controller's commands are invalid: {exc}", text)
+        return invalid_commands(str(exc), text)
     frames = traceback.extract_tb(exc.__traceback__)
     own = [f for f in frames if not os.path.realpath(f.filename).startswith(_LIBRARY_DIRS)]
     where = (own or frames)[-1] if frames else None

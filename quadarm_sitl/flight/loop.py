@@ -26,7 +26,7 @@ from typing import Callable, NamedTuple, Protocol
 import numpy as np
 
 from quadarm_iface.controller import checked_commands, internals_of
-from quadarm_iface.telemetry import in_layout, named_values
+from quadarm_iface.telemetry import loggable
 from quadarm_iface.types import Commands, Measurements
 
 from quadarm_sitl.config import RunConfig
@@ -88,11 +88,7 @@ class InProcessLink:
             cmd = checked_commands(self.controller.step(self._t, self._meas))
         except Exception as exc:   # noqa: BLE001 - a controller's error ends its flight, reported
             return Answer(failure=failure_of(exc))
-        values = internals_of(self.controller)
-        internals = in_layout(values)          # the paper's layout as it is, else any names
-        if internals is None and values:
-            internals = named_values(values) or None
-        return Answer(k, cmd, internals)
+        return Answer(k, cmd, loggable(internals_of(self.controller)))
 
     def now(self, t: float) -> float:
         return t

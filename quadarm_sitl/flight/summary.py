@@ -7,6 +7,8 @@ import math
 import os
 from pathlib import Path
 
+from quadarm_sitl.config.controller import PAPER
+
 
 def clean(value):
     """JSON has no NaN or infinity: write them as null."""
@@ -38,13 +40,19 @@ def write_summary(summary: dict, path: str | Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def paper_flew(cfg: dict) -> bool:
+    """The paper's controller flew, by a run's resolved config (a log of before the
+    controller was recorded: it did)."""
+    return (cfg.get("controller") or {"spec": PAPER}).get("spec") == PAPER
+
+
 def flown_by(cfg: dict) -> str:
-    """Who flew, from a run's resolved config: "gains NAME" for the paper's controller (a
-    log of before the controller was recorded included), else "controller SPEC (sha256
-    ...)": the gain profiles are the paper controller's only."""
-    ref = cfg.get("controller") or {"spec": "paper"}
-    if ref.get("spec") == "paper":
+    """Who flew, from a run's resolved config: "gains NAME" for the paper's controller,
+    else "controller SPEC (sha256 ...)": the gain profiles are the paper controller's
+    only."""
+    if paper_flew(cfg):
         return f"gains {cfg.get('gains_name', '?')}"
+    ref = cfg["controller"]
     sha = ref.get("sha256")
     return f"controller {ref['spec']}" + (f" (sha256 {sha[:12]})" if sha else "")
 

@@ -22,7 +22,6 @@ pitch_kp and roll_kp), `faults.KEY` (a `--fault` key), `divergence.KEY`, `wire.K
 from __future__ import annotations
 
 import dataclasses
-import difflib
 import hashlib
 import itertools
 import json
@@ -34,7 +33,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
+from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml, nearest
 
 from quadarm_sitl.config import Gains, gains_from_table, load_gains, resolve
 from quadarm_sitl.config.files import VEHICLES
@@ -203,8 +202,8 @@ def base_run(t: Table, folder: Path) -> dict:
 
 def misspelt(word: str, known) -> str:
     """" (misspelt? NAME)" for the known name nearest `word`, else ""."""
-    near = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
-    return f" (misspelt? {near[0]})" if near else ""
+    near = nearest(word, known)
+    return f" (misspelt? {near})" if near else ""
 
 
 def _check_vehicle_name(where: str, vehicle, folder: Path) -> None:

@@ -25,8 +25,8 @@ from quadarm_iface.mavlink_wire import NedConversion
 from quadarm_iface.status_text import (FAILURE_SEVERITY, FAILURE_TEXT_ID, TRACEBACK_SEVERITY,
                                        TRACEBACK_TEXT_ID, status_texts)
 from quadarm_iface.telemetry import (LAYOUT_SEVERITY, LAYOUT_TEXT_ID, in_layout,
-                                     internals_message, layout_of, layout_text, named_message,
-                                     named_values)
+                                     internals_message, layout_of, layout_text, loggable,
+                                     named_message)
 from quadarm_iface.types import Measurements
 
 from quadarm_sitl.config import RunConfig
@@ -252,10 +252,9 @@ class ControllerNode(Endpoint):
         """The controller's internals of tick k as DEBUG_FLOAT_ARRAY (SPEC.md): the paper's
         layout (array_id 1), none (array_id 0), or its own names (array_id 2, their
         layout announced before the first by STATUSTEXT)."""
-        values = internals_of(self.controller)
-        if not values or in_layout(values) is not None:
-            return [pack(internals_message(k * self.dt_us, values))]
-        named = named_values(values)
+        named = loggable(internals_of(self.controller))
+        if named is None or in_layout(named) is not None:
+            return [pack(internals_message(k * self.dt_us, named))]
         out = []
         if self._layout is None:
             self._layout = layout_of(named)

@@ -6,9 +6,10 @@ controller's answers (HIL_ACTUATOR_CONTROLS, JointTorque A/B/C, the telemetry), 
 what it receives into its `answers` (quadarm_sitl.wire.answers). `quadarm-sitl sim` flies
 the tick loop (quadarm_sitl.flight.loop) over the lockstep or real-time link
 (quadarm_sitl.wire.sim_links), which decide when to send, how long to wait and which
-answer counts, through `receive()` and `answers` only. `GroundStation` is its MAVLink output to a ground
-station (each message once, re-sends never) and the answers to what a ground station, or
-the controller, asks: the read-only parameters and AUTOPILOT_VERSION (docs/ground-station.md).
+answer counts, through `receive()` and `answers` only. `GroundStation` is its MAVLink
+output to a ground station (each message once, re-sends never) and the answers to what a
+ground station, or the controller, asks: the read-only parameters and AUTOPILOT_VERSION
+(docs/ground-station.md).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from quadarm_iface.telemetry import NAMED_ARRAY_ID, internals_from, named_from, 
 
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
-from quadarm_sitl.flight.controllers import ControllerFailure
+from quadarm_sitl.flight.controllers import ControllerFailure, invalid_commands
 from quadarm_sitl.flightlog import topics
 from quadarm_sitl.flightlog.recorder import FlightRecorder
 from quadarm_sitl.wire.answers import AnswerStore
@@ -184,8 +185,8 @@ class Simulator(Endpoint):
             self.input_checks["nonfinite_setpoints"] += 1
             if self.controller_failure is None:
                 i = next(i for i, v in enumerate(c) if not math.isfinite(v))
-                self.controller_failure = ControllerFailure(
-                    f"the controller's commands are invalid: rotor_thrust_n[{i}] is {c[i]}",
+                self.controller_failure = invalid_commands(
+                    f"rotor_thrust_n[{i}] is {c[i]}",
                     f"HIL_ACTUATOR_CONTROLS.controls[{i}] = {c[i]} (time_usec of tick "
                     f"{self.tick})")
             return np.full(4, np.nan)
