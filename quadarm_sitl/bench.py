@@ -107,14 +107,14 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
     from quadarm_sitl.commands.common import vehicle_overrides
     from quadarm_sitl.config import load_run_config
     from quadarm_sitl.flight.controllers import build_controller
-    from quadarm_sitl.flight.inputs import build_plant_and_sensors
+    from quadarm_sitl.flight.inputs import flight_start
     from quadarm_sitl.flightlog.recorder import FlightRecorder
 
     cfg = load_run_config(overrides=vehicle_overrides(vehicle, None))
     dt = cfg.dt_s
-    plant, sensors = build_plant_and_sensors(cfg)
+    plant, sensors, reference = flight_start(cfg)
     hover_n = cfg.vehicle.hover_thrust_n
-    ctl = build_controller(cfg, controller)
+    ctl = build_controller(cfg, controller, reference)
     out = {}
 
     def timed(name, fn):

@@ -130,8 +130,8 @@ def test_the_paper_controller_keeps_the_contract():
     assert isinstance(ctl, Controller)
     assert rates_of(cfg) == Rates(250.0, 25.0, 250.0)
     assert ctl.internals() is None                   # nothing computed yet
-    from quadarm_sitl.flight.inputs import build_plant_and_sensors
-    plant, sensors = build_plant_and_sensors(cfg)
+    from quadarm_sitl.flight.inputs import flight_start
+    plant, sensors, _ = flight_start(cfg)
     meas, _, _ = sensors.sample(0, plant.truth())
     cmd = ctl.step(0.0, meas)
     assert cmd.rotor_thrust_n.shape == (4,) and cmd.joint_torque_nm.shape == (5,)

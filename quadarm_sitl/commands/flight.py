@@ -110,9 +110,9 @@ def cmd_run(args) -> int:
                       "run applies none: drop them or fly with --transport wire")
         return EXIT_CONFIG
     from quadarm_sitl.flight.inproc import run_inproc
-    from quadarm_sitl.flight.inputs import reference_for
-    reference = reference_for(cfg)
-    controller = _controller(cfg, args, reference)
+    from quadarm_sitl.flight.inputs import flight_start
+    start = flight_start(cfg)
+    controller = _controller(cfg, args, start.reference)
     if controller is None:
         return EXIT_CONFIG
     dt = cfg.dt_s
@@ -129,7 +129,7 @@ def cmd_run(args) -> int:
         try:
             summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder,
                                  stop_requested=lambda: stop[0] if stop else None,
-                                 controller=controller, reference=reference,
+                                 controller=controller, start=start,
                                  on_failure=lambda f: say_controller_failure(f, args,
                                                                              "quadarm-sitl"))
         finally:

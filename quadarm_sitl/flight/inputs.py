@@ -1,8 +1,10 @@
-"""What a flight starts from: the plant and its sensors at the scenario's initial state,
-and the scenario's desired EE trajectory (the reference both the metrics and the
-controller use)."""
+"""What a flight starts from, built once: the plant and its sensors at the scenario's
+initial state, and the scenario's desired EE trajectory anchored at that plant's EE pose
+(the reference the controller, the metrics and the log all share)."""
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 from quadarm_iface.frames import zyx_from_rotation
 from quadarm_sim.plant import Plant
@@ -12,7 +14,13 @@ from quadarm_sitl.config import RunConfig
 from quadarm_sitl.flight.trajectory import DesiredTrajectory
 
 
-def build_plant_and_sensors(cfg: RunConfig) -> tuple[Plant, SensorSuite]:
+class FlightStart(NamedTuple):
+    plant: Plant
+    sensors: SensorSuite
+    reference: DesiredTrajectory
+
+
+def flight_start(cfg: RunConfig) -> FlightStart:
     plant = Plant(cfg.vehicle, cfg.plant_rate_hz)
     s = cfg.scenario
     plant.reset(s.initial.p_world_m, s.initial.euler_zyx_rad, s.initial.q_joint_rad)
@@ -21,20 +29,13 @@ def build_plant_and_sensors(cfg: RunConfig) -> tuple[Plant, SensorSuite]:
         joint_every=cfg.ticks_per(cfg.conditions.joint_rate_hz),
         noise=cfg.conditions.sensor_noise,
         params=cfg.vehicle.sensors), cfg.seed)
-    return plant, sensors
-
-
-def desired_for_truth(cfg: RunConfig, plant: Plant) -> DesiredTrajectory:
-    """The scenario's desired EE trajectory, anchored at the plant's true initial EE pose."""
     truth = plant.truth()
-    return DesiredTrajectory(cfg.scenario.trajectory, truth.ee_p_world_m,
-                             zyx_from_rotation(truth.ee_R_world))
+    reference = DesiredTrajectory(s.trajectory, truth.ee_p_world_m,
+                                  zyx_from_rotation(truth.ee_R_world))
+    return FlightStart(plant, sensors, reference)
 
 
 def reference_for(cfg: RunConfig) -> DesiredTrajectory:
-    """The desired EE trajectory a controller is given: the scenario's, anchored at the EE
-    pose of the vehicle at the scenario's initial state (the same as the metrics')."""
-    s = cfg.scenario
-    plant = Plant(cfg.vehicle, cfg.plant_rate_hz)
-    plant.reset(s.initial.p_world_m, s.initial.euler_zyx_rad, s.initial.q_joint_rad)
-    return desired_for_truth(cfg, plant)
+    """The reference of a process that flies no plant of its own (the controller
+    process): anchored the same way, at the EE pose of the scenario's initial state."""
+    return flight_start(cfg).reference

@@ -32,7 +32,7 @@ from quadarm_iface.types import Commands, Measurements
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.flight.controllers import ControllerFailure, failure_of
 from quadarm_sitl.flight.failsafe import Failsafe, SensorFaults
-from quadarm_sitl.flight.inputs import build_plant_and_sensors, desired_for_truth
+from quadarm_sitl.flight.inputs import FlightStart, flight_start
 from quadarm_sitl.flight.metrics import FlightMetrics
 
 
@@ -116,16 +116,16 @@ class TickRecord(NamedTuple):
 class TickLoop:
     def __init__(self, cfg: RunConfig, link: ControllerLink, recorder=None,
                  stop_requested: Callable[[], str | None] | None = None,
-                 on_tick: Callable[[int, int], None] | None = None, reference=None,
+                 on_tick: Callable[[int, int], None] | None = None,
+                 start: FlightStart | None = None,
                  on_failure: Callable[[ControllerFailure], None] | None = None):
         self.cfg, self.link, self.recorder = cfg, link, recorder
         self.on_failure = on_failure
         self.stop_requested = stop_requested or (lambda: None)
         self.on_tick = on_tick
-        self.plant, self.sensors = build_plant_and_sensors(cfg)
-        # the desired EE trajectory of the metrics and the log: the controller's own when the
-        # caller hands it over (one evaluation a tick), else anchored here the same way
-        self.desired = desired_for_truth(cfg, self.plant) if reference is None else reference
+        # the plant, its sensors and the reference: the caller's when it built the
+        # controller from that reference (one evaluation a tick), else built here
+        self.plant, self.sensors, self.desired = flight_start(cfg) if start is None else start
         self.dt = cfg.dt_s
         self.metrics = FlightMetrics(cfg.divergence, cfg.settled, rotors=cfg.vehicle.rotors,
                                      tick_s=self.dt)

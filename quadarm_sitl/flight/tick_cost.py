@@ -33,9 +33,9 @@ def aba_cost_us(cfg, calls: int = 2000, repeats: int = 7, clock=time.perf_counte
     """Median over `repeats` blocks of the mean time of one `pin.aba` call (us) on the
     run's plant model at its initial state, hovering; `clock`: wall (perf_counter) or
     this process's CPU time (process_time)."""
-    from quadarm_sitl.flight.inputs import build_plant_and_sensors
+    from quadarm_sitl.flight.inputs import flight_start
 
-    plant, _ = build_plant_and_sensors(cfg)
+    plant = flight_start(cfg).plant
     model, data = plant.model, plant.model.createData()
     q, v = plant.q.copy(), np.zeros(model.nv)
     tau = np.zeros(model.nv)
@@ -74,18 +74,18 @@ def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> di
     """Fly cfg in process with every part clocked. Returns {"ticks", "tick_us" (the wall
     time of the loop a tick), "parts_us" (part -> us a tick; they add up to tick_us)}."""
     from quadarm_sitl.flight.controllers import build_controller
-    from quadarm_sitl.flight.inputs import reference_for
+    from quadarm_sitl.flight.inputs import flight_start
     from quadarm_sitl.flight.loop import InProcessLink, TickLoop
     from quadarm_sitl.flightlog.recorder import FlightRecorder
 
     clocks = PartClocks()
-    reference = reference_for(cfg)
-    controller = build_controller(cfg, controller_spec, reference)
+    start = flight_start(cfg)
+    controller = build_controller(cfg, controller_spec, start.reference)
     with tempfile.TemporaryDirectory() as tmp:
         recorder = FlightRecorder(Path(tmp) / "tick.mcap", {}, cfg.seed, "inproc") if log \
             else None
         link = InProcessLink(controller)
-        loop = TickLoop(cfg, link, recorder, reference=reference)
+        loop = TickLoop(cfg, link, recorder, start=start)
         plant, sensors = loop.plant, loop.sensors
         plant.truth = clocks.wrap("truth", plant.truth)
         plant.step = clocks.wrap("plant", plant.step)
