@@ -91,7 +91,7 @@ def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> di
         plant.step = clocks.wrap("plant", plant.step)
         sensors.sample = clocks.wrap("sensors", sensors.sample)
         loop.sensor_faults.apply = clocks.wrap("sensors", loop.sensor_faults.apply)
-        reference._at = clocks.wrap("reference", reference._at)
+        start.reference._at = clocks.wrap("reference", start.reference._at)
         link.answer = clocks.wrap("controller", link.answer)
         loop.metrics.record = clocks.wrap("metrics", loop.metrics.record)
         if recorder:
