@@ -22,17 +22,24 @@ from quadarm_iface.joint_bus import JointTorque
 import quadarm_sitl.wire.controller_node as controller_node
 from quadarm_sitl.cli import build_parser
 from quadarm_sitl.commands.flight import cmd_controller
+from quadarm_sitl.wire.pose_pairing import PosePairing
 
 ControllerNode = controller_node.ControllerNode
 
 
-class CountsResentPoses(ControllerNode):
-    def _on_mavlink(self, m) -> None:
-        if int(m.time_boot_ms) <= self._last_pose_ms:
+class CountingPosePairing(PosePairing):
+    def add(self, m) -> None:
+        if int(m.time_boot_ms) <= self.last_stamp_ms:
             if m.get_type() == "LOCAL_POSITION_NED":
-                self.poses_received += 1     # the bug: a repeated sample counted again
+                self.count += 1              # the bug: a repeated sample counted again
             return
-        super()._on_mavlink(m)
+        super().add(m)
+
+
+class CountsResentPoses(ControllerNode):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.poses = CountingPosePairing(self.ned)
 
 
 class LateTick(ControllerNode):

@@ -121,7 +121,7 @@ def test_fuzz_every_receiver_of_both_processes(pair, datagrams, frames):
         for _ in range(3):
             sim.receive()
             ctl.receive()
-            ctl._serve_pending()
+            ctl.serve_pending()
     finally:
         to_sim.close()
         to_ctl.close()

@@ -12,6 +12,7 @@ from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
 from quadarm_sitl.wire.faults import FaultyOutput
 from quadarm_sitl.wire.links import UdpLink, open_joint_bus
+from quadarm_sitl.wire.tick_window import TickWindow
 
 SIM_TO_CONTROLLER, CONTROLLER_TO_SIM = "sim_to_controller", "controller_to_sim"
 
@@ -24,9 +25,7 @@ class Endpoint:
         self.cfg, self.wire = cfg, wire
         self.dt = cfg.dt_s
         self.dt_us = round(self.dt * 1e6)
-        # both sides' tick window (SPEC.md): frames of ticks up to a second old are late but
-        # real (re-sends, delays); older ones, or ticks not yet flown, are dropped
-        self.late_window_ticks = round(cfg.conditions.control_rate_hz)
+        self.window = TickWindow(cfg.conditions.control_rate_hz)   # both sides' (SPEC.md)
         ids = wire.ids
         is_sim = direction == SIM_TO_CONTROLLER
         own = (ids.sim_system, ids.sim_component) if is_sim else \

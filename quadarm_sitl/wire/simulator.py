@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from quadarm_iface.joint_bus import (FrameAssembler, JointState, TICK_MODULO, drain_bus,
-                                     new_bus_counts, read_frames, ticks_ahead)
+from quadarm_iface.joint_bus import (FrameAssembler, JointState, drain_bus, new_bus_counts,
+                                     read_frames)
 from quadarm_iface.mavlink_wire import NedConversion, parameter_values
 from quadarm_iface.status_text import FAILURE_SEVERITY, StatusTextAssembler
 from quadarm_iface.telemetry import NAMED_ARRAY_ID, internals_from, named_from, parse_layout
@@ -136,7 +136,8 @@ class Simulator(Endpoint):
         for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts,
                               self._torque_in_window):
             self.arrivals["joint_torque"].append(time.perf_counter())
-            self.answers.put_torques(self._tick_flown(done.tick), done.joint_torque_nm)
+            self.answers.put_torques(self.window.flown(done.tick, self.tick),
+                                    done.joint_torque_nm)
 
     def _internals_of(self, m) -> dict | None:
         """The internals a telemetry message carries: the paper's layout, none, or a
@@ -163,17 +164,9 @@ class Simulator(Endpoint):
             reason = text if text.startswith("the controller") else f"the controller failed: {text}"
             self.controller_failure = ControllerFailure(reason, self._last_text)
 
-    def _tick_flown(self, tick16: int) -> int | None:
-        """The tick a frame's 16-bit Tick names when it is one flown: this one, or one at
-        most `late_window_ticks` older (SPEC.md); None for any other."""
-        ahead = ticks_ahead(tick16, self.tick % TICK_MODULO)
-        if -self.late_window_ticks <= ahead <= 0 and self.tick + ahead >= 0:
-            return self.tick + ahead
-        return None
-
     def _torque_in_window(self, tick16: int) -> bool:
         """A JointTorque frame answers a tick flown (late answers to re-sends included)."""
-        return self._tick_flown(tick16) is not None
+        return self.window.flown(tick16, self.tick) is not None
 
     def _checked_setpoints(self, controls) -> np.ndarray:
         """Rotor setpoints from HIL_ACTUATOR_CONTROLS: outside [-1, 1] saturated and counted;
@@ -222,7 +215,7 @@ class Simulator(Endpoint):
             decoded = self.joints.decode(frame)
             k = self.tick
             if decoded is not None and not decoded[2].get("EndOfRun"):
-                k = self._tick_flown(decoded[1])
+                k = self.window.flown(decoded[1], self.tick)
                 k = self.tick if k is None else k
             recorder.can_frame(max(k, 0) * self.dt, frame, decoded)
 
