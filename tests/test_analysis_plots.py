@@ -16,8 +16,9 @@ import pytest
 
 from netns import have_netns
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML
-from quadarm_sitl.analysis import plots as plots_module
-from quadarm_sitl.analysis.plots import _saturated_spans, write_plots
+from quadarm_sitl.analysis import paper_figures
+from quadarm_sitl.analysis.paper_figures import _saturated_spans
+from quadarm_sitl.analysis.plots import write_plots
 from quadarm_sitl.analysis.recompute import recompute_summary
 from quadarm_sitl.analysis.report import write_report
 from quadarm_sitl.flightlog import topics as T
@@ -253,8 +254,8 @@ def test_saturation_of_a_vehicle_with_limits_is_recomputed_from_the_commands(lim
 def _fig8(log, tmp_path, monkeypatch):
     """Draw Fig. 8 of the log and return its axes (kept open for the test)."""
     figs = []
-    monkeypatch.setattr(plots_module, "_finish", lambda fig, path: figs.append(fig) or path)
-    assert plots_module.fig8_rotor_thrusts(log, tmp_path) is not None
+    monkeypatch.setattr(paper_figures, "finish", lambda fig, path: figs.append(fig) or path)
+    assert paper_figures.fig8_rotor_thrusts(log, tmp_path) is not None
     (ax,) = figs[0].axes
     return ax
 
@@ -280,7 +281,7 @@ def test_fig8_draws_the_limits_and_shades_the_saturated_spans(limited, tmp_path,
         length = sum(p.get_bbox().width for p in mine)
         assert length == pytest.approx(summary["rotor_saturated_s"][i], abs=1e-9)
         assert all(p.get_alpha() == pytest.approx(0.15) for p in mine)
-    plots_module.plt.close("all")
+    paper_figures.plt.close("all")
 
 
 def test_the_papers_vehicle_has_far_limits_and_no_saturation(analysed, tmp_path,
@@ -297,7 +298,7 @@ def test_the_papers_vehicle_has_far_limits_and_no_saturation(analysed, tmp_path,
     # limits far outside the thrusts flown are not drawn (the curves keep their scale)
     assert not ax.patches and not [line for line in ax.get_lines()
                                    if line.get_linestyle() == "--"]
-    plots_module.plt.close("all")
+    paper_figures.plt.close("all")
 
 
 def test_a_summary_of_before_the_saturation_keys_is_still_compared(limited, tmp_path):

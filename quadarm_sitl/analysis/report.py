@@ -211,7 +211,7 @@ def _run_facts(log: FlightLog, summary: dict) -> list[str]:
 
 def _internals_section(log: FlightLog) -> list[str]:
     """The controller's internals in the log (`/controller/internals`), by name."""
-    from quadarm_sitl.analysis.plots import internals_names
+    from quadarm_sitl.analysis.internals_figures import internals_names
     names = internals_names(log)
     if not names:
         return []

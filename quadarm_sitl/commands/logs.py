@@ -35,7 +35,8 @@ def cmd_analyze(args) -> int:
         print(f"quadarm-sitl: {args.log} was cut short (no summary section); analysing what "
               f"it holds; `quadarm-sitl recover {args.log}` writes an indexed copy",
               file=sys.stderr)
-    from quadarm_sitl.analysis.plots import internals_names, plot_internals, write_plots
+    from quadarm_sitl.analysis.internals_figures import internals_names, plot_internals
+    from quadarm_sitl.analysis.plots import write_plots
     from quadarm_sitl.analysis.report import write_report
     names = internals_names(log)
     unknown = [n for n in args.plot_internals or [] if n not in names]
