@@ -18,7 +18,8 @@ from quadarm_sitl.commands.logs import cmd_analyze, cmd_export, cmd_recover
 def cmd_bench(args) -> int:
     from pathlib import Path
 
-    from quadarm_sitl.bench import markdown, run_bench
+    from quadarm_sitl.bench.markdown import markdown
+    from quadarm_sitl.bench.suite import run_bench
     result = run_bench(Path(args.out), args.quick, args.repeats, args.controller,
                        vehicle=args.vehicle)
     print(markdown(result))

@@ -1,0 +1,28 @@
+"""bench.md: the bench's figures as a table, each beside its baseline and target."""
+
+from __future__ import annotations
+
+def markdown(r: dict) -> str:
+    f = lambda d, u="": f"{d['median']:.3g}{u} ({d['min']:.3g} .. {d['max']:.3g})"  # noqa: E731
+    lines = [f"# quadarm-sitl bench ({'quick' if r['quick'] else 'full'}, {r['repeats']} repeats: "
+             "median (min .. max))", "",
+             f"Vehicle {r.get('vehicle', 'paper')}, controller {r.get('controller', 'paper')}.", "",
+             "| figure | value | baseline (same run) | ratio / target |", "| --- | --- | --- | --- |",
+             f"| lockstep wire RTF, log on | {f(r['lockstep_rtf_log_on'], 'x')} | floor RTF {f(r['baseline_floor_rtf'], 'x')} | {r['ratios']['lockstep_rtf_log_on / floor_rtf']:.2f} of the floor; target >= 12x: {'met' if r['targets']['lockstep_rtf_log_on >= 12'] else 'NOT met'} |",
+             f"| lockstep wire RTF, log off | {f(r['lockstep_rtf_log_off'], 'x')} | floor RTF | {r['ratios']['lockstep_rtf_log_off / floor_rtf']:.2f} of the floor |",
+             f"| in-process RTF | {f(r['inproc_rtf'], 'x')} | floor RTF | {r['ratios']['inproc_rtf / floor_rtf']:.2f} of the floor; target >= 30x: {'met' if r['targets']['inproc_rtf >= 30'] else 'NOT met'} |",
+             f"| in-process tick (log on) | {f(r['inproc_tick_us'], ' us')} = {f(r['inproc_tick_aba'], ' ABA')} | one ABA call {f(r['aba_us'], ' us')} | target <= 60 ABA: {'met' if r['targets']['inproc_tick <= 60 ABA'] else 'NOT met'} |",
+             f"| {r['contending_pairs']} lockstep pairs at once, RTFs summed | {f(r['contention_ratio'], 'x')} one pair alone | flights identical to the one alone: {'yes' if r['contention_identical'] else 'NO'} | target >= 1.5x: {'met' if r['targets']['4 pairs >= 1.5x one alone, identical'] else 'NOT met'} |",
+             f"| real-time deadline misses | {f(r['realtime_deadline_miss_pct'], ' %')} | bare pacing loop {f(r['baseline_pacing_miss_pct'], ' %')} | {r['ratios']['realtime_miss_pct - pacing_miss_pct']:+.2f} pp; target <= +0.5 pp: {'met' if r['targets']['realtime misses <= pacing + 0.5 pp'] else 'NOT met'} |",
+             f"| real-time tick period p50 / p99 / max | {f(r['realtime_tick_period_ms']['p50'], ' ms')} / {f(r['realtime_tick_period_ms']['p99'], ' ms')} / {f(r['realtime_tick_period_ms']['max'], ' ms')} | {f(r['baseline_pacing_period_ms']['p50'], ' ms')} / {f(r['baseline_pacing_period_ms']['p99'], ' ms')} / {f(r['baseline_pacing_period_ms']['max'], ' ms')} | |",
+             f"| sensor-to-actuation latency p50 | {f(r['latency_p50_ms'], ' ms')} | UDP ping-pong p50 {f(r['baseline_udp_rtt_ms']['p50'], ' ms')} | {r['ratios']['latency_p50 / udp_rtt_p50']:.1f}x; target <= 0.5 ms: {'met' if r['targets']['latency_p50 <= 0.5 ms'] else 'NOT met'} |",
+             f"| sensor-to-actuation latency p99 | {f(r['latency_p99_ms'], ' ms')} | UDP ping-pong p99 {f(r['baseline_udp_rtt_ms']['p99'], ' ms')} | |",
+             f"| sweep of {r['sweep_flights']} in-process flights (`quadarm-sitl sweep`, Ray start included), wall time | {f(r['sweep_wall_s'], ' s')} | one after another (`quadarm-sitl run`) {f(r['serial_wall_s'], ' s')} | speed-up ratio {f(r['sweep_speedup'])}; target <= 0.6: {'met' if r['targets']['sweep_speedup <= 0.6'] else 'NOT met'} |",
+             "", "Cost per tick (us, median over repeats of per-call medians):", "",
+             "| part | us |", "| --- | --- |"]
+    lines += [f"| {k} | {f(v)} |" for k, v in r["breakdown_us_per_tick"].items()]
+    lines += ["", "The in-process tick part by part (log on; the parts add up to the tick):", "",
+              "| part | us | ABA units |", "| --- | --- | --- |"]
+    lines += [f"| {k} | {f(r['inproc_parts_us'][k])} | {f(r['inproc_parts_aba'][k])} |"
+              for k in r["inproc_parts_us"]]
+    return "\n".join(lines) + "\n"
