@@ -31,6 +31,7 @@ class PlantTruth(NamedTuple):
     qd_joint_rad_s: np.ndarray
     ee_p_world_m: np.ndarray
     ee_R_world: np.ndarray
+    ee_euler_zyx_rad: np.ndarray   # of ee_R_world, once a tick for the metrics and the log
     rotor_thrust_n: np.ndarray
 
 
@@ -146,5 +147,6 @@ class Plant:
             qd_joint_rad_s=self.v[6:6 + N_JOINTS].copy(),
             ee_p_world_m=ee.translation.copy(),
             ee_R_world=ee.rotation.copy(),
+            ee_euler_zyx_rad=zyx_from_rotation(ee.rotation),
             rotor_thrust_n=self.rotors.thrust_n.copy(),
         )

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from quadarm_iface.frames import zyx_from_rotation
 from quadarm_sim.plant import Plant
 from quadarm_sim.sensors import SensorConfig, SensorSuite
 
@@ -30,8 +29,7 @@ def flight_start(cfg: RunConfig) -> FlightStart:
         noise=cfg.conditions.sensor_noise,
         params=cfg.vehicle.sensors), cfg.seed)
     truth = plant.truth()
-    reference = DesiredTrajectory(s.trajectory, truth.ee_p_world_m,
-                                  zyx_from_rotation(truth.ee_R_world))
+    reference = DesiredTrajectory(s.trajectory, truth.ee_p_world_m, truth.ee_euler_zyx_rad)
     return FlightStart(plant, sensors, reference)
 
 

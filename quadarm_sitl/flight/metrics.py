@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from quadarm_iface.frames import wrap_angle, zyx_from_rotation
+from quadarm_iface.frames import wrap_angle
 from quadarm_sim.rotors import saturated
 from quadarm_iface.types import Commands
 
@@ -70,7 +70,7 @@ class FlightMetrics:
     def record(self, truth: PlantTruth, x_e_d: np.ndarray, clik_error: np.ndarray | None,
                commands: Commands) -> bool:
         """Record one tick; return False (and keep the reason) when the run diverges."""
-        ee_euler = zyx_from_rotation(truth.ee_R_world)
+        ee_euler = truth.ee_euler_zyx_rad
         pos_err = math.dist(x_e_d[:3], truth.ee_p_world_m)
         rot_err = math.hypot(*wrap_angle(x_e_d[3:] - ee_euler))
         self.ee_trace.append((truth.t_s, truth.ee_p_world_m, ee_euler))

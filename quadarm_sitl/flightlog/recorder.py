@@ -24,7 +24,7 @@ from mcap.writer import CompressionType, Writer
 from mcap_protobuf.writer import register_schema
 import pinocchio as pin
 
-from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
+from quadarm_iface.frames import rotation_from_zyx
 from quadarm_iface.types import Commands
 from quadarm_sim.plant import PlantTruth
 
@@ -193,7 +193,7 @@ class FlightRecorder:
             "v_world_m_s": truth.v_world_m_s, "omega_body_rad_s": truth.omega_body_rad_s,
             "q_joint_rad": truth.q_joint_rad, "qd_joint_rad_s": truth.qd_joint_rad_s,
             "ee_p_world_m": truth.ee_p_world_m, "ee_R_world": truth.ee_R_world.ravel(),
-            "ee_euler_zyx_rad": zyx_from_rotation(truth.ee_R_world),
+            "ee_euler_zyx_rad": truth.ee_euler_zyx_rad,
             "rotor_thrust_n": truth.rotor_thrust_n}))
         self._json(T.DESIRED_EE, t, {"x_e_d": x_e_d, "x_e_d_dot": x_e_d_dot})
         if tick % TF_EVERY == 0:
