@@ -2,57 +2,19 @@
 
 Simulator -> controller: ATTITUDE and LOCAL_POSITION_NED on each pose sample (25 Hz),
 HEARTBEAT at 1 Hz (MAV_TYPE_QUADROTOR, GUIDED and armed); PARAM_VALUE (the run's read-only
-PARAMETERS) and AUTOPILOT_VERSION when asked. Controller -> simulator: HIL_ACTUATOR_CONTROLS
+quadarm_iface.parameters) and AUTOPILOT_VERSION when asked. Controller -> simulator: HIL_ACTUATOR_CONTROLS
 each control tick, rotor i thrust = controls[i-1] * thrust_full_scale_n (eq. 15 numbering),
 time_usec = the sim time of the tick it answers; and its own HEARTBEAT. (Its telemetry,
 DEBUG_FLOAT_ARRAY: quadarm_iface.telemetry; its failure, STATUSTEXT: quadarm_iface.status_text.)
-On the wire the frames are MAVLink's: NED world, FRD body. Internally the world is z-up
-(ENU: x east, y north, z up; or NWU) and the body FLU; conversions below.
+On the wire the frames are MAVLink's: NED world, FRD body (conversions from the z-up world
+and the FLU body: quadarm_iface.ned).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
-
-from .frames import rotation_from_zyx, zyx_from_rotation
-
-# R_ned_world for the supported z-up worlds; R_flu_frd for the body.
-_NED_FROM_WORLD = {
-    "enu": np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]),
-    "nwu": np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]),
-}
-_FLU_FROM_FRD = np.diag([1.0, -1.0, -1.0])
-
-
-class NedConversion:
-    """z-up world / FLU body <-> NED / FRD."""
-
-    def __init__(self, world: str = "enu"):
-        if world not in _NED_FROM_WORLD:
-            raise ValueError(f"world frame {world!r}: one of {', '.join(_NED_FROM_WORLD)}")
-        self.A = _NED_FROM_WORLD[world]
-
-    def position_to_ned(self, p_world_m) -> np.ndarray:
-        return self.A @ np.asarray(p_world_m, float)
-
-    def position_from_ned(self, p_ned_m) -> np.ndarray:
-        return self.A.T @ np.asarray(p_ned_m, float)
-
-    def euler_to_ned(self, euler_zyx_rad) -> np.ndarray:
-        """ZYX [yaw, pitch, roll] of FLU in the world -> [yaw, pitch, roll] of FRD in NED."""
-        R_ned_frd = self.A @ rotation_from_zyx(euler_zyx_rad) @ _FLU_FROM_FRD
-        return zyx_from_rotation(R_ned_frd)
-
-    def euler_from_ned(self, euler_ned_zyx_rad) -> np.ndarray:
-        R_world_flu = self.A.T @ rotation_from_zyx(euler_ned_zyx_rad) @ _FLU_FROM_FRD.T
-        return zyx_from_rotation(R_world_flu)
-
-    def body_rate_to_frd(self, omega_flu) -> np.ndarray:
-        return _FLU_FROM_FRD.T @ np.asarray(omega_flu, float)
-
 
 @dataclass(frozen=True)
 class MavlinkIds:
@@ -77,64 +39,6 @@ VEHICLE_BASE_MODE = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
                      | mavlink2.MAV_MODE_FLAG_HIL_ENABLED
                      | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)         # 169
 VEHICLE_CUSTOM_MODE = 4          # "GUIDED"
-
-
-# The vehicle's read-only parameters (MAVLink parameter protocol, PARAM_VALUE): the run's
-# rates and ids, for a ground station and for a firmware that has no access to the run's
-# configuration. Integers are sent as MAV_PARAM_TYPE_INT32 with the value as a float
-# (C-cast encoding, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST), rates as REAL32.
-PARAMETERS = (   # (name, type, what)
-    ("QS_CTRL_HZ", mavlink2.MAV_PARAM_TYPE_REAL32, "control rate (Hz): one tick each 1/rate"),
-    ("QS_POSE_HZ", mavlink2.MAV_PARAM_TYPE_REAL32, "pose sample rate (Hz)"),
-    ("QS_JOINT_HZ", mavlink2.MAV_PARAM_TYPE_REAL32, "joint sample rate (Hz)"),
-    ("QS_DT_US", mavlink2.MAV_PARAM_TYPE_INT32, "control period dt (us)"),
-    ("QS_RUN_TICKS", mavlink2.MAV_PARAM_TYPE_INT32, "ticks of the run (the EndOfRun Tick)"),
-    ("QS_SIM_SYSID", mavlink2.MAV_PARAM_TYPE_INT32, "simulator system id"),
-    ("QS_SIM_COMPID", mavlink2.MAV_PARAM_TYPE_INT32, "simulator component id"),
-    ("QS_CTL_SYSID", mavlink2.MAV_PARAM_TYPE_INT32, "controller system id"),
-    ("QS_CTL_COMPID", mavlink2.MAV_PARAM_TYPE_INT32, "controller component id"),
-    ("QS_THRUST_FS", mavlink2.MAV_PARAM_TYPE_REAL32, "thrust_full_scale_n (N per control 1.0)"),
-    ("QS_TELEMETRY", mavlink2.MAV_PARAM_TYPE_INT32, "1: the telemetry is part of the answer"),
-)
-PARAM_NAMES = tuple(name for name, _t, _w in PARAMETERS)
-
-
-def parameter_values(control_hz: float, pose_hz: float, joint_hz: float, dt_us: int,
-                     run_ticks: int, ids: "MavlinkIds", thrust_full_scale_n: float,
-                     telemetry: bool) -> tuple[float, ...]:
-    """The values of PARAMETERS, in its order."""
-    return (float(control_hz), float(pose_hz), float(joint_hz), float(dt_us), float(run_ticks),
-            float(ids.sim_system), float(ids.sim_component), float(ids.controller_system),
-            float(ids.controller_component), float(thrust_full_scale_n), float(bool(telemetry)))
-
-
-def param_value_message(index: int, values: tuple[float, ...]):
-    name, kind, _what = PARAMETERS[index]
-    return mavlink2.MAVLink_param_value_message(name.encode(), values[index], kind,
-                                                len(PARAMETERS), index)
-
-
-def param_index(msg) -> int | None:
-    """The parameter a PARAM_REQUEST_READ or PARAM_SET names (by index when
-    PARAM_REQUEST_READ's param_index >= 0, else by param_id), None when none."""
-    index = getattr(msg, "param_index", -1)
-    if index >= 0:
-        return index if index < len(PARAMETERS) else None
-    name = msg.param_id
-    name = (name.decode(errors="replace") if isinstance(name, bytes) else name).rstrip("\0")
-    return PARAM_NAMES.index(name) if name in PARAM_NAMES else None
-
-
-def autopilot_version_message(version: str = "0.1.0"):
-    """AUTOPILOT_VERSION: MAVLink 2 and C-cast parameters; flight_sw_version the package
-    version as 0xMMmmpp00 + FIRMWARE_VERSION_TYPE_OFFICIAL."""
-    parts = [int(p) if p.isdigit() else 0 for p in (version.split(".") + ["0", "0"])[:3]]
-    sw = (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | \
-        mavlink2.FIRMWARE_VERSION_TYPE_OFFICIAL
-    caps = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
-    return mavlink2.MAVLink_autopilot_version_message(
-        caps, sw, 0, 0, 0, b"quadarm\0", bytes(8), bytes(8), 0, 0, 0)
 
 
 @dataclass

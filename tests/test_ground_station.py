@@ -21,7 +21,8 @@ from pymavlink import mavutil          # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2   # noqa: E402
 
 from netns import free_ports, have_netns, run_job       # noqa: E402
-from quadarm_iface.mavlink_wire import PARAM_NAMES, VEHICLE_BASE_MODE   # noqa: E402
+from quadarm_iface.mavlink_wire import VEHICLE_BASE_MODE   # noqa: E402
+from quadarm_iface.parameters import PARAM_NAMES   # noqa: E402
 from quadarm_sitl.config import load_run_config         # noqa: E402
 from quadarm_sitl.wire.pair import GcsRelay             # noqa: E402
 from quadarm_sitl.wire.ground_station import answers     # noqa: E402

@@ -15,7 +15,7 @@ import pytest
 
 from netns import have_netns, run_job
 from realtime_pace import PaceProbe, skip_if_the_machine_lags
-from quadarm_iface.mavlink_wire import NedConversion
+from quadarm_iface.ned import NedConversion
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="cannot make a private network "
                                 "namespace here (unshare -rn, ip)")

@@ -11,7 +11,8 @@ import pytest
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, JointTorque,
                                      Q_RESOLUTION_RAD, TAU_RESOLUTION_NM, torque_range_nm)
-from quadarm_iface.mavlink_wire import MavlinkCodec, NedConversion
+from quadarm_iface.mavlink_wire import MavlinkCodec
+from quadarm_iface.ned import NedConversion
 
 METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
            "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",

@@ -18,7 +18,7 @@ import time
 
 from quadarm_iface.controller import checked_commands, internals_of
 from quadarm_iface.joint_bus import FrameAssembler, JointTorque, drain_bus
-from quadarm_iface.mavlink_wire import NedConversion
+from quadarm_iface.ned import NedConversion
 from quadarm_iface.status_text import (FAILURE_SEVERITY, FAILURE_TEXT_ID, TRACEBACK_SEVERITY,
                                        TRACEBACK_TEXT_ID, status_texts)
 from quadarm_iface.telemetry import (LAYOUT_SEVERITY, LAYOUT_TEXT_ID, in_layout,

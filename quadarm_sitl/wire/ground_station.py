@@ -9,8 +9,9 @@ import struct
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from quadarm_iface.mavlink_wire import (PARAMETERS, autopilot_version_message, make_mav,
-                                        param_index, param_value_message)
+from quadarm_iface.mavlink_wire import make_mav
+from quadarm_iface.parameters import (PARAMETERS, autopilot_version_message, param_index,
+                                      param_value_message)
 
 from quadarm_sitl.wire.links import GroundStationLink
 

@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from quadarm_iface.mavlink_wire import NedConversion
+from quadarm_iface.ned import NedConversion
 
 
 class Pose(NamedTuple):

@@ -22,7 +22,8 @@ import numpy as np
 
 from quadarm_iface.joint_bus import (FrameAssembler, JointState, drain_bus, new_bus_counts,
                                      read_frames)
-from quadarm_iface.mavlink_wire import NedConversion, parameter_values
+from quadarm_iface.ned import NedConversion
+from quadarm_iface.parameters import parameter_values
 from quadarm_iface.status_text import FAILURE_SEVERITY, StatusTextAssembler
 from quadarm_iface.telemetry import NAMED_ARRAY_ID, internals_from, named_from, parse_layout
 
