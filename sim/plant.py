@@ -43,7 +43,6 @@ class Plant:
         self.ee_frame_id = self.model.getFrameId(EE_FRAME)
         self.dt_s = 1.0 / plant_rate_hz
         self.rotors = RotorModel(params.rotors)
-        self.torque_limit_nm = params.arm.joint_torque_limit_nm
         self.q = pin.neutral(self.model)
         self.v = np.zeros(self.model.nv)
         self.t_s = 0.0
@@ -79,10 +78,10 @@ class Plant:
         return k
 
     def step(self, rotor_cmd_n: np.ndarray, joint_torque_nm: np.ndarray, duration_s: float) -> None:
-        """Hold the commands for `duration_s` (a whole number of plant steps)."""
+        """Hold the commands for `duration_s` (a whole number of plant steps). They come
+        saturated to the vehicle's limits (quadarm_sitl.flight.failsafe)."""
         n = max(1, round(duration_s / self.dt_s))
-        self._tau[6:] = np.asarray(joint_torque_nm, float).clip(-self.torque_limit_nm,
-                                                               self.torque_limit_nm)
+        self._tau[6:] = joint_torque_nm     # saturated to the vehicle's limit (the failsafe)
         command_n = np.asarray(rotor_cmd_n, float)
         wrench = self.rotors.wrench
         h = self.dt_s

@@ -47,9 +47,10 @@ def saturated_between(command_n, f_min: float, f_max: float) -> np.ndarray:
 
 
 class RotorModel:
-    """Thrust per rotor: ideal (f = f_cmd) or a first-order lag towards the command,
-    clipped to the limits. The lag's time constant is `motor_time_constant_up_s` while the
-    (clipped) command is above the rotor's thrust, `motor_time_constant_down_s` otherwise;
+    """Thrust per rotor: ideal (f = f_cmd) or a first-order lag towards the command.
+    The commands come saturated to the vehicle's limits (the failsafe's, the one place they
+    act). The lag's time constant is `motor_time_constant_up_s` while the command is above
+    the rotor's thrust, `motor_time_constant_down_s` otherwise;
     each is discretised exactly over a step: f <- f_cmd + (f - f_cmd) exp(-dt / tau)
     (tau = 0: f <- f_cmd)."""
 
@@ -59,17 +60,16 @@ class RotorModel:
         self.thrust_n = np.zeros(4)
 
     def reset(self, thrust_n: np.ndarray) -> None:
-        self.thrust_n = np.clip(np.asarray(thrust_n, float), self.params.thrust_min_n,
-                                self.params.thrust_max_n)
+        self.thrust_n = np.asarray(thrust_n, float).copy()
 
     def over_step(self, command_n: np.ndarray, dt_s: float
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Hold `command_n` for dt_s: the thrust at the start, the middle and the end of the
         interval (the exact first-order response, for the plant's RK4 stages), and advance
         to the end. The lag's constant per rotor holds for the whole interval: the thrust
-        approaches the clipped command monotonically, so it never crosses it."""
+        approaches the command monotonically, so it never crosses it."""
         p = self.params
-        target = np.asarray(command_n, float).clip(p.thrust_min_n, p.thrust_max_n)
+        target = np.asarray(command_n, float)
         start = self.thrust_n
         if not p.has_lag:
             self.thrust_n = target

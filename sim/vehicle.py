@@ -22,7 +22,7 @@ from .tomlcheck import ConfigError, Table, load_toml
 DEFAULT_VEHICLE_TOML = resources.files("quadarm_sim") / "description" / "vehicle.toml"
 PELICAN_VEHICLE_TOML = resources.files("quadarm_sim") / "description" / "pelican.toml"
 N_JOINTS = 5
-NO_LIMIT_N = 1.0e6      # a thrust limit of this magnitude or more means: no limit (the paper's 1e9)
+NO_LIMIT_N = 1.0e6      # a thrust limit of this magnitude or more means: no limit
 
 
 @dataclass(frozen=True)
@@ -48,8 +48,7 @@ class RotorParams:
 
     @property
     def has_limits(self) -> bool:
-        """Whether a thrust limit binds: one of magnitude NO_LIMIT_N (1e6 N) or more is none
-        (the paper's rotor, +-1e9 N, has none)."""
+        """Whether a thrust limit binds: one of magnitude NO_LIMIT_N (1e6 N) or more is none."""
         return abs(self.thrust_min_n) < NO_LIMIT_N or abs(self.thrust_max_n) < NO_LIMIT_N
 
     @property

@@ -90,15 +90,17 @@ def test_bad_can_frames_are_counted_and_dropped():
     bus_b.shutdown()
 
 
-def test_nonfinite_setpoints_are_the_controllers_failure_and_out_of_range_ones_saturate(pair):
+def test_nonfinite_setpoints_are_the_controllers_failure_and_out_of_range_ones_counted(pair):
+    """(Out of range ones then saturate to the vehicle's limits as every command does, in
+    the failsafe: tests/test_one_verdict.py flies them on every path.)"""
     sim, _ctl, _wire, _bus = pair
     sim._checked_setpoints([0.1, np.nan, 0.1, 0.1])
     assert sim.controller_failure.reason == \
         "the controller's commands are invalid: rotor_thrust_n[1] is nan"
     f = sim._checked_setpoints([2.0, -3.0, 0.5, 0.0])
-    np.testing.assert_allclose(f, [100.0, -100.0, 50.0, 0.0])
+    np.testing.assert_allclose(f, [200.0, -300.0, 50.0, 0.0])
     assert sim.input_checks["nonfinite_setpoints"] == 1
-    assert sim.input_checks["saturated_setpoints"] == 1
+    assert sim.input_checks["setpoints_out_of_range"] == 1
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -74,10 +74,15 @@ def test_1_a_foreign_flight_starts_during_this_test():
         assert time.monotonic() < end, "no foreign flight"
         time.sleep(0.05)
     foreign = json.loads((HERE / "foreign.json").read_text())
-    while len(_group(foreign["pgid"])) < foreign["processes"]:      # its pair is up
-        assert time.monotonic() < end, "the foreign flight did not come up"
+    while True:
+        group = _group(foreign["pgid"])
+        if len(group) >= foreign["processes"]:                      # its pair is up,
+            time.sleep(0.2)
+            if _group(foreign["pgid"]) == group:   # each past its exec (a child caught
+                break                              # between fork and exec has its parent's
+        assert time.monotonic() < end, "the foreign flight did not come up"   # command)
         time.sleep(0.05)
-    (HERE / "foreign_seen.json").write_text(json.dumps(_group(foreign["pgid"])))
+    (HERE / "foreign_seen.json").write_text(json.dumps(group))
 
 
 def test_2_a_run_that_ends_passes():

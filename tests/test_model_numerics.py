@@ -440,14 +440,15 @@ def test_rotor_model_wrench_and_lag(vehicle, rng):
         np.testing.assert_allclose(mu, emu, atol=1e-13, rtol=0)
     # Ideal rotor: thrust = command.
     np.testing.assert_array_equal(rm.over_step(np.array([1.0, 2.0, 3.0, 4.0]), 1e-3)[2], [1, 2, 3, 4])
-    # First-order lag and the limits.
+    # First-order lag: exact over the step, towards the command as given (the limits act
+    # once, in the failsafe, before the plant).
     rotors = dataclasses.replace(vehicle.rotors, motor_time_constant_up_s=0.05,
-                                 motor_time_constant_down_s=0.05,
-                                 thrust_min_n=0.0, thrust_max_n=8.0)
+                                 motor_time_constant_down_s=0.05)
     lag = RotorModel(rotors)
     lag.reset(np.zeros(4))
-    out = lag.over_step(np.array([4.0, 4.0, 20.0, -3.0]), 0.05)[2]
-    np.testing.assert_allclose(out, np.array([4.0, 4.0, 8.0, 0.0]) * (1 - math.exp(-1.0)), rtol=1e-14)
+    command = np.array([4.0, 4.0, 8.0, -3.0])
+    out = lag.over_step(command, 0.05)[2]
+    np.testing.assert_allclose(out, command * (1 - math.exp(-1.0)), rtol=1e-14)
 
 
 # --------------------------------------------------------------------------------------
@@ -695,18 +696,26 @@ def test_plant_truth_is_consistent(vehicle, rng):
     np.testing.assert_allclose(t.ee_R_world, chain[-1][:3, :3], atol=1e-12, rtol=0)
 
 
-def test_plant_clips_joint_torque(vehicle):
-    """To the vehicle's joint_torque_limit_nm (0.15 N m): above it the torque has no effect."""
-    limit = vehicle.arm.joint_torque_limit_nm
-    results = []
-    for tau in (limit / 2, limit, 1.0, 5.0):
-        plant = Plant(vehicle)
-        plant.reset([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], np.zeros(N_JOINTS))
-        plant.step(np.zeros(4), np.full(N_JOINTS, tau), 0.01)
-        results.append(plant.v.copy())
-    np.testing.assert_array_equal(results[1], results[2])
-    np.testing.assert_array_equal(results[1], results[3])
-    assert not np.array_equal(results[0], results[1])
+def test_the_failsafe_saturates_to_the_vehicles_limits_once():
+    """The one place a limit acts: thrust per rotor to [thrust_min_n, thrust_max_n], joint
+    torque to joint_torque_limit_nm, counted once per command; within them, the command
+    itself goes on to the plant."""
+    from quadarm_iface.types import Commands
+    from quadarm_sitl.config import load_run_config
+    from quadarm_sitl.flight.failsafe import Failsafe
+    cfg = load_run_config()
+    v = cfg.vehicle
+    failsafe = Failsafe(cfg, 0.0)
+    within = Commands(np.array([1.0, 2.0, 3.0, 4.0]), np.full(N_JOINTS, 0.1))
+    assert failsafe.saturate(within) is within
+    beyond = Commands(np.array([150.0, -150.0, 3.0, 4.0]),
+                      np.array([1.0, -5.0, 0.1, 0.0, 0.0]))
+    out = failsafe.saturate(beyond)
+    np.testing.assert_array_equal(out.rotor_thrust_n, [v.rotors.thrust_max_n,
+                                                       v.rotors.thrust_min_n, 3.0, 4.0])
+    limit = v.arm.joint_torque_limit_nm
+    np.testing.assert_array_equal(out.joint_torque_nm, [limit, -limit, 0.1, 0.0, 0.0])
+    assert failsafe.saturated_commands == 1
 
 
 # --------------------------------------------------------------------------------------

@@ -55,7 +55,7 @@ WIRE_KEYS = INPROC_KEYS[:-3] + ("mode", "wire", "failsafe", "controller_failed",
 def rotor_limits(config: dict) -> tuple[float, float] | None:
     """The flown vehicle's rotor thrust limits (min, max) [N] from a run's resolved config;
     None when it has none (`RotorParams.has_limits`: both of magnitude NO_LIMIT_N or more,
-    as the paper's +-1e9 N) or the config lacks them."""
+    as 1e9 N) or the config lacks them."""
     try:
         rotors = config["vehicle"]["rotors"]
         lo, hi = float(rotors["thrust_min_n"]), float(rotors["thrust_max_n"])

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
-from quadarm_sim.vehicle import VehicleParams, load_vehicle
+from quadarm_sim.vehicle import NO_LIMIT_N, VehicleParams, load_vehicle
 
 from .controller import ControllerRef, controller_ref
 from .decisions import model_decisions
@@ -184,7 +184,8 @@ def _check_full_scale_carries_the_rotor_limits(full_scale_n: float, vehicle) -> 
     for them to mean the same in process and over the wire, HIL_ACTUATOR_CONTROLS must
     carry every thrust up to them (as the joint bus must carry the torque limit)."""
     r = vehicle.rotors
-    need = max(abs(r.thrust_min_n), abs(r.thrust_max_n))
+    need = max((abs(f) for f in (r.thrust_min_n, r.thrust_max_n) if abs(f) < NO_LIMIT_N),
+               default=0.0)          # a vehicle without limits: none to carry
     if need > full_scale_n:
         raise ConfigError(
             f"run.wire.thrust_full_scale_n: {full_scale_n:g} N does not carry the vehicle's "

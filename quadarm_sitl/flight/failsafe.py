@@ -25,7 +25,7 @@ class Failsafe:
         self.stale_after_s, self.hold_s = cfg.wire.stale_after_s, cfg.wire.failsafe_hold_s
         self.hover = Commands(np.full(4, v.hover_thrust_n), np.zeros(5))
         self.thrust_range = ((v.rotors.thrust_min_n, v.rotors.thrust_max_n)
-                             if v.rotors.has_limits else None)      # the paper's: none
+                             if v.rotors.has_limits else None)      # a vehicle without: none
         self.torque_limit = v.arm.joint_torque_limit_nm
         self.recorder = recorder
         self.engaged: dict | None = None

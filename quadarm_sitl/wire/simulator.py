@@ -68,7 +68,7 @@ class Simulator(Endpoint):
         self.ned = NedConversion(wire.world_frame)
         self.answers = AnswerStore(wire.telemetry)   # the controller's, by tick
         self.arrivals = {"actuator_controls": [], "joint_torque": []}   # wall times
-        self.input_checks = {"nonfinite_setpoints": 0, "saturated_setpoints": 0}
+        self.input_checks = {"nonfinite_setpoints": 0, "setpoints_out_of_range": 0}
         self._mavlink_to_log = []      # (t_s, topic, message): logged off the critical path
         self.stop_requested = None     # set (to a signal name) by a signal handler
         self.status_texts = StatusTextAssembler()
@@ -170,10 +170,12 @@ class Simulator(Endpoint):
         return self.window.flown(tick16, self.tick) is not None
 
     def _checked_setpoints(self, controls) -> np.ndarray:
-        """Rotor setpoints from HIL_ACTUATOR_CONTROLS: outside [-1, 1] saturated and counted;
-        NaN or inf counted and the controller's failure, as a step's non-finite thrust is
-        in process (SPEC.md, "When the controller fails"): the links hand the failure over
-        before any answer, so these setpoints never fly."""
+        """Rotor setpoints from HIL_ACTUATOR_CONTROLS, in N: outside the encoding's [-1, 1]
+        counted (`setpoints_out_of_range`; the vehicle's limits, which the full scale
+        carries, saturate them in the failsafe as in process); NaN or inf counted and the
+        controller's failure, as a step's non-finite thrust is in process (SPEC.md, "When
+        the controller fails"): the links hand the failure over before any answer, so
+        these setpoints never fly."""
         c = [float(v) for v in controls]
         if not all(math.isfinite(v) for v in c):
             self.input_checks["nonfinite_setpoints"] += 1
@@ -185,8 +187,7 @@ class Simulator(Endpoint):
                     f"{self.tick})")
             return np.full(4, np.nan)
         if any(abs(v) > 1.0 for v in c):
-            self.input_checks["saturated_setpoints"] += 1
-            c = [min(max(v, -1.0), 1.0) for v in c]
+            self.input_checks["setpoints_out_of_range"] += 1
         return np.array(c) * self.wire.thrust_full_scale_n
 
     def await_controller(self) -> None:
