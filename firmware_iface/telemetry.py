@@ -25,8 +25,13 @@ LAYOUT_PREFIX = "internals:"
 MAX_VALUES = 58                   # DEBUG_FLOAT_ARRAY.data
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_.]*$")
 
+# The one form of a controller's internals from its step to the codec and the log: each
+# name a float or a 1-D array of floats (a numpy array or a list: what the controller made
+# is passed on, not converted, until the codec flattens it or the log writes it).
+Internals = dict[str, "float | list[float] | np.ndarray"]
 
-def named_values(values: dict | None) -> dict[str, float | list[float]]:
+
+def named_values(values: dict | None) -> Internals:
     """A controller's internals as the log keeps them: each name a float or a list of
     floats; values that are not numbers (or arrays of them), or names that are not
     identifiers, are left out."""
@@ -48,7 +53,7 @@ def named_values(values: dict | None) -> dict[str, float | list[float]]:
 Layout = tuple[tuple[str, int | None], ...]     # (name, n), n None for one float
 
 
-def layout_of(values: dict[str, float | list[float]]) -> Layout:
+def layout_of(values: Internals) -> Layout:
     """The names and sizes of `values` (named_values), as many as fit in MAX_VALUES."""
     layout, used = [], 0
     for name, v in values.items():
@@ -80,7 +85,7 @@ def parse_layout(text: str) -> Layout | None:
     return tuple(layout) if used <= MAX_VALUES else None
 
 
-def named_message(time_usec: int, values: dict[str, float | list[float]], layout: Layout):
+def named_message(time_usec: int, values: Internals, layout: Layout):
     """DEBUG_FLOAT_ARRAY array_id 2 with `values` in `layout` (a name missing: NaN)."""
     data = []
     for name, n in layout:
@@ -95,7 +100,7 @@ def named_message(time_usec: int, values: dict[str, float | list[float]], layout
                                                       NAMED_ARRAY_ID, data)
 
 
-def named_from(msg, layout: Layout) -> dict[str, float | list[float]]:
+def named_from(msg, layout: Layout) -> Internals:
     """The values an array_id 2 message carries, by the layout."""
     out, i = {}, 0
     for name, n in layout:
@@ -116,7 +121,7 @@ INTERNALS_LAYOUT = (("x_e_d", 6), ("zeta_r", 9), ("zeta_r_dot", 9), ("clik_error
                     ("M_norm", 1), ("M0_norm", 1))
 
 
-def in_layout(values: dict | None) -> dict | None:
+def in_layout(values: Internals | None) -> Internals | None:
     """`values` when it holds every name of INTERNALS_LAYOUT (the telemetry and the log
     carry that layout), else None."""
     if values is None or any(name not in values for name, _n in INTERNALS_LAYOUT):
@@ -124,7 +129,7 @@ def in_layout(values: dict | None) -> dict | None:
     return values
 
 
-def internals_message(time_usec: int, values: dict | None):
+def internals_message(time_usec: int, values: Internals | None):
     """The telemetry of one answer: array_id 1 with the internals in INTERNALS_LAYOUT, or
     array_id 0 (all zeros) when the controller has none in that layout."""
     values = in_layout(values)
@@ -138,7 +143,7 @@ def internals_message(time_usec: int, values: dict | None):
                                                       0 if values is None else 1, data)
 
 
-def loggable(values: dict | None) -> dict | None:
+def loggable(values: dict | None) -> Internals | None:
     """A controller's `internals()` as the log and the telemetry take them: the paper's
     layout as it is, any other names as `named_values`, None when there are none."""
     if values is None or in_layout(values) is not None:
@@ -146,7 +151,7 @@ def loggable(values: dict | None) -> dict | None:
     return named_values(values) or None
 
 
-def internals_from(msg) -> dict | None:
+def internals_from(msg) -> Internals | None:
     """The internals a telemetry message carries (None for array_id 0: none)."""
     if msg.array_id != 1:
         return None

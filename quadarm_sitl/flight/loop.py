@@ -26,7 +26,7 @@ from typing import Callable, NamedTuple, Protocol
 import numpy as np
 
 from quadarm_iface.controller import checked_commands, internals_of
-from quadarm_iface.telemetry import loggable
+from quadarm_iface.telemetry import Internals, loggable
 from quadarm_iface.types import Commands, Measurements
 
 from quadarm_sitl.config import RunConfig
@@ -41,7 +41,7 @@ class Answer(NamedTuple):
     when no answer came in time) and the controller's internals of that step."""
     tick: int | None = None
     commands: Commands | None = None
-    internals: dict | None = None
+    internals: Internals | None = None
     failure: ControllerFailure | None = None   # it raised, or answered no valid commands
     lost: str | None = None        # why the controller was given up (lockstep: it is gone)
 
@@ -110,7 +110,7 @@ class TickRecord(NamedTuple):
     commands: Commands
     source: str
     answered: int | None
-    internals: dict | None
+    internals: Internals | None
 
 
 class TickLoop:

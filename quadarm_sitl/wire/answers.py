@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from quadarm_iface.telemetry import Internals
 from quadarm_iface.types import Commands
 
 
@@ -16,7 +17,7 @@ class AnswerStore:
         self.telemetry = telemetry     # the internals are part of a complete answer
         self._rotors: dict[int, np.ndarray] = {}
         self._torques: dict[int, np.ndarray] = {}
-        self._internals: dict[int, dict | None] = {}
+        self._internals: dict[int, Internals | None] = {}
 
     def put_rotors(self, tick: int, thrust_n: np.ndarray) -> None:
         self._rotors[tick] = thrust_n
@@ -24,7 +25,7 @@ class AnswerStore:
     def put_torques(self, tick: int, torque_nm: np.ndarray) -> None:
         self._torques[tick] = torque_nm
 
-    def put_internals(self, tick: int, values: dict | None) -> None:
+    def put_internals(self, tick: int, values: Internals | None) -> None:
         self._internals[tick] = values
 
     def rotors_waiting(self) -> dict[int, np.ndarray]:
@@ -42,7 +43,7 @@ class AnswerStore:
         """Tick k's whole answer is in: the commands and, when expected, the internals."""
         return self.has_commands(k) and (k in self._internals or not self.telemetry)
 
-    def take(self, k: int) -> tuple[Commands, dict | None]:
+    def take(self, k: int) -> tuple[Commands, Internals | None]:
         """Tick k's answer (complete), removed from the store."""
         return (Commands(self._rotors.pop(k), self._torques.pop(k)),
                 self._internals.pop(k, None))
@@ -60,7 +61,7 @@ class AnswerStore:
                 del store[old]
         return k, reply
 
-    def take_internals(self, k: int) -> dict | None:
+    def take_internals(self, k: int) -> Internals | None:
         """Tick k's internals (None when they did not come), and older ones dropped."""
         values = self._internals.pop(k, None)
         for old in [t for t in self._internals if t < k]:

@@ -25,7 +25,8 @@ from quadarm_iface.joint_bus import (FrameAssembler, JointState, drain_bus, new_
 from quadarm_iface.ned import NedConversion
 from quadarm_iface.parameters import parameter_values
 from quadarm_iface.status_text import FAILURE_SEVERITY, StatusTextAssembler
-from quadarm_iface.telemetry import NAMED_ARRAY_ID, internals_from, named_from, parse_layout
+from quadarm_iface.telemetry import (NAMED_ARRAY_ID, Internals, internals_from, named_from,
+                                     parse_layout)
 
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
@@ -140,7 +141,7 @@ class Simulator(Endpoint):
             self.answers.put_torques(self.window.flown(done.tick, self.tick),
                                     done.joint_torque_nm)
 
-    def _internals_of(self, m) -> dict | None:
+    def _internals_of(self, m) -> Internals | None:
         """The internals a telemetry message carries: the paper's layout, none, or a
         controller's own names by the layout it announced (None before it did)."""
         if m.array_id != NAMED_ARRAY_ID:
