@@ -13,8 +13,8 @@ import pytest
 from quadarm_sim.tomlcheck import ConfigError, load_toml
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, load_vehicle, vehicle_from_dict
 from quadarm_sitl import config as cfg
-from quadarm_sitl.config import (load_conditions, load_gains, load_run_config,
-                                 load_scenario)
+from quadarm_sitl.config import (config_record, load_conditions, load_gains, load_run_config,
+                                 load_scenario, model_decisions)
 
 
 @pytest.fixture
@@ -73,8 +73,9 @@ def test_default_run_config_loads():
     assert run.scenario == load_scenario()
     d = run.divergence
     assert (d.ee_pos_err_m, d.ee_rot_err_rad, d.tilt_rad, d.speed_m_s) == (0.5, 1.0, 1.2, 20.0)
-    assert set(run.to_dict()) >= {"vehicle", "scenario", "gains", "conditions", "seed",
-                                  "model_decisions"}
+    assert set(run.to_dict()) >= {"vehicle", "scenario", "gains", "conditions", "seed"}
+    assert "model_decisions" not in run.to_dict()          # data; the words: config_record
+    assert config_record(run)["model_decisions"] == model_decisions(run)
 
 
 def test_default_vehicle_has_the_papers_values():
@@ -291,7 +292,7 @@ def test_run_relative_paths_resolve_against_run_file(tmp_path):
 def test_model_decisions_describe_the_run_flown(tmp_path):
     """config.model_decisions is built from the run: its scenario, conditions, vehicle and
     plant rate (not the paper's helix whatever flew)."""
-    paper = load_run_config().to_dict()["model_decisions"]
+    paper = model_decisions(load_run_config())
     assert paper["task"].startswith("paper_helix: helix about world z, 2.5 turns")
     assert "radius 1.5 m" in paper["task"] and "31 s on a quintic" in paper["task"]
     assert "then 5 s hover (36 s in all)" in paper["task"]
@@ -299,11 +300,11 @@ def test_model_decisions_describe_the_run_flown(tmp_path):
     assert paper["inertia_scaling"] == "M and C xi_dot scaled by 0.9, gravity exact"
     assert paper["joint_torque_limit"].startswith("+-0.15 N m")
     assert paper["plant_integrator"].endswith("fixed step 4 ms, one step a control tick")
-    hop = load_run_config(overrides={"scenario": "builtin:short_hop"}).to_dict()["model_decisions"]
+    hop = model_decisions(load_run_config(overrides={"scenario": "builtin:short_hop"}))
     assert hop["task"].startswith("short_hop: helix about world z, 0.25 turns")
     assert "2.5 turns" not in hop["task"] and "radius 0.3 m" in hop["task"]
     assert "then 1 s hover (4 s in all)" in hop["task"]
-    ideal = load_run_config(overrides={"conditions": "ideal"}).to_dict()["model_decisions"]
+    ideal = model_decisions(load_run_config(overrides={"conditions": "ideal"}))
     assert ideal["sensor_hold"].startswith("1000 Hz pose and 1000 Hz joints")
     assert ideal["noise"].startswith("none") and "scaled by 1," in ideal["inertia_scaling"]
     write(tmp_path / "wp.toml", SCENARIO.format(waypoints="[[3.0, 0.1, 0, 0, 0, 0, 0]]"))
@@ -316,7 +317,7 @@ def test_model_decisions_describe_the_run_flown(tmp_path):
          for name, table in vehicle.items()]) + "\n")
     run = load_run_config(write(tmp_path / "run.toml", 'scenario = "wp.toml"\n'
                                 'vehicle = "vehicle.toml"\nplant_rate_hz = 2000.0\n'))
-    other = run.to_dict()["model_decisions"]
+    other = model_decisions(run)
     assert other["task"] == ("wp: 1 waypoint(s) (EE offsets from its start pose), 2 s on a "
                              "min_jerk time law from t = 1 s, then 7 s hover (10 s in all)")
     assert other["joint_torque_limit"].startswith("+-0.1 N m")

@@ -18,6 +18,7 @@ from quadarm_sim.tomlcheck import ConfigError, load_toml
 from quadarm_sim.vehicle import (DEFAULT_VEHICLE_TOML, PELICAN_VEHICLE_TOML, load_vehicle,
                                  vehicle_from_dict)
 from quadarm_sitl.commands.common import VEHICLES, _common_argv, vehicle_overrides
+from quadarm_sitl.config import config_record, model_decisions
 from quadarm_sitl.config import BUILTIN, load_run_config
 from quadarm_sitl.controller.allocation import (EXACT, ROLL_PITCH, THRUST, YAW,
                                                 RotorAllocation)
@@ -122,11 +123,13 @@ def test_lag_step_up_after_tau_up_and_down_after_tau_down(pelican):
     assert t_down > t_up + 5 * h                      # the two constants are not the same
 
 
-def test_lag_chooses_the_constant_per_rotor_and_clips(pelican):
+def test_lag_chooses_the_constant_per_rotor(pelican):
+    """Up while the command is above the thrust, down otherwise (the command as given: the
+    vehicle's limits act once, in the failsafe, before the plant)."""
     r = pelican.rotors
     rm = RotorModel(r)
     rm.reset(np.full(4, 3.0))
-    out = rm.over_step(np.array([5.0, 1.0, 20.0, -2.0]), 2e-3)[2]
+    out = rm.over_step(np.array([5.0, 1.0, r.thrust_max_n, 0.0]), 2e-3)[2]
     up, down = math.exp(-2e-3 / 0.0125), math.exp(-2e-3 / 0.025)
     expected = [5.0 - 2.0 * up, 1.0 + 2.0 * down, r.thrust_max_n + (3.0 - r.thrust_max_n) * up,
                 3.0 * down]
@@ -298,7 +301,7 @@ def test_saturated_time_is_the_ticks_of_saturated_commands(tmp_path, paper):
     cfg = load_run_config(overrides={"scenario": "builtin:short_hop"})
     rotors = dataclasses.replace(paper.rotors, thrust_min_n=0.0, thrust_max_n=10.0)
     cfg = dataclasses.replace(cfg, vehicle=dataclasses.replace(cfg.vehicle, rotors=rotors))
-    recorder = FlightRecorder(tmp_path / "l.mcap", cfg.to_dict(), cfg.seed, "inproc")
+    recorder = FlightRecorder(tmp_path / "l.mcap", config_record(cfg), cfg.seed, "inproc")
     s = run_inproc(cfg, recorder=recorder)
     recorder.finish(s)
     assert s["stable"] and s["rotor_limits_n"] == [0.0, 10.0]
@@ -394,7 +397,7 @@ def test_vehicle_option_on_every_command_and_passed_down():
 
 def test_pelican_model_decisions_name_the_lag_and_limits():
     cfg = load_run_config(overrides=vehicle_overrides("pelican", "default"))
-    text = cfg.to_dict()["model_decisions"]["rotor_model"]
+    text = model_decisions(cfg)["rotor_model"]
     assert text == ("first-order motor lag, time constant 0.0125 s rising, 0.025 s falling, "
                     "thrust per rotor in [0, 7.01296] N, at the hover share of the weight at "
                     "t = 0")

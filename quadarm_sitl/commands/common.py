@@ -10,7 +10,7 @@ from pathlib import Path
 
 from quadarm_sim.tomlcheck import ConfigError
 
-from quadarm_sitl.config import check_instance, load_run_config
+from quadarm_sitl.config import check_instance, config_record, load_run_config
 from quadarm_sitl.config.faults import Faults, parse_fault_options
 from quadarm_sitl.config.files import VEHICLES
 from quadarm_sitl.flight.summary import format_summary, write_summary
@@ -140,7 +140,7 @@ def _recorder(args, cfg, transport: str):
     if getattr(args, "no_log", False) or not getattr(args, "log", None):
         return None
     from quadarm_sitl.flightlog.recorder import FlightRecorder
-    return FlightRecorder(args.log, cfg.to_dict(), cfg.seed, transport,
+    return FlightRecorder(args.log, config_record(cfg), cfg.seed, transport,
                           mode=args.mode if transport == "wire" else None)
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, N_JOINTS, VehicleParams, load_vehicle
-from quadarm_sitl.config.decisions import model_decisions
+from quadarm_sitl.config.decisions import config_record, model_decisions
 from quadarm_sitl.config.faults import Faults, faults_from_table, merge_tables
 from quadarm_sitl.config.files import BUILTIN, DATA, resolve, source_name
 from quadarm_sitl.config.profiles import (Conditions, Gains, gains_from_table, load_conditions,
@@ -30,7 +30,7 @@ __all__ = [
     "BUILTIN", "DATA", "DEFAULT_VEHICLE_TOML", "N_JOINTS", "ConfigError", "Conditions",
     "Divergence", "Faults", "Gains", "RunConfig", "Scenario", "SettledBand", "Table", "Trajectory",
     "VehicleParams", "WireConfig", "check_instance", "errors_name_source", "faults_from_table",
-    "gains_from_table", "load_conditions", "load_gains", "load_run_config", "load_scenario",
-    "load_toml", "load_vehicle", "merge_tables", "model_decisions", "resolve", "source_name",
-    "wire_from_table",
+    "config_record", "gains_from_table", "load_conditions", "load_gains", "load_run_config",
+    "load_scenario", "load_toml", "load_vehicle", "merge_tables", "model_decisions", "resolve",
+    "source_name", "wire_from_table",
 ]

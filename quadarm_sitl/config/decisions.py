@@ -71,3 +71,9 @@ def model_decisions(run: RunConfig) -> dict[str, str]:
                              + (", one step a control tick" if run.plant_rate_hz
                                 == run.conditions.control_rate_hz else "")),
     }
+
+
+def config_record(run: RunConfig) -> dict:
+    """The configuration as the summary's `config` and the log's record it: the run's data
+    (RunConfig.to_dict) and the model decisions it implies, in words."""
+    return {**run.to_dict(), "model_decisions": model_decisions(run)}

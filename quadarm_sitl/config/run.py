@@ -11,7 +11,6 @@ from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_t
 from quadarm_sim.vehicle import NO_LIMIT_N, VehicleParams, load_vehicle
 
 from .controller import ControllerRef, controller_ref
-from .decisions import model_decisions
 from .faults import Faults, faults_from_table, merge_tables
 from .files import BUILTIN, resolve, source_name
 from .profiles import Conditions, Gains, load_conditions, load_gains
@@ -61,13 +60,13 @@ class RunConfig:
         return round(self.conditions.control_rate_hz / rate_hz)
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved configuration, JSON-ready (the summary's `config`)."""
+        """The resolved configuration, JSON-ready: its data (the record the summary and
+        the log keep, with the model decisions in words: config.decisions.config_record)."""
         d = asdict(self)
         d["scenario"] = self.scenario.to_dict()
         d["faults"] = self.faults.to_dict()
         if self.wire.signing_key is not None:
             d["wire"]["signing_key"] = "set (not shown)"
-        d["model_decisions"] = model_decisions(self)
         return d
 
 

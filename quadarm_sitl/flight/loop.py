@@ -29,7 +29,7 @@ from quadarm_iface.controller import checked_commands, internals_of
 from quadarm_iface.telemetry import Internals, loggable
 from quadarm_iface.types import Commands, Measurements
 
-from quadarm_sitl.config import RunConfig
+from quadarm_sitl.config import RunConfig, config_record
 from quadarm_sitl.flight.controllers import ControllerFailure, failure_of
 from quadarm_sitl.flight.failsafe import Failsafe, SensorFaults
 from quadarm_sitl.flight.inputs import FlightStart, flight_start
@@ -233,7 +233,7 @@ class TickLoop:
         fs, m = self.failsafe, self.metrics
         if fs.engaged is not None:
             m.failsafe_ended(fs.engaged["engaged_at_s"], fs.engaged["reason"])
-        summary = m.summary(sim_time, wall, self.cfg.to_dict())
+        summary = m.summary(sim_time, wall, config_record(self.cfg))
         wire = self.link.report(fs, self.sensor_faults)
         if wire is not None:
             summary["mode"] = self.link.mode

@@ -48,13 +48,13 @@ def fly(flight: Flight) -> tuple[dict, bytes | None]:
 
 
 def _fly_inproc(run_toml: Path, log: Path | None) -> dict:
-    from quadarm_sitl.config import load_run_config
+    from quadarm_sitl.config import config_record, load_run_config
     from quadarm_sitl.flight.inproc import run_inproc
     cfg = load_run_config(run_toml)
     recorder = None
     if log is not None:
         from quadarm_sitl.flightlog.recorder import FlightRecorder
-        recorder = FlightRecorder(log, cfg.to_dict(), cfg.seed, "inproc")
+        recorder = FlightRecorder(log, config_record(cfg), cfg.seed, "inproc")
     summary = None
     try:
         summary = run_inproc(cfg, recorder=recorder)
