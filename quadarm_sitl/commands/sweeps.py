@@ -45,14 +45,37 @@ def _load(load, path):
         return None
 
 
-def _out(path: str) -> Path:
+_held_locks = []        # the output folder's lock, held until this process ends
+
+
+def _out(path: str) -> Path | None:
+    """The output folder, made and locked for this process (two sweeps or tunes writing
+    one folder would mark each other's work failed); None after a one-line error when
+    another process holds it."""
+    import fcntl
+    import os
     out = Path(path)
     out.mkdir(parents=True, exist_ok=True)
+    lock = open(out / ".lock", "a+")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.seek(0)
+        holder = lock.read().strip() or "another process"
+        lock.close()
+        _config_error(f"--out {path}: in use by {holder}, a sweep or tune writing there; "
+                      "wait for it to end, or use another folder")
+        return None
+    lock.seek(0)
+    lock.truncate()
+    lock.write(f"pid {os.getpid()}\n")
+    lock.flush()
+    _held_locks.append(lock)
     return out
 
 
 def cmd_sweep(args) -> int:
-    from quadarm_sitl.sweeps.engine import finished, run_flights
+    from quadarm_sitl.sweeps.engine import CodeMismatch, finished, run_flights
     from quadarm_sitl.sweeps.report import write_report
     from quadarm_sitl.sweeps.results import rows, write_tables
     from quadarm_sitl.sweeps.spec import load_sweep
@@ -60,6 +83,8 @@ def cmd_sweep(args) -> int:
     if sweep is None:
         return EXIT_CONFIG
     out = _out(args.out)
+    if out is None:
+        return EXIT_CONFIG
     flights = sweep.flights()
     print(f"quadarm-sitl sweep {sweep.name}: {len(flights)} flights ({sweep.transport}"
           f"{', ' + sweep.mode if sweep.transport == 'wire' else ''}) into {out}",
@@ -68,6 +93,9 @@ def cmd_sweep(args) -> int:
     interrupted = False
     try:
         summaries = run_flights(flights, out, args.address, progress=not args.quiet)
+    except CodeMismatch as exc:
+        _config_error(exc)
+        return EXIT_CONFIG
     except KeyboardInterrupt:
         interrupted = True
         summaries = {f.id: s for f in flights if (s := finished(out, f)) is not None}
@@ -87,16 +115,23 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_tune(args) -> int:
+    from quadarm_sitl.sweeps.engine import CodeMismatch
     from quadarm_sitl.sweeps.tune import load_tune, tune_and_report
     tune = _load(load_tune, args.tune)
     if tune is None:
         return EXIT_CONFIG
     out = _out(args.out)
+    if out is None:
+        return EXIT_CONFIG
+    at_once = "as many as the CPUs fly" if tune.parallel is None else tune.parallel
     print(f"quadarm-sitl tune {tune.name}: {tune.trials} trials of {len(tune.seeds)} flights, "
-          f"{tune.parallel} at once, into {out}", file=sys.stderr)
+          f"{at_once} at once, into {out}", file=sys.stderr)
     _sigterm_interrupts()
     try:
         result = tune_and_report(tune, out, args.address, progress=not args.quiet)
+    except (ConfigError, CodeMismatch) as exc:
+        _config_error(exc)
+        return EXIT_CONFIG
     except KeyboardInterrupt:
         print("  interrupted: the study is kept in study.db; rerun to go on", file=sys.stderr)
         return EXIT_INTERRUPTED

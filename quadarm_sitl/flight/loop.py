@@ -29,6 +29,7 @@ from quadarm_iface.controller import checked_commands, internals_of
 from quadarm_iface.telemetry import Internals, loggable
 from quadarm_iface.types import Commands, Measurements
 
+from quadarm_sitl.code_version import code_version
 from quadarm_sitl.config import RunConfig, config_record
 from quadarm_sitl.flight.controllers import ControllerFailure, failure_of
 from quadarm_sitl.flight.failsafe import Failsafe, SensorFaults
@@ -234,6 +235,7 @@ class TickLoop:
         if fs.engaged is not None:
             m.failsafe_ended(fs.engaged["engaged_at_s"], fs.engaged["reason"])
         summary = m.summary(sim_time, wall, config_record(self.cfg))
+        summary["code"] = code_version()      # which code flew (quadarm_sitl.code_version)
         wire = self.link.report(fs, self.sensor_faults)
         if wire is not None:
             summary["mode"] = self.link.mode

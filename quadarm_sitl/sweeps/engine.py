@@ -1,6 +1,7 @@
 """Flights on Ray: a local Ray instance on this machine, or a Ray cluster at an address.
 
-Each flight is one Ray task (one CPU): it writes the flight's files into a folder of its
+Each flight is one Ray task (one CPU, two for a wire flight; retried when its worker or
+node dies): it writes the flight's files into a folder of its
 own on whichever node runs it, flies them as `quadarm-sitl run --config run.toml` would
 (in process: the same `run_inproc`; over the wire: that very command, in its own network
 namespace), and returns the summary (and the MCAP log's bytes when asked). The driver
@@ -13,7 +14,7 @@ on a rerun; one that diverges is a result like any other.
 from __future__ import annotations
 
 import json
-import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -22,6 +23,7 @@ import traceback
 from pathlib import Path
 from typing import Callable, Iterable
 
+from quadarm_sitl.code_version import code_version
 from quadarm_sitl.flight.summary import write_summary
 
 from .spec import Flight, write_flight_files
@@ -106,28 +108,120 @@ def keep(out: Path, flight: Flight, summary: dict, log: bytes | None) -> None:
 
 _stopping: threading.Thread | None = None     # a Ray shutdown under way (see below)
 
+# A flight is safe to fly again (it writes only its own temporary folder and returns its
+# summary by value): one whose worker or node dies is resubmitted by Ray this many times
+# before it comes back as a failed row (`Ray: ...` in its `error`).
+MAX_RETRIES = 3
+IN_FLIGHT_PER_CPU = 2       # flights submitted ahead of the results: twice the CPUs
+
+
+class CodeMismatch(RuntimeError):
+    """A node of the cluster runs other code than the driver (quadarm_sitl.code_version)."""
+
 
 def start_ray(address: str | None) -> Callable[[], None]:
-    """Connect to the cluster at `address`, or start a local Ray instance with as many
-    CPUs as this machine has, on 127.0.0.1. Returns what ends it (ray.shutdown: for a
-    local instance, stops the processes it started; for a cluster, disconnects)."""
+    """Connect to the cluster at `address`, or start a local Ray instance (Ray counts the
+    CPUs this process may use, container and cpuset limits included) on 127.0.0.1; then
+    check that every node runs the driver's code. Returns what ends it (ray.shutdown: for
+    a local instance, stops the processes it started; for a cluster, disconnects).
+    ray.init installs a SIGTERM handler of its own: the caller's is put back."""
     import ray
     if _stopping is not None:
         _stopping.join()                      # the last session first ends
+    sigterm = signal.getsignal(signal.SIGTERM)
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
-        ray.init(address="local", num_cpus=os.cpu_count() or 1, include_dashboard=False,
-                 _node_ip_address="127.0.0.1", log_to_driver=False)
+        ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1",
+                 log_to_driver=False)
+    if sigterm is not None:
+        signal.signal(signal.SIGTERM, sigterm)
+    try:
+        check_nodes_code()
+    except BaseException:
+        ray.shutdown()
+        raise
     return ray.shutdown
+
+
+def _node_code() -> dict:
+    return code_version()
+
+
+def check_nodes_code(timeout_s: float = 120.0) -> None:
+    """A probe task on every alive node (pinned to it, no CPU asked): each must report
+    the driver's package version and source hash; CodeMismatch names those that do not."""
+    import ray
+    from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+    probe = ray.remote(num_cpus=0, max_retries=MAX_RETRIES)(_node_code)
+    nodes = [n for n in ray.nodes() if n.get("Alive")]
+    refs = {probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
+        n["NodeID"], soft=False)).remote(): n for n in nodes}
+    ours = code_version()
+    differ = []
+    for ref, node in refs.items():
+        theirs = ray.get(ref, timeout=timeout_s)
+        if theirs != ours:
+            differ.append(f"{node['NodeManagerAddress']} (node {node['NodeID'][:8]}): "
+                          f"version {theirs['version']}, sources "
+                          f"{theirs['source_sha256'][:12]}")
+    if differ:
+        raise CodeMismatch(
+            f"these nodes run other code than this driver (version {ours['version']}, "
+            f"sources {ours['source_sha256'][:12]}): {'; '.join(differ)}; install the same "
+            "checkout on every node (docs/sweeps.md)")
+
+
+def flight_cpus(transport: str) -> int:
+    """What one flight asks of a node: a wire flight is two processes (the simulator and
+    the controller), an in-process one is one; never more than the largest node has (a
+    cluster of one-CPU nodes still flies wire flights, one a node)."""
+    import ray
+    largest = max((n["Resources"].get("CPU", 0) for n in ray.nodes() if n.get("Alive")),
+                  default=1)
+    return int(max(1, min(2 if transport == "wire" else 1, largest)))
+
+
+def in_flight_limit() -> int:
+    """How many flights are submitted ahead of the results: enough to keep every CPU of
+    the cluster busy, few enough that the driver's work per result does not grow with
+    the sweep."""
+    import ray
+    cpus = int(ray.cluster_resources().get("CPU", 1))
+    return max(4, IN_FLIGHT_PER_CPU * cpus)
+
+
+def remote_fly(transport: str):
+    import ray
+    return ray.remote(num_cpus=flight_cpus(transport), max_retries=MAX_RETRIES)(fly)
+
+
+def ready_results(refs: list, timeout_s: float = WAIT_S) -> list:
+    """The refs that are done: waits for the first (at most timeout_s), then takes every
+    other one already done, without waiting (one batch a wake-up)."""
+    import ray
+    done, rest = ray.wait(refs, num_returns=1, timeout=timeout_s)
+    if done and rest:
+        more, _ = ray.wait(rest, num_returns=len(rest), timeout=0)
+        done += more
+    return done
+
+
+def result_of(ref) -> tuple[dict, bytes | None]:
+    """A flight's (summary, log), or a failed row when Ray lost it after its retries."""
+    import ray
+    try:
+        return ray.get(ref)
+    except ray.exceptions.RayError as exc:          # its worker or node died, again
+        return failed_summary(f"Ray: {type(exc).__name__}", str(exc)[-2000:]), None
 
 
 def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None,
                 progress: bool = True, on_result: Callable[[Flight, dict], None] | None = None
                 ) -> dict[str, dict]:
     """Fly every flight not yet in `out` on Ray; return id -> summary of all of them (the
-    ones already there included). KeyboardInterrupt: cancels what is running, keeps what
-    has finished, and re-raises."""
+    ones already there included). At most `in_flight_limit()` are submitted at a time.
+    KeyboardInterrupt: cancels what is running, keeps what has finished, and re-raises."""
     import ray
     from tqdm import tqdm
 
@@ -137,27 +231,28 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
     if not todo:
         return results
     stop = start_ray(address)
-    remote_fly = ray.remote(num_cpus=1, max_retries=0)(fly)
     pending = {}
     try:
-        pending = {remote_fly.remote(f): f for f in todo}
+        fly_on = {t: remote_fly(t) for t in {f.transport for f in todo}}
+        limit = in_flight_limit()
+        queue = iter(todo)
         with tqdm(total=len(flights), initial=len(results), unit="flight",
                   disable=not progress) as bar:
-            while pending:
-                done, _ = ray.wait(list(pending), num_returns=1, timeout=WAIT_S)
-                if not done:
-                    continue
-                flight = pending.pop(done[0])
-                try:
-                    summary, log = ray.get(done[0])
-                except ray.exceptions.RayError as exc:          # the worker died
-                    summary, log = failed_summary(f"Ray: {type(exc).__name__}",
-                                                  str(exc)[-2000:]), None
-                keep(out, flight, summary, log)
-                results[flight.id] = summary
-                if on_result:
-                    on_result(flight, summary)
-                bar.update(1)
+            while True:
+                for flight in queue:
+                    pending[fly_on[flight.transport].remote(flight)] = flight
+                    if len(pending) >= limit:
+                        break
+                if not pending:
+                    break
+                for ref in ready_results(list(pending)):
+                    flight = pending.pop(ref)
+                    summary, log = result_of(ref)
+                    keep(out, flight, summary, log)
+                    results[flight.id] = summary
+                    if on_result:
+                        on_result(flight, summary)
+                    bar.update(1)
     finally:
         for ref in pending:
             ray.cancel(ref)

@@ -35,6 +35,7 @@ import tomli_w
 
 from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml, nearest
 
+from quadarm_sitl.code_version import code_version
 from quadarm_sitl.config import Gains, gains_from_table, load_gains, resolve
 from quadarm_sitl.config.files import VEHICLES
 
@@ -89,8 +90,8 @@ class Flight:
 
     @staticmethod
     def make(values: dict, files: dict, transport: str, mode: str, log: bool) -> "Flight":
-        blob = json.dumps({"files": files, "transport": transport, "mode": mode},
-                          sort_keys=True)
+        blob = json.dumps({"files": files, "transport": transport, "mode": mode,
+                           "code": code_version()}, sort_keys=True)   # which code flies it
         fid = hashlib.sha1(blob.encode()).hexdigest()[:12]
         return Flight(values, files, transport, mode, log, fid)
 

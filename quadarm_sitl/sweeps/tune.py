@@ -20,20 +20,30 @@ seeds, and DIR/report.md tells the story.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
+import pickle
 from dataclasses import dataclass
 from pathlib import Path
 
 import tomli_w
 
-from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
+from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml, nearest
 
 from .spec import GAIN_GROUPS, Sweep, base_profile, base_run, flight_for, profile_with
 
 DIVERGED_SCORE = 100.0
 SAMPLERS = ("tpe", "random", "cmaes")
-PRUNERS = ("median", "none")
+PRUNERS = ("worst", "none")
 PARAM_KINDS = ("uniform", "loguniform", "randint")
+# The summary's metrics an objective may name: numbers a flight gives the same on every
+# run (not the wall clock), lower is better.
+OBJECTIVE_METRICS = ("ee_pos_err_max_m", "ee_rot_err_max_rad", "ee_pos_err_final_m",
+                     "ee_rot_err_final_rad", "ik_pos_err_max_m", "ik_rot_err_max_rad",
+                     "rotor_thrust_max_n")
+SAMPLER_FILE = "sampler.pkl"      # the sampler's state, kept across resumes
+LOCK_FILE = ".lock"
 
 
 @dataclass(frozen=True)
@@ -48,7 +58,7 @@ class Param:
 class Tune:
     name: str
     trials: int
-    parallel: int
+    parallel: int | None       # None: as many as the cluster's CPUs fly at once
     sampler: str
     sampler_seed: int
     pruner: str
@@ -76,10 +86,16 @@ def _tune_from_file(path: Path) -> Tune:
     t = Table(root.raw("tune", {}), "tune")         # its keys are tune.KEY, as the file's
     name = t.string("name", path.stem)
     trials = t.integer("trials", 50, lo=1, hi=100000)
-    parallel = t.integer("parallel", 2, lo=1, hi=1000)
+    parallel = None if t.raw("parallel", "auto") == "auto" else \
+        t.integer("parallel", 2, lo=1, hi=1000)
     sampler = t.string("sampler", "tpe", choices=SAMPLERS)
     sampler_seed = t.integer("sampler_seed", 0, lo=0, hi=2**32 - 1)
-    pruner = t.string("pruner", "median", choices=PRUNERS)
+    if t.raw("pruner", "worst") == "median":
+        raise ConfigError("tune.pruner: 'median' is gone: Optuna's MedianPruner judged a "
+                          "trial by its best seed so far, so a seed that diverged later never "
+                          "pruned it; use 'worst' (a trial stops once its worst seed so far "
+                          "is no better than the best complete trial) or 'none'")
+    pruner = t.string("pruner", "worst", choices=PRUNERS)
     seeds = _seeds(t, "seeds", [1, 2, 3, 4, 5])
     fresh = _seeds(t, "fresh_seeds", [101, 102, 103, 104, 105])
     if set(seeds) & set(fresh):
@@ -92,6 +108,12 @@ def _tune_from_file(path: Path) -> Tune:
     t.done()
     base = base_run(root.table("base"), path.parent)
     o = root.table("objective")
+    for k in o.keys():
+        if k not in OBJECTIVE_METRICS:
+            near = nearest(k, OBJECTIVE_METRICS)
+            raise ConfigError(f"tune.objective.{k}: not a metric an objective can use"
+                              f"{f' (did you mean {near}?)' if near else ''}; one of "
+                              f"{', '.join(OBJECTIVE_METRICS)}")
     objective = {k: o.number(k, lo=0.0, lo_open=True) for k in o.keys()}
     if not objective:
         raise ConfigError("tune.objective: name at least one summary metric and its scale, "
@@ -165,23 +187,86 @@ def _suggest(trial, p: Param):
     return trial.suggest_float(p.name, p.lo, p.hi, log=p.kind == "loguniform")
 
 
-def _study(tune: Tune, out: Path):
+def search_key(tune: Tune) -> str:
+    """A hash of what makes trials comparable: the searched [params], the [objective], the
+    tuning seeds and the base run. A study resumed with other ones is refused."""
+    what = {"params": [dataclasses.asdict(p) for p in tune.params],
+            "objective": tune.objective, "seeds": list(tune.seeds),
+            "base": tune.flights({}, tune.seeds[:1])[0].files}
+    return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _new_sampler(tune: Tune):
+    import optuna
+    return {"tpe": optuna.samplers.TPESampler, "random": optuna.samplers.RandomSampler,
+            "cmaes": optuna.samplers.CmaEsSampler}[tune.sampler](seed=tune.sampler_seed)
+
+
+def _sampler(tune: Tune, out: Path):
+    """The sampler as the last run left it (its random state included: a resumed study
+    draws new points, not the first ones again), or a new one seeded by sampler_seed."""
+    path = out / SAMPLER_FILE
+    if path.exists():
+        sampler = pickle.loads(path.read_bytes())
+        if type(sampler) is type(_new_sampler(tune)):
+            return sampler
+    return _new_sampler(tune)
+
+
+def save_sampler(study, out: Path) -> None:
+    tmp = out / f"{SAMPLER_FILE}.tmp"
+    tmp.write_bytes(pickle.dumps(study.sampler))
+    tmp.replace(out / SAMPLER_FILE)
+
+
+def open_study(tune: Tune, out: Path):
     import optuna
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    sampler = {"tpe": lambda: optuna.samplers.TPESampler(seed=tune.sampler_seed),
-               "random": lambda: optuna.samplers.RandomSampler(seed=tune.sampler_seed),
-               "cmaes": lambda: optuna.samplers.CmaEsSampler(seed=tune.sampler_seed)}
-    pruner = (optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=1)
-              if tune.pruner == "median" else optuna.pruners.NopPruner())
     study = optuna.create_study(storage=f"sqlite:///{out / 'study.db'}", study_name=tune.name,
                                 direction="minimize", load_if_exists=True,
-                                sampler=sampler[tune.sampler](), pruner=pruner)
+                                sampler=_sampler(tune, out),
+                                pruner=optuna.pruners.NopPruner())   # ours: should_prune
+    key = search_key(tune)
+    stored = study.user_attrs.get("search_key")
+    if stored is None and not study.trials:
+        study.set_user_attr("search_key", key)
+    elif stored != key:
+        raise ConfigError(f"tune: {out / 'study.db'} holds a study of other [params], "
+                          "[objective], seeds or [base] than this file's: its trials and "
+                          "new ones would not compare; use another --out (or the file the "
+                          "study was made with)")
     for t in study.get_trials(deepcopy=False,
                               states=(optuna.trial.TrialState.RUNNING,)):
         study.tell(t.number, state=optuna.trial.TrialState.FAIL)    # a killed run's
     if tune.start_from_base and not study.trials:
         study.enqueue_trial(base_values(tune))       # trial 0: the base profile itself
     return study
+
+
+def best_complete(study) -> float | None:
+    """The best score of the complete trials, None before the first."""
+    import optuna
+    values = [t.value for t in study.get_trials(deepcopy=False,
+                                                states=(optuna.trial.TrialState.COMPLETE,))]
+    return min(values) if values else None
+
+
+def should_prune(tune: Tune, running_worst: float, best: float | None) -> bool:
+    """The `worst` pruner, exact for a worst-case score: the trial's score is the worst
+    over its seeds, so once the worst so far is no better than the best complete trial,
+    no seed still to fly can make it the best."""
+    return tune.pruner == "worst" and best is not None and running_worst >= best
+
+
+def trials_at_once(tune: Tune) -> int:
+    """`parallel`, or (auto) as many trials as the cluster's CPUs fly at once."""
+    if tune.parallel is not None:
+        return tune.parallel
+    import ray
+    from .engine import flight_cpus
+    cpus = int(ray.cluster_resources().get("CPU", 1))
+    per_trial = len(tune.seeds) * flight_cpus(tune.sweep.transport)
+    return max(1, cpus // per_trial)
 
 
 def base_values(tune: Tune) -> dict:
@@ -195,45 +280,53 @@ def base_values(tune: Tune) -> dict:
     return out
 
 
-def search(tune: Tune, out: Path, progress: bool = True):
-    """Run the trials the study still lacks, `parallel` at once, on Ray (already started)."""
+def search(tune: Tune, study, out: Path, progress: bool = True):
+    """Run the trials the study still lacks, several at once, on Ray (already started). A
+    flight Ray loses after its retries, or that fails, fails its trial (not scored; a
+    rerun flies another in its place)."""
     import optuna
     import ray
     from tqdm import tqdm
 
-    from .engine import WAIT_S, fly, keep
+    from .engine import ready_results, remote_fly, result_of, keep
 
-    study = _study(tune, out)
     finished_states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
     done = len(study.get_trials(deepcopy=False, states=finished_states))
     remaining = max(0, tune.trials - done)
-    remote_fly = ray.remote(num_cpus=1, max_retries=0)(fly)
+    fly_on = remote_fly(tune.sweep.transport)
+    at_once = trials_at_once(tune)
     running: dict = {}        # ref -> (trial, flight)
     per_trial: dict = {}      # trial number -> summaries so far
     with tqdm(total=tune.trials, initial=done, unit="trial", disable=not progress) as bar:
         try:
             while remaining or running:
-                while remaining and len(per_trial) < tune.parallel:
+                while remaining and len(per_trial) < at_once:
                     trial = study.ask()
                     gains = {p.name: _suggest(trial, p) for p in tune.params}
+                    save_sampler(study, out)
                     per_trial[trial.number] = []
                     for flight in tune.flights(gains, tune.seeds):
-                        running[remote_fly.remote(flight)] = (trial, flight)
+                        running[fly_on.remote(flight)] = (trial, flight)
                     remaining -= 1
-                ready, _ = ray.wait(list(running), num_returns=1, timeout=WAIT_S)
-                if not ready:
-                    continue
-                trial, flight = running.pop(ready[0])
-                if trial.number not in per_trial:           # pruned meanwhile
-                    continue
-                summary, _log = ray.get(ready[0])
-                keep(out, flight, summary, None)
-                got = per_trial[trial.number]
-                got.append(summary)
-                trial.report(score(got, tune.objective), step=len(got))
-                if len(got) == len(tune.seeds) or trial.should_prune():
-                    _finish(study, trial, got, tune, running)
+                for ref in ready_results(list(running)):
+                    trial, flight = running.pop(ref)
+                    if trial.number not in per_trial:           # pruned or failed meanwhile
+                        continue
+                    summary, _log = result_of(ref)
+                    keep(out, flight, summary, None)
+                    got = per_trial[trial.number]
+                    got.append(summary)
+                    if summary.get("error"):
+                        _end_trial(study, trial, running, optuna.trial.TrialState.FAIL)
+                    else:
+                        worst = score(got, tune.objective)
+                        trial.report(worst, step=len(got))
+                        if len(got) < len(tune.seeds) and not should_prune(
+                                tune, worst, best_complete(study)):
+                            continue
+                        _finish(study, trial, got, tune, running)
                     del per_trial[trial.number]
+                    save_sampler(study, out)
                     bar.update(1)
         finally:
             for ref, (trial, _f) in running.items():
@@ -243,9 +336,17 @@ def search(tune: Tune, out: Path, progress: bool = True):
     return study
 
 
+def _end_trial(study, trial, running: dict, state) -> None:
+    """Cancel the trial's flights still running, and tell the study how it ended."""
+    import ray
+    for ref in [r for r, (t, _f) in running.items() if t.number == trial.number]:
+        ray.cancel(ref)
+        running.pop(ref)
+    study.tell(trial, state=state)
+
+
 def _finish(study, trial, got: list[dict], tune: Tune, running: dict) -> None:
     import optuna
-    import ray
     value = score(got, tune.objective)
     trial.set_user_attr("seeds_flown", len(got))
     trial.set_user_attr("stable", all(s.get("stable") for s in got))
@@ -255,10 +356,7 @@ def _finish(study, trial, got: list[dict], tune: Tune, running: dict) -> None:
         if values:
             trial.set_user_attr(f"worst_{name}", max(values))
     if len(got) < len(tune.seeds):
-        for ref in [r for r, (t, _f) in running.items() if t.number == trial.number]:
-            ray.cancel(ref)
-            running.pop(ref)
-        study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+        _end_trial(study, trial, running, optuna.trial.TrialState.PRUNED)
     else:
         study.tell(trial, value)
 
@@ -283,9 +381,10 @@ def tune_and_report(tune: Tune, out: Path, address: str | None, progress: bool):
     KeyboardInterrupt passes through (the study keeps what finished)."""
     from .engine import run_flights, start_ray
     from .tune_report import write_tune_report
+    study = open_study(tune, out)           # a study of another search: refused first
     stop = start_ray(address)
     try:
-        study = search(tune, out, progress)
+        study = search(tune, study, out, progress)
     finally:
         stop()
     if not any(t.value is not None for t in study.trials):
