@@ -242,3 +242,50 @@ def test_tune_fresh_seeds_must_be_new(tmp_path):
     path = write(tmp_path / "t.toml", TUNE.replace("fresh_seeds = [9]", "fresh_seeds = [1]"))
     with pytest.raises(ConfigError, match=r"fresh_seeds: \[1\] are also tuning seeds"):
         load_tune(path)
+
+
+def _signal_once_a_flight_is_in(proc, out: Path, sig) -> tuple[str, str]:
+    try:
+        deadline = time.monotonic() + 300
+        while not list((out / "flights").glob("*/summary.json")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        proc.send_signal(sig)
+        return proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_sigterm_ends_a_sweep_as_ctrl_c_does_after_ray_started(tmp_path):
+    """A batch scheduler's SIGTERM reaches the sweep after ray.init (which installs a
+    handler of its own): the table and the report are written, exit status 130."""
+    path = write(tmp_path / "s.toml", SWEEP.replace("samples = 2", "samples = 4"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*CLI, "sweep", str(path), "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stdout, stderr = _signal_once_a_flight_is_in(proc, out, signal.SIGTERM)
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before SIGTERM reached it")
+    assert proc.returncode == 130, stdout + stderr
+    kept = list((out / "flights").glob("*/summary.json"))
+    with (out / "results.csv").open() as f:
+        assert len(list(csv.DictReader(f))) == len(kept) >= 1
+    assert (out / "report.md").exists() and "interrupted: rerun" in stderr
+
+
+def test_sigterm_ends_a_tune_and_keeps_the_study(tmp_path):
+    import optuna
+    path = write(tmp_path / "t.toml", TUNE.replace("trials = 3", "trials = 20")
+                 .replace("seeds = [1]", "seeds = [1, 2]"))
+    out = tmp_path / "out"
+    proc = subprocess.Popen([*CLI, "tune", str(path), "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    stdout, stderr = _signal_once_a_flight_is_in(proc, out, signal.SIGTERM)
+    assert proc.returncode == 130, stdout + stderr
+    assert "interrupted: the study is kept in study.db" in stderr
+    study = optuna.load_study(study_name="t", storage=f"sqlite:///{out / 'study.db'}")
+    states = {t.state for t in study.trials}
+    assert optuna.trial.TrialState.RUNNING not in states        # told, each one

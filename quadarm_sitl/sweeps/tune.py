@@ -259,14 +259,16 @@ def should_prune(tune: Tune, running_worst: float, best: float | None) -> bool:
 
 
 def trials_at_once(tune: Tune) -> int:
-    """`parallel`, or (auto) as many trials as the cluster's CPUs fly at once."""
+    """`parallel`, or (auto) enough trials to keep the cluster's CPUs busy: its CPUs over
+    a trial's (its seeds' flights), rounded up, and at least two (so that the CPUs a
+    trial's last seeds leave free are used)."""
     if tune.parallel is not None:
         return tune.parallel
     import ray
     from .engine import flight_cpus
     cpus = int(ray.cluster_resources().get("CPU", 1))
     per_trial = len(tune.seeds) * flight_cpus(tune.sweep.transport)
-    return max(1, cpus // per_trial)
+    return max(2, -(-cpus // per_trial))
 
 
 def base_values(tune: Tune) -> dict:
