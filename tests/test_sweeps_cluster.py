@@ -16,6 +16,7 @@ namespace of its own, as `quadarm-sitl run` always does).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -173,11 +174,11 @@ def _env() -> dict:
     return env
 
 
-def _node_args(temp_dir: Path, worker_ports: tuple[int, int]) -> list[str]:
+def _node_args(temp_dir: Path, worker_ports: tuple[int, int], cpus: int = 1) -> list[str]:
     """One node's ports, each its own: two nodes share one network namespace here."""
     (node_manager, object_manager, agent_listen, agent_grpc, runtime_env,
      metrics) = _free_tcp_ports(6)
-    return ["--node-ip-address", "127.0.0.1", "--num-cpus", "1", "--block",
+    return ["--node-ip-address", "127.0.0.1", "--num-cpus", str(cpus), "--block",
             "--disable-usage-stats", "--temp-dir", str(temp_dir),
             "--object-store-memory", str(200 * 1024 ** 2),
             "--min-worker-port", str(worker_ports[0]),
@@ -206,7 +207,10 @@ def _alive_nodes(cluster: Cluster) -> tuple[int, list[str], str]:
     return len(ips), ips, ""
 
 
-def start_cluster(temp_dir: Path) -> Cluster:
+def start_cluster(temp_dir: Path, node2_cpus: int = 1, node2_prefix: tuple[str, ...] = ()
+                  ) -> Cluster:
+    """The head, then the second node (`node2_prefix`: what it is started under inside the
+    cluster's namespace, e.g. a private mount namespace)."""
     gcs_port = _free_tcp_ports(1)[0]
     env = _env()
     logs = {name: temp_dir / f"{name}.log" for name in ("head", "node2")}
@@ -225,8 +229,8 @@ def start_cluster(temp_dir: Path) -> Cluster:
         if head.poll() is not None or time.monotonic() > deadline:
             raise RuntimeError(f"the head did not start:\n{cluster.log_tails()}")
         time.sleep(0.05)
-    node2_cmd = [*nsenter, RAY, "start", "--address", cluster.address,
-                 *_node_args(temp_dir, (20100, 20131))]
+    node2_cmd = [*nsenter, *node2_prefix, RAY, "start", "--address", cluster.address,
+                 *_node_args(temp_dir, (20100, 20131), node2_cpus)]
     with logs["node2"].open("w") as log:
         cluster.nodes["node2"] = subprocess.Popen(
             node2_cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -289,12 +293,12 @@ def stop_cluster(cluster: Cluster) -> None:
     assert all(p.returncode is not None for p in cluster.nodes.values())
 
 
-@pytest.fixture
-def cluster():
+@contextlib.contextmanager
+def two_node_cluster(**node2):
     temp_dir = Path(tempfile.mkdtemp(prefix="rq", dir="/tmp"))   # Ray's socket paths: short
     c = None
     try:
-        c = start_cluster(temp_dir)
+        c = start_cluster(temp_dir, **node2)
         c.ips = wait_for_two_nodes(c)
         yield c
     finally:
@@ -303,6 +307,12 @@ def cluster():
                 stop_cluster(c)
         finally:
             shutil.rmtree(temp_dir, ignore_errors=True)
+
+
+@pytest.fixture
+def cluster():
+    with two_node_cluster() as c:
+        yield c
 
 
 # -- where the flights ran -----------------------------------------------------------------
@@ -415,3 +425,103 @@ def test_a_sweep_on_a_two_node_cluster_flies_as_each_flight_alone(cluster, tmp_p
                 watch.flight_node
     assert not problems, "the sweep's summaries differ from the flights alone:\n" + \
         "\n".join(problems)
+
+
+# -- a node lost ------------------------------------------------------------------------
+HELIX_SWEEP = """\
+[sweep]
+name = "lost"
+transport = "inproc"
+
+[base]
+scenario = "builtin:paper_helix"
+
+[axes]
+seed = [1, 2, 3, 4]
+"""
+
+HOP_TUNE = """\
+[tune]
+name = "lost"
+trials = 3
+parallel = 2
+seeds = [1, 2]
+fresh_seeds = [9]
+pruner = "none"
+
+[base]
+scenario = "builtin:short_hop"
+
+[objective]
+ee_pos_err_max_m = 0.04
+
+[params]
+position_kp = {uniform = [2.5, 3.5]}
+"""
+
+
+def _flying_on(cluster: Cluster, node: str) -> int:
+    """How many Ray workers of `node` are running a flight now (title `ray::fly`)."""
+    sid = cluster.nodes[node].pid
+    return sum(1 for pid in session_members({sid}) if _cmdline(pid).startswith("ray::fly"))
+
+
+def kill_node(cluster: Cluster, node: str) -> None:
+    """SIGKILL to every process group of the node's session: the machine is gone."""
+    sid = cluster.nodes[node].pid
+    for pgid in {pgid for pgid, _sid in session_members({sid}).values()}:
+        try:
+            os.killpg(pgid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    cluster.nodes[node].wait(GONE_WITHIN_S)
+
+
+def test_a_node_lost_mid_sweep_and_mid_tune_costs_no_row_and_no_trial(tmp_path):
+    """Node 2 (two CPUs) is killed while it flies flights of a sweep and of a tune running
+    at once: Ray flies them again on the head, the sweep's every row is there and equal to
+    its flight flown alone, and the tune finishes its trials."""
+    import optuna
+    sweep_file = tmp_path / "sweep.toml"
+    sweep_file.write_text(HELIX_SWEEP)
+    tune_file = tmp_path / "tune.toml"
+    tune_file.write_text(HOP_TUNE)
+    with two_node_cluster(node2_cpus=2) as cluster:
+        drivers = {}
+        for kind, path in (("sweep", sweep_file), ("tune", tune_file)):
+            drivers[kind] = subprocess.Popen(
+                [*cluster.nsenter, *CLI, kind, str(path), "--out", str(tmp_path / kind),
+                 "--address", cluster.address, "--quiet"], stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE, text=True, env=_env(), start_new_session=True)
+        try:
+            deadline, most = time.monotonic() + 120, 0
+            while time.monotonic() < deadline:       # node 2 busy, with two flights if it can
+                most = max(most, _flying_on(cluster, "node2"))
+                if most >= 2 or (most and time.monotonic() > deadline - 60):
+                    break
+                assert all(d.poll() is None for d in drivers.values()), \
+                    {k: d.communicate() for k, d in drivers.items()}
+                time.sleep(0.05)
+            assert _flying_on(cluster, "node2"), "node 2 never flew a flight"
+            kill_node(cluster, "node2")
+            outputs = {k: d.communicate(timeout=900) for k, d in drivers.items()}
+        finally:
+            for d in drivers.values():
+                if d.poll() is None:
+                    os.killpg(d.pid, signal.SIGKILL)
+                    d.wait()
+    for kind, d in drivers.items():
+        assert d.returncode == 0, (kind, outputs[kind])
+    assert "4 of 4 flights: 4 stable, 0 diverged, 0 failed" in outputs["sweep"][0], outputs
+    problems = []
+    for folder in sorted((tmp_path / "sweep" / "flights").iterdir()):
+        swept = json.loads((folder / "summary.json").read_text())
+        alone = fly_alone(folder / "run.toml", "inproc", tmp_path / f"{folder.name}.json")
+        problems += [f"{folder.name}: {d}" for d in differences(swept, alone, "inproc")]
+    assert not problems, "\n".join(problems)
+    study = optuna.load_study(study_name="lost",
+                              storage=f"sqlite:///{tmp_path / 'tune' / 'study.db'}")
+    finished = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(finished) == 3, [(t.number, t.state) for t in study.trials]
+    assert (tmp_path / "tune" / "report.md").exists()
+

@@ -153,14 +153,22 @@ def check_nodes_code(timeout_s: float = 120.0) -> None:
     the driver's package version and source hash; CodeMismatch names those that do not."""
     import ray
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-    probe = ray.remote(num_cpus=0, max_retries=MAX_RETRIES)(_node_code)
+    probe = ray.remote(num_cpus=0, max_retries=0)(_node_code)
     nodes = [n for n in ray.nodes() if n.get("Alive")]
     refs = {probe.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
         n["NodeID"], soft=False)).remote(): n for n in nodes}
     ours = code_version()
     differ = []
     for ref, node in refs.items():
-        theirs = ray.get(ref, timeout=timeout_s)
+        try:
+            theirs = ray.get(ref, timeout=timeout_s)
+        except ray.exceptions.RayError as exc:
+            if isinstance(exc, ray.exceptions.NodeDiedError) or not any(
+                    n["NodeID"] == node["NodeID"] and n.get("Alive") for n in ray.nodes()):
+                continue                      # gone since it was listed: it flies nothing
+            raise CodeMismatch(f"the node at {node['NodeManagerAddress']} (node "
+                               f"{node['NodeID'][:8]}) did not answer the code probe: "
+                               f"{type(exc).__name__}") from None
         if theirs != ours:
             differ.append(f"{node['NodeManagerAddress']} (node {node['NodeID'][:8]}): "
                           f"version {theirs['version']}, sources "
