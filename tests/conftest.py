@@ -164,7 +164,7 @@ MODULE_SECONDS = {
     "test_vcan_vm": 140, "test_conformance_broken": 130, "test_lockstep_load": 80,
     "test_wire": 75, "test_bench": 65, "test_faults": 65, "test_sweeps": 90,
     "test_ground_station": 65, "test_conformance": 55, "test_flight_log": 55,
-    "test_sweeps_cluster": 100, "test_one_summary": 45, "test_flight_inproc": 45,
+    "test_sweeps_cluster": 120, "test_one_summary": 45, "test_flight_inproc": 45,
     "test_fuzz_pair": 30, "test_guard": 26, "test_scenarios": 25, "test_sitl_processes": 25,
     "test_spec_recipes": 16, "test_wire_edges": 15, "test_cli_errors": 15,
     "test_one_verdict": 60, "test_user_internals": 40, "test_settled": 10,

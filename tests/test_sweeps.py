@@ -289,3 +289,40 @@ def test_sigterm_ends_a_tune_and_keeps_the_study(tmp_path):
     study = optuna.load_study(study_name="t", storage=f"sqlite:///{out / 'study.db'}")
     states = {t.state for t in study.trials}
     assert optuna.trial.TrialState.RUNNING not in states        # told, each one
+
+
+PROBE = """
+import sys
+import ray
+from quadarm_sitl.sweeps import engine
+ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1",
+         log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": sys.argv[1]}})
+try:
+    engine.check_nodes_code()
+    print("the same code")
+except engine.CodeMismatch as exc:
+    print(exc)
+finally:
+    ray.shutdown()
+"""
+
+
+def test_a_node_with_other_code_is_refused_naming_it(tmp_path):
+    """The node's workers import another checkout (one comment added to one module): the
+    probe names the node, its version and its sources' hash beside the driver's."""
+    import importlib.util
+    import shutil
+    from quadarm_sitl.code_version import PACKAGES, code_version
+    other = tmp_path / "other_checkout"
+    for name in PACKAGES:
+        src = Path(next(iter(importlib.util.find_spec(name).submodule_search_locations)))
+        shutil.copytree(src, other / name, ignore=shutil.ignore_patterns("__pycache__"))
+    module = other / "quadarm_sitl" / "code_version.py"
+    module.write_text(module.read_text() + "\n# another checkout\n")
+    script = write(tmp_path / "probe.py", PROBE)
+    proc = subprocess.run(in_netns([sys.executable, "-P", str(script), str(other)]),
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    ours = code_version()["source_sha256"][:12]
+    assert re.search(rf"these nodes run other code than this driver \(version \S+, sources "
+                     rf"{ours}\): 127\.0\.0\.1 \(node [0-9a-f]{{8}}\): version \S+, sources "
+                     rf"(?!{ours})[0-9a-f]{{12}}", proc.stdout), proc.stdout + proc.stderr

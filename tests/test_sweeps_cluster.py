@@ -525,3 +525,48 @@ def test_a_node_lost_mid_sweep_and_mid_tune_costs_no_row_and_no_trial(tmp_path):
     assert len(finished) == 3, [(t.number, t.state) for t in study.trials]
     assert (tmp_path / "tune" / "report.md").exists()
 
+
+
+def test_a_node_that_cannot_see_the_drivers_files_flies_them_the_same(tmp_path):
+    """Node 2 runs in a private mount namespace with an empty tmpfs over this test's
+    folder (the sweep folder, the sweep file, its scenario file): it sees none of them.
+    The scenario file is removed once the driver has loaded the sweep. The flights carry
+    their files: node 2 flies its share, and every row equals its flight alone."""
+    scenario = tmp_path / "hop.toml"
+    scenario.write_text((Path(__file__).parents[1] / "quadarm_sitl" / "data" / "scenarios" /
+                         "short_hop.toml").read_text())
+    sweep_file = tmp_path / "sweep.toml"
+    sweep_file.write_text(SHORT_HOP.format(name="private", transport="inproc").replace(
+        'scenario = "builtin:short_hop"', 'scenario = "hop.toml"'))
+    hide = ("unshare", "-m", "sh", "-c",
+            f"mount -t tmpfs tmpfs {tmp_path} && exec \"$0\" \"$@\"")
+    out = tmp_path / "out"
+    with two_node_cluster(node2_prefix=hide) as cluster:
+        seen = cluster.run(["unshare", "-m", "sh", "-c", f"mount -t tmpfs tmpfs {tmp_path} "
+                            f"&& ls -A {tmp_path}"], timeout=30)
+        assert seen.returncode == 0 and seen.stdout == "", seen      # what node 2 sees
+        watch = FlightWatch(cluster.sessions())
+        watch.start()
+        driver = subprocess.Popen([*cluster.nsenter, *CLI, "sweep", str(sweep_file), "--out",
+                                   str(out), "--address", cluster.address, "--quiet"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                  env=_env(), start_new_session=True)
+        try:
+            banner = driver.stderr.readline()                # printed once the file loaded
+            assert "quadarm-sitl sweep private: 2 flights" in banner, banner
+            scenario.unlink()
+            stdout, stderr = driver.communicate(timeout=600)
+        finally:
+            watch.stop()
+            if driver.poll() is None:
+                os.killpg(driver.pid, signal.SIGKILL)
+                driver.wait()
+    assert driver.returncode == 0, stdout + stderr
+    assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in stdout, stdout
+    assert watch.nodes_flying == {"head", "node2"}, watch.nodes_flying
+    problems = []
+    for folder in sorted((out / "flights").iterdir()):
+        swept = json.loads((folder / "summary.json").read_text())
+        alone = fly_alone(folder / "run.toml", "inproc", tmp_path / f"{folder.name}.json")
+        problems += [f"{folder.name}: {d}" for d in differences(swept, alone, "inproc")]
+    assert not problems, "\n".join(problems)

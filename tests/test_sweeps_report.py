@@ -143,7 +143,7 @@ def sweep(tmp_path):
 
 
 def test_empty_table(sweep, tmp_path):
-    path = write_report(sweep, [], tmp_path / "out")
+    path = write_report(sweep, [], tmp_path / "out", len(sweep.flights()))
     report = path.read_text()
     assert path == tmp_path / "out" / "report.md"
     assert re.search(r"flights in the table: 0 of 4$", report, re.M)
@@ -171,7 +171,7 @@ def test_failed_and_missing_values(sweep, tmp_path):
          "divergence_reason": "EE position error 0.501 m > 0.5 m"},
     ]
     out = tmp_path / "out"
-    report = write_report(sweep, table, out).read_text()
+    report = write_report(sweep, table, out, len(sweep.flights())).read_text()
     assert re.search(r"flights in the table: 4 of 4$", report, re.M)
     assert (_count(report, "stable"), _count(report, "diverged"), _count(report, "failed")) \
         == (1, 2, 1)
@@ -191,7 +191,7 @@ def test_failed_and_missing_values(sweep, tmp_path):
 def test_no_stable_flight(sweep, tmp_path):
     table = [{"flight": "x1", "seed": 1, "conditions": "paper", "stable": False,
               "error": "Ray: WorkerCrashedError", "divergence_reason": "failed"}]
-    report = write_report(sweep, table, tmp_path).read_text()
+    report = write_report(sweep, table, tmp_path, len(sweep.flights())).read_text()
     assert "No stable flights" in report
     assert _count(report, "failed") == 1
     # one value per axis: no axis figure, no stability region

@@ -101,7 +101,7 @@ def cmd_sweep(args) -> int:
         summaries = {f.id: s for f in flights if (s := finished(out, f)) is not None}
     table = rows(flights, summaries)
     parquet, csv_path = write_tables(table, out)
-    report = write_report(sweep, table, out)
+    report = write_report(sweep, table, out, len(flights))
     stable = sum(1 for r in table if r.get("stable"))
     failed = sum(1 for r in table if r.get("error"))
     print(f"{len(table)} of {len(flights)} flights: {stable} stable, "

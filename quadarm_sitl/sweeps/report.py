@@ -1,6 +1,6 @@
 """The sweep's report: DIR/report.md and its figures (PNG) beside it, from the table alone.
 
-`write_report(sweep, table, out)` writes a header (the sweep, how many flights are in the
+`write_report(sweep, table, out, n_flights)` writes a header (the sweep, how many flights are in the
 table, how many stable, diverged (reasons counted), failed (errors counted)), the error
 metrics over the stable flights (min, median, p90, max, and the worst flight's id, to
 re-fly with `quadarm-sitl run --config DIR/flights/<id>/run.toml`), and the figures: the
@@ -131,7 +131,7 @@ def _ids(rows: list[dict], n: int = 3) -> str:
 
 
 # -- the Markdown sections ----------------------------------------------------------------
-def header(sweep: Sweep, table: list[dict]) -> list[str]:
+def header(sweep: Sweep, table: list[dict], n_flights: int) -> list[str]:
     groups = {s: [r for r in table if status(r) == s] for s in ("stable", "diverged", "failed")}
     unsettled = [r for r in groups["stable"] if not settled(r)]
     how = sweep.transport + (f", {sweep.mode}" if sweep.transport == "wire" else "")
@@ -140,7 +140,7 @@ def header(sweep: Sweep, table: list[dict]) -> list[str]:
              f"- sweep file: `{sweep.source}`",
              f"- transport: {how}",
              f"- axes: {axes}",
-             f"- flights in the table: {len(table)} of {len(sweep.flights())}",
+             f"- flights in the table: {len(table)} of {n_flights}",
              f"- stable: {len(groups['stable'])}",
              f"- of the stable, settled: {len(groups['stable']) - len(unsettled)}, not "
              f"settled: {len(unsettled)}",
@@ -407,11 +407,12 @@ def figures(sweep: Sweep, table: list[dict], out: Path) -> list[tuple[Path, str,
     return drawn
 
 
-def write_report(sweep: Sweep, table: list[dict], out: Path) -> Path:
-    """Write out/report.md and its figures beside it; return the report's path."""
+def write_report(sweep: Sweep, table: list[dict], out: Path, n_flights: int) -> Path:
+    """Write out/report.md and its figures beside it (`n_flights`: the sweep's, as flown:
+    its files may be gone since); return the report's path."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    lines = header(sweep, table)
+    lines = header(sweep, table, n_flights)
     if table:
         lines += metrics_table(table, out)
         drawn = figures(sweep, table, out)
