@@ -151,6 +151,7 @@ class Cluster:
     temp_dir: Path
     logs: dict[str, Path] = field(default_factory=dict)
     ips: list[str] = field(default_factory=list)     # the alive nodes' addresses
+    client_port: int = 0                  # the head's Ray Client server (ray://)
 
     def sessions(self) -> dict[int, str]:
         return {p.pid: name for name, p in self.nodes.items()}
@@ -189,8 +190,6 @@ def _node_args(temp_dir: Path, worker_ports: tuple[int, int], cpus: int = 1) -> 
             "--dashboard-agent-grpc-port", str(agent_grpc),
             "--runtime-env-agent-port", str(runtime_env),
             "--metrics-export-port", str(metrics)]
-    # (no --ray-client-server-port: the Ray client is not installed, and without it the
-    # head starts no client server)
 
 
 def _alive_nodes(cluster: Cluster) -> tuple[int, list[str], str]:
@@ -211,18 +210,20 @@ def start_cluster(temp_dir: Path, node2_cpus: int = 1, node2_prefix: tuple[str, 
                   ) -> Cluster:
     """The head, then the second node (`node2_prefix`: what it is started under inside the
     cluster's namespace, e.g. a private mount namespace)."""
-    gcs_port = _free_tcp_ports(1)[0]
+    gcs_port, client_port = _free_tcp_ports(2)
     env = _env()
     logs = {name: temp_dir / f"{name}.log" for name in ("head", "node2")}
     head_cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, RAY, "start", "--head",
                 "--port", str(gcs_port), "--include-dashboard", "false",
+                "--ray-client-server-port", str(client_port),
                 *_node_args(temp_dir, (20000, 20031))]
     with logs["head"].open("w") as log:
         head = subprocess.Popen(head_cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
                                 start_new_session=True, stdin=subprocess.DEVNULL)
     nsenter = ["nsenter", "--target", str(head.pid), "--user", "--net",
                "--preserve-credentials"]
-    cluster = Cluster(f"127.0.0.1:{gcs_port}", nsenter, {"head": head}, temp_dir, logs)
+    cluster = Cluster(f"127.0.0.1:{gcs_port}", nsenter, {"head": head}, temp_dir, logs,
+                      client_port=client_port)
     # the namespace exists once unshare has exec'd: then the second node can enter it
     deadline = time.monotonic() + 10
     while os.readlink(f"/proc/{head.pid}/ns/net") == os.readlink("/proc/self/ns/net"):
@@ -570,3 +571,49 @@ def test_a_node_that_cannot_see_the_drivers_files_flies_them_the_same(tmp_path):
         alone = fly_alone(folder / "run.toml", "inproc", tmp_path / f"{folder.name}.json")
         problems += [f"{folder.name}: {d}" for d in differences(swept, alone, "inproc")]
     assert not problems, "\n".join(problems)
+
+
+BRIDGE = Path(__file__).with_name("port_bridge.py")
+
+
+def test_a_driver_on_a_machine_without_a_node_flies_through_ray_client(cluster, tmp_path):
+    """The driver in a network namespace of its own (loopback only, no Ray node): its one
+    way to the cluster is the head's Ray Client port, carried over a socket file.
+    `--address ray://127.0.0.1:PORT` flies the sweep on the cluster's nodes."""
+    sweep_file = tmp_path / "hop.toml"
+    sweep_file.write_text(SHORT_HOP.format(name="client", transport="inproc"))
+    sock = tmp_path / "client.sock"
+    inside = subprocess.Popen([*cluster.nsenter, sys.executable, str(BRIDGE), "inside",
+                               str(sock), str(cluster.client_port)], stdout=subprocess.PIPE,
+                              text=True, env=_env(), start_new_session=True)
+    out = tmp_path / "out"
+    driver_ns = (f"ip link set lo up && {sys.executable} {BRIDGE} outside {sock} "
+                 f"{cluster.client_port} >/dev/null 2>&1 & sleep 1; exec \"$0\" \"$@\"")
+    driver = None
+    try:
+        assert inside.stdout.readline().strip() == "listening"
+        watch = FlightWatch(cluster.sessions())
+        watch.start()
+        try:
+            driver = subprocess.Popen(
+                ["unshare", "-rn", "sh", "-c", driver_ns, *CLI, "sweep", str(sweep_file),
+                 "--out", str(out), "--address", f"ray://127.0.0.1:{cluster.client_port}",
+                 "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                env=_env(), start_new_session=True)
+            stdout, stderr = driver.communicate(timeout=600)
+        finally:
+            watch.stop()
+    finally:
+        for proc in (driver, inside):       # the bridges: each its own group, ours only
+            if proc is not None:
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                proc.wait()
+        client_logs = "\n".join(p.read_text(errors="replace")[-2000:] for p in sorted(
+            (cluster.temp_dir / "session_latest" / "logs").glob("ray_client_server*.err")))
+    assert driver.returncode == 0, stdout + stderr[-3000:] + client_logs
+    assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in stdout, stdout
+    assert watch.nodes_flying, "no flight ran on the cluster's nodes"
+

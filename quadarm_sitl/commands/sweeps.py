@@ -30,9 +30,10 @@ def add_parsers(sub) -> None:
 
 
 def _add_engine_options(p) -> None:
-    p.add_argument("--address", help="a Ray cluster to run on (e.g. 192.168.1.10:6379, as "
-                                     "`ray start --head` prints); default: a local Ray "
-                                     "instance with this machine's CPUs")
+    p.add_argument("--address", help="a Ray cluster to run on: HEAD:6379 from a machine "
+                                     "with a node of it (as `ray start --head` prints), or "
+                                     "ray://HEAD:10001 (Ray Client) from any machine; "
+                                     "default: a local Ray instance with this machine's CPUs")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

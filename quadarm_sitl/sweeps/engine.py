@@ -14,11 +14,13 @@ on a rerun; one that diverges is a result like any other.
 from __future__ import annotations
 
 import json
+import logging
 import signal
 import subprocess
 import sys
 import tempfile
 import threading
+import time
 import traceback
 from pathlib import Path
 from typing import Callable, Iterable
@@ -27,6 +29,8 @@ from quadarm_sitl.code_version import code_version
 from quadarm_sitl.flight.summary import write_summary
 
 from .spec import Flight, write_flight_files
+
+log = logging.getLogger(__name__)
 
 SUMMARY = "summary.json"
 WAIT_S = 0.5          # ray.wait in slices: Ctrl-C and SIGTERM are seen between them
@@ -129,7 +133,9 @@ def start_ray(address: str | None) -> Callable[[], None]:
     if _stopping is not None:
         _stopping.join()                      # the last session first ends
     sigterm = signal.getsignal(signal.SIGTERM)
-    if address:
+    if address and address.startswith("ray://"):
+        _connect_client(address)
+    elif address:
         ray.init(address=address, log_to_driver=False)
     else:
         ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1",
@@ -144,7 +150,32 @@ def start_ray(address: str | None) -> Callable[[], None]:
     return ray.shutdown
 
 
+CLIENT_CONNECT_ATTEMPTS = 5
+
+
+def _connect_client(address: str) -> None:
+    """Ray Client (`ray://`): the head's proxier starts a server for each driver, and that
+    start fails now and then (ray-project/ray#63202: the server dies in its fork; about
+    one connection in three on a busy 2-core machine). Each failure ends cleanly with
+    ConnectionAbortedError: the connection is tried again, a few times."""
+    import ray
+    for attempt in range(1, CLIENT_CONNECT_ATTEMPTS + 1):
+        try:
+            ray.init(address=address, log_to_driver=False)
+            return
+        except ConnectionAbortedError as exc:
+            ray.shutdown()                    # what the failed connection left, if any
+            if attempt == CLIENT_CONNECT_ATTEMPTS:
+                raise
+            log.warning("Ray Client at %s: the server did not start (%s); trying again "
+                        "(%d of %d)", address, str(exc).splitlines()[0], attempt + 1,
+                        CLIENT_CONNECT_ATTEMPTS)
+            time.sleep(1.0)
+
+
 def _node_code() -> dict:
+    """The code of the node this runs on (a plain function for Ray to ship: code_version
+    is a cached one)."""
     return code_version()
 
 
