@@ -60,7 +60,7 @@ def test_the_sweep_report_counts_and_lists_the_unsettled(tmp_path):
             {"flight": "b", "stable": True, "settled": False, "ee_pos_err_final_m": 0.3,
              "ee_rot_err_final_rad": 0.01},
             {"flight": "c", "stable": False, "divergence_reason": "EE position error"}]
-    text = "\n".join(header(sweep, rows))
+    text = "\n".join(header(sweep, rows, len(sweep.flights())))
     assert "- stable: 2\n- of the stable, settled: 1, not settled: 1" in text
     assert "| `b` | `seed` = None | not settled | n/a | final EE error 300.0 mm, 10.0 mrad |" \
         in text

@@ -13,7 +13,7 @@ Every key of the run's own summary (its `--summary` JSON, which is also the log'
   durations whose applied command is at or beyond a limit (the simulator's rule,
   `quadarm_sim.rotors.saturated_between`), over the ticks flown: the tick a divergence ends the run at is not);
 - read from the `run` metadata, written when the run started (`FROM_RUN_METADATA`):
-  `config` and, for wire runs, `mode`;
+  `config`, `code` (which code flew) and, for wire runs, `mode`;
 - carried from the `summary` metadata (`CARRIED`), because no record holds them:
   `wall_time_s` and `rtf` (the wall clock), `wire` and `faults` (the processes' own
   counters: datagrams, frames, re-sends, latencies), `interrupted` (the signal that ended
@@ -26,6 +26,7 @@ null, and `log_complete: false`.
 
 from __future__ import annotations
 
+import json
 import numpy as np
 
 from quadarm_sim.rotors import saturated_between as saturated  # numpy only, no Pinocchio
@@ -42,12 +43,12 @@ METRIC_KEYS = ("stable", "settled", "sim_time_s", "ee_pos_err_max_m", "ee_rot_er
                "joint_torque_max_nm", "diverged_at_s", "divergence_reason", "divergence_kind")
 SATURATION_KEYS = ("rotor_limits_n", "rotor_saturated_s")   # not in logs of before them
 RECOMPUTED = (*METRIC_KEYS, "failsafe", "controller_failed")
-FROM_RUN_METADATA = ("config", "mode")
+FROM_RUN_METADATA = ("config", "mode", "code")
 CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
 
 # The keys of a summary, in the run's order, when the log has none to follow (cut short)
 INPROC_KEYS = (METRIC_KEYS[:3] + ("wall_time_s", "rtf") + METRIC_KEYS[3:]
-               + ("config", "failsafe", "controller_failed", "interrupted"))
+               + ("config", "code", "failsafe", "controller_failed", "interrupted"))
 WIRE_KEYS = INPROC_KEYS[:-3] + ("mode", "wire", "failsafe", "controller_failed", "interrupted",
                                 "faults")
 
@@ -130,6 +131,8 @@ def recompute_summary(log: FlightLog) -> dict:
             if k not in CARRIED}
     for k in ("failsafe", "controller_failed", *SATURATION_KEYS):
         ours[k] = extra[k]
+    if "code" in log.run_info:      # a log of before it: carried
+        ours["code"] = json.loads(log.run_info["code"])
     if wire:
         mode = log.run_info.get("mode")
         if mode is not None:        # a log of before the `run` metadata had it: carried

@@ -28,6 +28,7 @@ from quadarm_iface.frames import rotation_from_zyx
 from quadarm_iface.types import Commands
 from quadarm_sim.plant import PlantTruth
 
+from quadarm_sitl.code_version import code_version
 from quadarm_sitl.flightlog import topics as T
 
 CHUNK_SIZE = 64 * 1024        # ~0.2 s of flight: what a SIGKILL may lose at most
@@ -163,6 +164,7 @@ class FlightRecorder:
             "seed": str(seed), "transport": transport, "git_revision": git_revision(),
             "config": json.dumps(config, default=str),
             "packages": json.dumps(package_versions()),
+            "code": json.dumps(code_version()),
             "started_wall_ns": str(time.time_ns()),
             **({"mode": mode} if mode else {})})
         self._channels = {}
