@@ -1,5 +1,6 @@
 """The exit statuses of quadarm-sitl's commands (README, "Exit statuses"), stated once."""
 
+EXIT_SETTLED = 0                # flown to its end, stable, the final EE errors in the band
 EXIT_DIVERGED = 1               # a divergence limit crossed, or the failsafe ended the flight
 EXIT_CONFIG = 2                 # bad configuration or usage: nothing flew
 EXIT_PROCESS_DIED = 3           # a process of the wire run ended without its report (the

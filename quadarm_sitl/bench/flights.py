@@ -8,15 +8,21 @@ import subprocess
 import sys
 from pathlib import Path
 
+from quadarm_sitl.exits import EXIT_DIVERGED, EXIT_SETTLED, EXIT_UNSETTLED
+
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
+# A flight that flew to its end is a measurement, however it flew: settled, stable but not
+# settled, or diverged (a real-time flight on a loaded machine may).
+FLOWN = (EXIT_SETTLED, EXIT_UNSETTLED, EXIT_DIVERGED)
 
 
 def run_flight(args: list[str], tmp: Path, name: str) -> dict:
     out = tmp / f"{name}.json"
     proc = subprocess.run([*CLI, "run", "--quiet", "--summary", str(out), *args],
                           capture_output=True, text=True, timeout=3600)
-    if proc.returncode != 0 or not out.exists():
-        raise RuntimeError(f"bench run {' '.join(args)} failed: {proc.stderr[-2000:]}")
+    if proc.returncode not in FLOWN or not out.exists():
+        raise RuntimeError(f"bench run {' '.join(args)} failed (exit {proc.returncode}): "
+                           f"{(proc.stderr or proc.stdout)[-2000:]}")
     return json.loads(out.read_text())
 
 

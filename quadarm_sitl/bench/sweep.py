@@ -8,7 +8,7 @@ import subprocess
 import time
 from pathlib import Path
 
-from quadarm_sitl.bench.flights import CLI
+from quadarm_sitl.bench.flights import CLI, FLOWN
 
 SWEEP_FLIGHTS = 8
 
@@ -47,7 +47,7 @@ def sweep_speedup(folder: Path, quick: bool, vehicle: str | None = None) -> dict
         one = subprocess.run([*CLI, "run", "--transport", "inproc", "--config",
                               str(f / "run.toml"), "--no-log", "--quiet"],
                              capture_output=True, text=True, timeout=3600)
-        if one.returncode not in (0, 1):                 # 1: diverged, still a flight
+        if one.returncode not in FLOWN:                  # however it flew: a flight
             raise RuntimeError(f"bench run {f / 'run.toml'} failed: {one.stderr[-2000:]}")
     serial_s = time.perf_counter() - t0
     return {"sweep_s": sweep_s, "serial_s": serial_s, "ratio": sweep_s / serial_s}

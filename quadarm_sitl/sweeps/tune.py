@@ -43,7 +43,6 @@ OBJECTIVE_METRICS = ("ee_pos_err_max_m", "ee_rot_err_max_rad", "ee_pos_err_final
                      "ee_rot_err_final_rad", "ik_pos_err_max_m", "ik_rot_err_max_rad",
                      "rotor_thrust_max_n")
 SAMPLER_FILE = "sampler.pkl"      # the sampler's state, kept across resumes
-LOCK_FILE = ".lock"
 
 
 @dataclass(frozen=True)
