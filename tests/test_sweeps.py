@@ -165,18 +165,7 @@ def test_ctrl_c_keeps_the_finished_flights_and_a_rerun_flies_the_rest(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([*CLI, "sweep", str(path), "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 300
-        while not list((out / "flights").glob("*/summary.json")):
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline
-            time.sleep(0.2)
-        proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    stdout, stderr = _signal_once_a_flight_is_in(proc, out, signal.SIGINT)
     kept = list((out / "flights").glob("*/summary.json"))
     if proc.returncode == 0:              # every flight had finished before the signal
         pytest.skip("the sweep finished before Ctrl-C reached it")
