@@ -118,7 +118,7 @@ def named_from(msg, layout: Layout) -> Internals:
 # time_usec = the tick answered, sent just before that tick's HIL_ACTUATOR_CONTROLS.
 INTERNALS_LAYOUT = (("x_e_d", 6), ("zeta_r", 9), ("zeta_r_dot", 9), ("clik_error", 6),
                     ("f_z_n", 1), ("theta_r_rad", 1), ("phi_r_rad", 1), ("alpha", 11),
-                    ("M_norm", 1), ("M0_norm", 1))
+                    ("M_norm", 1), ("M0_norm", 1), ("sigma_b_clik", 2))
 
 
 def in_layout(values: Internals | None) -> Internals | None:

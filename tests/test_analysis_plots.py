@@ -27,7 +27,7 @@ from quadarm_sitl.flightlog.reader import FlightLog, read_log
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGURES = {"fig4_path3d.png", "fig5_clik_errors.png", "fig6_ee_position.png",
            "fig6_ee_orientation.png", "fig7_tracking_errors.png", "fig8_rotor_thrusts.png",
-           "fig9_joint_torques.png", "fig10_inertia_norm.png"}
+           "fig9_joint_torques.png", "fig10_inertia_norm.png", "ee_error_split.png"}
 WIRE = "wire_health.png"
 RUNS = {  # name -> extra argv; the flights run side by side in one fixture
     "inproc": ["--transport", "inproc", "--scenario", "builtin:short_hop"],
@@ -122,6 +122,48 @@ def test_report_has_the_paper_table_and_links_every_plot(analysed, name):
         assert "`/can/joint_bus`" in text and "HIL_ACTUATOR_CONTROLS" in text
 
 
+def test_the_ee_error_split_adds_up_and_its_arm_part_is_the_joints_error(analysed):
+    """The position parts sum to the EE error at every tick; the arm's part is what the
+    joints' error against q_r moves the EE by (the arm's kinematics from Pinocchio, at the
+    tilt the CLIK took), less the CLIK's own error e."""
+    import pinocchio as pin
+    from quadarm_iface.frames import rotation_from_zyx
+    from quadarm_sim.description import EE_FRAME, build_xi_model
+    from quadarm_sim.vehicle import load_vehicle
+    from quadarm_sitl.analysis.error_split import ee_error_split
+
+    log, _plots, report = analysed("inproc")
+    split = ee_error_split(log)
+    assert split is not None and split.t_s.size >= 999
+    np.testing.assert_allclose(split.pos_vehicle_m + split.pos_arm_m, split.pos_total_m,
+                               rtol=0, atol=1e-12)
+    model = build_xi_model(load_vehicle(DEFAULT_VEHICLE_TOML))
+    data, ee = model.createData(), model.getFrameId(EE_FRAME)
+
+    def ee_in_body(q_joint):
+        xi = np.concatenate([np.zeros(6), q_joint])
+        pin.framesForwardKinematics(model, data, xi)
+        return data.oMf[ee].translation.copy()
+
+    internals = {t: d for t, d in log.topic(T.INTERNALS)}
+    truths = [(t, d) for t, d in log.topic(T.TRUTH)][::97]
+    checked = 0
+    for t, d in truths:
+        i = internals.get(t)
+        if i is None:
+            continue
+        k = int(np.argmin(np.abs(split.t_s - d["t_s"])))
+        zeta_r = np.asarray(i["zeta_r"])
+        R_r = rotation_from_zyx([zeta_r[3], *i["sigma_b_clik"]])
+        expected = (R_r @ (ee_in_body(np.asarray(d["q_joint_rad"])) - ee_in_body(zeta_r[4:]))
+                    - np.asarray(i["clik_error"][:3]))
+        np.testing.assert_allclose(split.pos_arm_m[k], expected, rtol=0, atol=1e-9)
+        checked += 1
+    assert checked > 10
+    text = report.read_text()
+    assert "## Where the EE error comes from" in text and "| position (m) |" in text
+
+
 def test_diverged_run_is_plotted_and_reported_as_diverged(analysed):
     log, plots, report = analysed("table2")
     text = report.read_text()
@@ -154,7 +196,8 @@ def test_a_missing_topic_skips_its_figures_only(analysed, tmp_path):
                          if k != T.INTERNALS})
     plots = write_plots(without, tmp_path)
     assert {p.name for p in plots} == FIGURES - {"fig5_clik_errors.png",
-                                                 "fig10_inertia_norm.png"}
+                                                 "fig10_inertia_norm.png",
+                                                 "ee_error_split.png"}
     empty = FlightLog(log.path, False, {}, {})
     assert write_plots(empty, tmp_path / "empty") == []
     report = write_report(empty, {}, [], tmp_path / "empty")

@@ -115,6 +115,19 @@ def test_velocity_and_acceleration_match_finite_differences_of_the_same_referenc
             np.testing.assert_allclose(ref.acceleration(t), fd_a, rtol=0, atol=1e-7)
 
 
+def test_jerk_and_snap_match_finite_differences_of_the_same_reference(square):
+    h = 1e-5
+    for path in (square, BUILTIN["figure_eight"], BUILTIN["vertical_circle"],
+                 BUILTIN["paper_helix"], BUILTIN["reach_and_hold"]):
+        ref = reference(path)
+        for t in np.linspace(0.3, load_scenario(path).duration_s - 0.3, 41):
+            jerk, snap = ref.jerk_and_snap(t)
+            fd_j = (ref.acceleration(t + h) - ref.acceleration(t - h)) / (2 * h)
+            fd_s = (ref.jerk_and_snap(t + h)[0] - ref.jerk_and_snap(t - h)[0]) / (2 * h)
+            np.testing.assert_allclose(jerk, fd_j, rtol=0, atol=1e-6)
+            np.testing.assert_allclose(snap, fd_s, rtol=0, atol=1e-5)
+
+
 def test_a_repeated_waypoint_is_a_hold_at_rest():
     ref = reference(BUILTIN["reach_and_hold"])
     target = START + np.array([0.2, 0.0, -0.3, 0.0, 0.0, 0.0])
@@ -132,7 +145,7 @@ def test_one_waypoint_on_the_min_jerk_law_is_the_quintic_law(tmp_path):
     ref = reference(path)
     step = np.array([0.4, 0.0, 0.0, 0.3927, 0.0, 0.0])
     for t in np.linspace(1.0, 5.0, 17):
-        s, ds, dds = time_law("quintic", (t - 1.0) / 4.0)
+        s, ds, dds, *_ = time_law("quintic", (t - 1.0) / 4.0)
         np.testing.assert_allclose(ref(t)[0], START + step * s, atol=1e-12)
         np.testing.assert_allclose(ref(t)[1], step * ds / 4.0, atol=1e-12)
         np.testing.assert_allclose(ref.acceleration(t), step * dds / 16.0, atol=1e-12)

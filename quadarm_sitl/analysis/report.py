@@ -28,6 +28,7 @@ CAPTIONS = {
     "fig6_ee_position": "Fig. 6a: end-effector position, desired vs actual",
     "fig6_ee_orientation": "Fig. 6b: end-effector orientation (ZYX angles), desired vs actual",
     "fig7_tracking_errors": "Fig. 7: end-effector tracking errors",
+    "ee_error_split": "Where the EE error comes from: the vehicle's pose error and the arm's",
     "fig8_rotor_thrusts": "Fig. 8: rotor thrusts",
     "fig9_joint_torques": "Fig. 9: joint torques",
     "fig10_inertia_norm": "Fig. 10: norm of M vs M0",
@@ -207,6 +208,27 @@ def _run_facts(log: FlightLog, summary: dict) -> list[str]:
     except (TypeError, ValueError):
         pass
     return ["## Run", ""] + _table(["", ""], [[k, _cell(v)] for k, v in facts]) + [""]
+
+
+def _error_split_section(log: FlightLog) -> list[str]:
+    """The EE error at its peaks, split into the vehicle's part and the arm's
+    (quadarm_sitl.analysis.error_split); nothing for a log without the internals."""
+    from quadarm_sitl.analysis.error_split import ee_error_split
+    split = ee_error_split(log)
+    if split is None:
+        return []
+    peak = split.at_peak()
+    rows = [[name, f"{p['t_s']:.2f} s", _num(p["total"]), _num(p["vehicle"]), _num(p["arm"]),
+             p["dominant"]]
+            for name, p in (("position (m)", peak["position"]),
+                            ("rotation (rad)", peak["rotation"]))]
+    return (["## Where the EE error comes from", "",
+             "At the peak of the EE error, the part the vehicle's pose error carries to the EE "
+             "(against the pose the CLIK (16) solved for: p_r, psi_r and the tilt it took) and "
+             "the arm's part (its joints off q_r); the position parts add up to the EE error "
+             "exactly, the rotation angles bound it (docs/gains.md):", ""]
+            + _table(["error", "at", "EE", "vehicle's part", "arm's part", "dominant"], rows)
+            + [""])
 
 
 def _internals_section(log: FlightLog) -> list[str]:
@@ -448,6 +470,7 @@ def write_report(log: FlightLog, summary: dict, plots: list[Path], out_dir: Path
     lines += _run_facts(log, summary)
     lines += _paper_table(log, summary)
     lines += _metrics_table(log, summary)
+    lines += _error_split_section(log)
     lines += _internals_section(log)
     lines += _wire_section(log)
     lines += _figures(plots, out_dir)

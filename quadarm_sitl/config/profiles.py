@@ -30,6 +30,7 @@ class Gains:
     arm_kp: float
     arm_kv: float
     rotor_lag_lead: bool
+    tilt_flatness: bool = False
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ def gains_from_table(t: Table) -> Gains:
         attitude_feedforward_tau_s=tau("attitude_feedforward_tau_s"),
         arm_kp=k("arm_kp"), arm_kv=k("arm_kv"),
         rotor_lag_lead=t.boolean("rotor_lag_lead"),
+        tilt_flatness=t.boolean("tilt_flatness", False),
     )
     t.done()
     return g

@@ -28,6 +28,7 @@ from .attitude import body_torque, tilt_accel, torque_demand
 from .clik import Clik
 from .dynamics import NominalModel, mass_matrix_norms
 from .filters import DirtyDerivative, LowPass
+from .flatness import tilt_reference_rates
 from .rotor_lag import RotorLagLead
 from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
 
@@ -46,6 +47,8 @@ class ControllerInternals(NamedTuple):
     M_norm: float            # Frobenius norm of the nominal M(xi) (Fig. 10)
     M0_norm: float           # ... with the 2nd and 3rd columns of M_pphi (and rows of
                              # M_pphi^T) zeroed: the terms (23) leaves out (Fig. 10)
+    sigma_b_clik: np.ndarray  # the tilt [theta, phi] the CLIK (16) took (low-passed if
+                              # configured): zeta_r is the EE's reference at that tilt
 
     def as_dict(self) -> dict:
         """By name, without t_s (the log and the telemetry carry the time): the arrays as
@@ -54,7 +57,7 @@ class ControllerInternals(NamedTuple):
                 "clik_error": self.clik_error, "f_z_n": float(self.f_z_n),
                 "theta_r_rad": float(self.theta_r_rad), "phi_r_rad": float(self.phi_r_rad),
                 "alpha": self.alpha, "M_norm": float(self.M_norm),
-                "M0_norm": float(self.M0_norm)}
+                "M0_norm": float(self.M0_norm), "sigma_b_clik": self.sigma_b_clik}
 
 
 def _filter_or_none(tau_s: float, dt_s: float, n: int):
@@ -141,11 +144,21 @@ class PaperController:
         alpha = np.concatenate([alpha_p, [alpha_psi, 0.0, 0.0], alpha_q])
         u_f = force_demand(M, h, alpha)                                           # (23)
         f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                           # (24)-(27)
-        tilt_ref_rate = (self.tilt_rate_ff(np.array([theta_r, phi_r])) if self.tilt_rate_ff
-                         else np.zeros(2))                                        # Remark 2
-        alpha_theta = tilt_accel(g.pitch_kp, g.pitch_kv, theta_r, tilt_ref_rate[0],
-                                 theta, theta_dot)                                # (28)
-        alpha_phi = tilt_accel(g.roll_kp, g.roll_kv, phi_r, tilt_ref_rate[1], phi, phi_dot)  # (29)
+        if g.tilt_flatness:           # Remark 2 exactly: from the reference's jerk and snap
+            jerk, snap = self.trajectory.jerk_and_snap(t_s)
+            m = M[0, 0]
+            tr = tilt_reference_rates(u_f, m * jerk[:3], m * snap[:3], psi, zeta_r_dot[3],
+                                      zeta_r_ddot[3])
+            tilt_ref_rate = np.array([tr.theta_dot, tr.phi_dot])
+            tilt_ref_accel = np.array([tr.theta_ddot, tr.phi_ddot])
+        else:
+            tilt_ref_rate = (self.tilt_rate_ff(np.array([theta_r, phi_r])) if self.tilt_rate_ff
+                             else np.zeros(2))                                    # Remark 2
+            tilt_ref_accel = np.zeros(2)
+        alpha_theta = tilt_ref_accel[0] + tilt_accel(
+            g.pitch_kp, g.pitch_kv, theta_r, tilt_ref_rate[0], theta, theta_dot)  # (28)
+        alpha_phi = tilt_ref_accel[1] + tilt_accel(
+            g.roll_kp, g.roll_kv, phi_r, tilt_ref_rate[1], phi, phi_dot)          # (29)
         alpha[4], alpha[5] = alpha_theta, alpha_phi
         u_mu = torque_demand(M, h, alpha)                                         # (30)
         mu_b = body_torque(u_mu, xi[3:6])                                         # (31)
@@ -158,5 +171,5 @@ class PaperController:
         M_norm, M0_norm = mass_matrix_norms(M)                                    # Fig. 10
         self.last = ControllerInternals(
             t_s, x_d, zeta_r, zeta_r_dot, self.clik.error.copy(), f_z, theta_r, phi_r,
-            alpha, M_norm, M0_norm)
+            alpha, M_norm, M0_norm, sigma_clik.copy())
         return Commands(rotor_thrust_n=f, joint_torque_nm=tau)

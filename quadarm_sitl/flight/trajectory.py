@@ -1,5 +1,6 @@
 """Desired end-effector trajectories x_e,d(t) = [p_e,d (world z-up), phi_e,d (ZYX)] and
-their first two time derivatives, all from the same closed forms (no finite differences).
+their first four time derivatives (velocity, acceleration, jerk, snap), all from the same
+closed forms (no finite differences).
 
 Every kind starts at the EE's initial pose (and holds it until `start_s`):
 - hover: the start pose, held;
@@ -36,23 +37,27 @@ if TYPE_CHECKING:
 ZERO6 = np.zeros(6)
 
 
-def time_law(kind: str, tau: float) -> tuple[float, float, float]:
-    """s(tau), ds/dtau and d2s/dtau2 on [0, 1]; quintic: 10 tau^3 - 15 tau^4 + 6 tau^5
-    (zero rate and acceleration at both ends)."""
+def time_law(kind: str, tau: float) -> tuple[float, float, float, float, float]:
+    """s(tau) and its first four derivatives in tau on [0, 1]; quintic:
+    10 tau^3 - 15 tau^4 + 6 tau^5 (zero rate and acceleration at both ends; its jerk
+    steps at the ends, so its snap is an impulse there, left out)."""
     if tau <= 0.0:
-        return 0.0, 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0
     if tau >= 1.0:
-        return 1.0, 0.0, 0.0
+        return 1.0, 0.0, 0.0, 0.0, 0.0
     if kind == "linear":
-        return tau, 1.0, 0.0
+        return tau, 1.0, 0.0, 0.0, 0.0
     return (tau ** 3 * (10 - 15 * tau + 6 * tau * tau),
             30 * tau * tau * (1 - tau) ** 2,
-            60 * tau * (1 - tau) * (1 - 2 * tau))
+            60 * tau * (1 - tau) * (1 - 2 * tau),
+            60 - 360 * tau + 360 * tau * tau,
+            720 * tau - 360)
 
 
 class DesiredTrajectory:
     """The reference of the controller contract: `reference(t_s) -> (x_e_d, x_e_d_dot)`;
-    `reference.acceleration(t_s)` gives x_e_d_ddot from the same polynomials."""
+    `reference.acceleration(t_s)` gives x_e_d_ddot and `reference.jerk_and_snap(t_s)` the
+    third and fourth derivatives, from the same closed forms."""
 
     def __init__(self, spec: Trajectory, ee_start_p_world_m, ee_start_euler_zyx_rad):
         self.spec = spec
@@ -72,44 +77,56 @@ class DesiredTrajectory:
             self._helix_basis[:3, 2], self._helix_basis[3:, 3] = a, turn
         self._last: tuple[float, tuple] | None = None    # (t_s, its evaluation)
 
-    def _at(self, t_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The evaluation at t_s, once a time: a tick's controller and metrics ask for the
-        same t; each caller gets its own copies."""
+    def _at(self, t_s: float) -> tuple[np.ndarray, ...]:
+        """x_e,d(t_s) and its four derivatives, evaluated once a time: a tick's controller
+        and metrics ask for the same t; each caller gets its own copies."""
         if self._last is None or self._last[0] != t_s:
             self._last = (t_s, self._evaluate(t_s))
-        x, x_dot, x_ddot = self._last[1]
-        return x.copy(), x_dot.copy(), x_ddot.copy()
+        return tuple(a.copy() for a in self._last[1])
 
     def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """x_e,d(t) (6) and its time derivative (6)."""
-        x, x_dot, _ = self._at(t_s)
-        return x, x_dot
+        return self._at(t_s)[:2]
 
     def acceleration(self, t_s: float) -> np.ndarray:
         """The second time derivative of x_e,d(t) (6)."""
         return self._at(t_s)[2]
 
+    def jerk_and_snap(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """The third and fourth time derivatives of x_e,d(t) (6 each). Where the
+        trajectory's law steps its acceleration or jerk (the linear law's corners, the
+        quintic's ends), the impulses are left out: the derivatives on either side."""
+        return self._at(t_s)[3:]
+
     def _hover(self, t_s: float):
-        return self.x0.copy(), ZERO6.copy(), ZERO6.copy()
+        return (self.x0.copy(),) + tuple(ZERO6.copy() for _ in range(4))
 
     def _helix(self, t_s: float):
         """p(s) = p0 + r (cos ws - 1) u + r sin ws (a x u) + rise s a, with a the axis, u the
         start direction (from the axis to the start), w = 2 pi turns; angles e0 + turn s.
         In the basis B = [u, a x u, a, turn]: x - x0 = B c(s), dx/ds = B c'(s),
-        d2x/ds2 = B c''(s), c = [r (cos ws - 1), r sin ws, rise s, s]."""
+        d2x/ds2 = B c''(s), c = [r (cos ws - 1), r sin ws, rise s, s], and on to d4x/ds4;
+        the time derivatives by the chain rule (Faa di Bruno) with s_dot .. s_dddd."""
         spec = self.spec
         T = spec.move_duration_s
-        s, ds, dds = time_law(spec.time_law, (t_s - spec.start_s) / T)
-        s_dot, s_ddot = ds / T, dds / T ** 2
+        s, *ds = time_law(spec.time_law, (t_s - spec.start_s) / T)
+        s1, s2, s3, s4 = (d / T ** (n + 1) for n, d in enumerate(ds))
         r, w = spec.radius_m, 2 * math.pi * spec.turns
         rise = spec.pitch_m_per_turn * spec.turns
         c, sn = math.cos(w * s), math.sin(w * s)
-        coeffs = np.array([[r * (c - 1), -r * w * sn, -r * w * w * c],   # c, c', c''
-                           [r * sn, r * w * c, -r * w * w * sn],
-                           [rise * s, rise, 0.0],
-                           [s, 1.0, 0.0]])
-        x_s, dx_ds, d2x_ds2 = (self._helix_basis @ coeffs).T
-        return self.x0 + x_s, dx_ds * s_dot, d2x_ds2 * s_dot ** 2 + dx_ds * s_ddot
+        # c and its derivatives d^n c / ds^n, n = 0..4 (columns)
+        coeffs = np.array([
+            [r * (c - 1), -r * w * sn, -r * w ** 2 * c, r * w ** 3 * sn, r * w ** 4 * c],
+            [r * sn, r * w * c, -r * w ** 2 * sn, -r * w ** 3 * c, r * w ** 4 * sn],
+            [rise * s, rise, 0.0, 0.0, 0.0],
+            [s, 1.0, 0.0, 0.0, 0.0]])
+        x_s, d1, d2, d3, d4 = (self._helix_basis @ coeffs).T
+        return (self.x0 + x_s,
+                d1 * s1,
+                d2 * s1 ** 2 + d1 * s2,
+                d3 * s1 ** 3 + 3 * d2 * s1 * s2 + d1 * s3,
+                d4 * s1 ** 4 + 6 * d3 * s1 ** 2 * s2 + d2 * (3 * s2 ** 2 + 4 * s1 * s3)
+                + d1 * s4)
 
     def _waypoints(self, t_s: float):
         if self._pieces is not None:
@@ -120,20 +137,21 @@ class DesiredTrajectory:
             t1, target = row[0], np.asarray(row[1:])
             if t_s < t1:
                 T = t1 - prev_t
-                s, ds, dds = time_law(spec.time_law, (t_s - prev_t) / T)
+                s, *ds = time_law(spec.time_law, (t_s - prev_t) / T)
                 step = target - prev
-                return self.x0 + prev + step * s, step * ds / T, step * dds / T ** 2
+                return (self.x0 + prev + step * s,) + tuple(
+                    step * d / T ** (n + 1) for n, d in enumerate(ds))
             prev_t, prev = t1, target
-        return self.x0 + prev, ZERO6.copy(), ZERO6.copy()
+        return (self.x0 + prev,) + tuple(ZERO6.copy() for _ in range(4))
 
     def _min_jerk(self, t_s: float):
         for t_first, t_last, piece in self._pieces:
             if t_s < t_last:
                 if t_s <= t_first:        # before the piece (the start, or a hold)
                     break
-                return (self.x0 + piece(t_s), piece(t_s, 1), piece(t_s, 2))
+                return (self.x0 + piece(t_s),) + tuple(piece(t_s, n) for n in range(1, 5))
         offset = _offset_at(self.spec, t_s)
-        return self.x0 + offset, ZERO6.copy(), ZERO6.copy()
+        return (self.x0 + offset,) + tuple(ZERO6.copy() for _ in range(4))
 
 
 def _knots(spec: Trajectory) -> list[tuple[float, np.ndarray]]:
