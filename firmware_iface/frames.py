@@ -52,6 +52,17 @@ def euler_rate_map(euler_zyx_rad) -> np.ndarray:
                      [1.0, 0.0, -sth]])
 
 
+def euler_rate_map_dot(euler_zyx_rad, euler_rate) -> np.ndarray:
+    """d/dt T(phi_b) of eq. (9) when the angles move at euler_rate = d/dt [psi, theta, phi]."""
+    psi, theta, _phi = euler_zyx_rad
+    dpsi, dtheta, _dphi = euler_rate
+    cps, sps = math.cos(psi), math.sin(psi)
+    cth, sth = math.cos(theta), math.sin(theta)
+    return np.array([[0.0, -cps * dpsi, -sps * cth * dpsi - cps * sth * dtheta],
+                     [0.0, -sps * dpsi, cps * cth * dpsi - sps * sth * dtheta],
+                     [0.0, 0.0, -cth * dtheta]])
+
+
 def body_rate_map(euler_zyx_rad) -> np.ndarray:
     """Q(theta, phi) = R_b^T T(phi_b): omega_body = Q d/dt [psi, theta, phi] (it does not
     depend on psi)."""

@@ -549,7 +549,7 @@ def test_clik_at_a_singularity_raises_naming_the_matrix_and_the_configuration(ve
     x_d = np.array([0.2, -0.1, 0.8, 0.3, 0.1, 0.0])
     regular = Clik(model, 50.0, 0.004)
     regular.zeta_r = zeta.copy()
-    _, zeta_r_dot = regular.step(x_d, np.zeros(6), sigma, None)
+    _, zeta_r_dot, _ = regular.step(x_d, np.zeros(6), sigma, None)
     J_zeta = model.ee_pose_jacobian(xi_from(zeta, sigma))[2][:, ZETA_COLS]
     rhs = 50.0 * regular.error
     R_e = model.ee_pose_jacobian(xi_from(zeta, sigma))[1]

@@ -30,7 +30,17 @@ class Gains:
     arm_kp: float
     arm_kv: float
     rotor_lag_lead: bool
+    clik_exact_accel: bool = False
+    clik_planned_tilt: bool = False
     tilt_flatness: bool = False
+    tilt_coupling: bool = False
+    pose_observer: bool = False
+    observer_accel_std_m_s2: float = 0.5
+    observer_angular_accel_std_rad_s2: float = 5.0
+    observer_accel_drift_m_s3: float = 0.0
+    observer_angular_accel_drift_rad_s3: float = 0.0
+    translation_adaptation_rate: float = 0.0
+    position_ki: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -62,7 +72,21 @@ def gains_from_table(t: Table) -> Gains:
         attitude_feedforward_tau_s=tau("attitude_feedforward_tau_s"),
         arm_kp=k("arm_kp"), arm_kv=k("arm_kv"),
         rotor_lag_lead=t.boolean("rotor_lag_lead"),
+        clik_exact_accel=t.boolean("clik_exact_accel", False),
+        clik_planned_tilt=t.boolean("clik_planned_tilt", False),
         tilt_flatness=t.boolean("tilt_flatness", False),
+        tilt_coupling=t.boolean("tilt_coupling", False),
+        pose_observer=t.boolean("pose_observer", False),
+        observer_accel_std_m_s2=t.number("observer_accel_std_m_s2", 0.5, lo=0.0, lo_open=True,
+                                         hi=1e3),
+        observer_angular_accel_std_rad_s2=t.number("observer_angular_accel_std_rad_s2", 5.0,
+                                                   lo=0.0, lo_open=True, hi=1e4),
+        observer_accel_drift_m_s3=t.number("observer_accel_drift_m_s3", 0.0, lo=0.0, hi=1e4),
+        observer_angular_accel_drift_rad_s3=t.number("observer_angular_accel_drift_rad_s3",
+                                                     0.0, lo=0.0, hi=1e5),
+        translation_adaptation_rate=t.number("translation_adaptation_rate", 0.0, lo=0.0,
+                                             hi=1e3),
+        position_ki=t.number("position_ki", 0.0, lo=0.0, hi=1e4),
     )
     t.done()
     return g

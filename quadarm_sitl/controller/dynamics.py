@@ -46,6 +46,7 @@ class NominalModel:
         self._upper = np.triu(np.ones((self.model.nv, self.model.nv), bool))
         self.inertia_scale = inertia_scale
         self.gravity_scale = inertia_scale if scale_gravity else 1.0
+        self.gravity_term = np.zeros(self.model.nv)   # g(xi) as in the last dynamics()'s h
 
     def dynamics(self, xi: np.ndarray, xi_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nominal M(xi) (11x11, symmetric) and h = C(xi, xi_dot) xi_dot + g(xi) (eq. 12)."""
@@ -55,7 +56,13 @@ class NominalModel:
         nle = pin.nonLinearEffects(model, data, xi, xi_dot)
         g = pin.computeGeneralizedGravity(model, data, xi)
         s = self.inertia_scale
-        return s * M, s * (nle - g) + self.gravity_scale * g
+        self.gravity_term = self.gravity_scale * g
+        return s * M, s * (nle - g) + self.gravity_term
+
+    def ee_jacobian(self, xi: np.ndarray) -> np.ndarray:
+        """The 6x11 Jacobian of ee_pose_jacobian alone (its own copy)."""
+        return pin.computeFrameJacobian(self.model, self.data, xi, self.ee_frame_id,
+                                        pin.LOCAL_WORLD_ALIGNED).copy()
 
     def ee_pose_jacobian(self, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """EE position (world), rotation R_e, and the 6x11 Jacobian of [p_e_dot; omega_e]

@@ -9,6 +9,7 @@ class LowPass:
     """y' = (x - y) / tau. tau = 0 passes x through."""
 
     def __init__(self, tau_s: float, dt_s: float):
+        self.tau = tau_s
         self.a = 0.0 if tau_s <= 0 else tau_s / (tau_s + dt_s)
         self.y = None
 
@@ -16,6 +17,12 @@ class LowPass:
         x = np.asarray(x, float)
         self.y = x.copy() if self.y is None else self.a * self.y + (1.0 - self.a) * x
         return self.y
+
+    def rate(self, x: np.ndarray, x_dot: np.ndarray) -> np.ndarray:
+        """dy/dt = (x - y) / tau after the last call; x_dot itself when tau = 0."""
+        if self.tau <= 0 or self.y is None:
+            return np.asarray(x_dot, float)
+        return (np.asarray(x, float) - self.y) / self.tau
 
 
 class DirtyDerivative:

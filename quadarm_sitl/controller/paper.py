@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from quadarm_iface.controller import Rates, Reference
+from quadarm_iface.frames import rotation_from_zyx
 from quadarm_iface.types import Commands, Measurements
 from quadarm_sim.vehicle import VehicleParams
 
@@ -26,9 +27,10 @@ from .allocation import RotorAllocation
 from .arm import joint_accel, joint_torque
 from .attitude import body_torque, tilt_accel, torque_demand
 from .clik import Clik
-from .dynamics import NominalModel, mass_matrix_norms
+from .dynamics import P, NominalModel, mass_matrix_norms
 from .filters import DirtyDerivative, LowPass
 from .flatness import tilt_reference_rates
+from .pose_observer import PoseObserver
 from .rotor_lag import RotorLagLead
 from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
 
@@ -84,6 +86,23 @@ class PaperController:
         self.rotor_lag_lead = (RotorLagLead(vehicle.rotors, self.dt)
                                if gains.rotor_lag_lead and vehicle.rotors.has_lag else None)
         self.trajectory = reference
+        self.pose_observer = None
+        if gains.pose_observer:
+            sn = vehicle.sensors
+            self.pose_observer = PoseObserver(
+                self.dt, 1.0 / rates.pose_hz,
+                sigma_z=[sn.position_noise_std_m] * 3 + [sn.attitude_noise_std_rad] * 3,
+                sigma_a=[gains.observer_accel_std_m_s2] * 3
+                + [gains.observer_angular_accel_std_rad_s2] * 3,
+                sigma_b=[gains.observer_accel_drift_m_s3] * 3
+                + [gains.observer_angular_accel_drift_rad_s3] * 3,
+                wrap=[0, 0, 0, 1, 1, 1])
+            self._pose_accel = np.zeros(6)
+        # the scale of the translational inertia (rows p of M and C), adapted in flight
+        self.translation_scale = 1.0
+        self._position_integral = np.zeros(3)     # of p_r - p (gains position_ki)
+        self._psi_r_rates = (0.0, 0.0)            # the last tick's psi_r_dot, psi_r_ddot
+        self.g_m_s2 = vehicle.gravity_m_s2
         self.last: ControllerInternals | None = None    # what the last step computed
         self._started = False
 
@@ -91,14 +110,68 @@ class PaperController:
         """The last step's internals by name (the contract's optional part)."""
         return None if self.last is None else self.last.as_dict()
 
-    def _estimate_rates(self, meas: Measurements) -> np.ndarray:
+    def _observe(self, t_s: float, meas: Measurements, pose: np.ndarray):
+        """The pose observer's pose and rate at t_s (the joints' rate as before)."""
+        obs = self.pose_observer
+        obs.predict(t_s, self._pose_accel)
+        if meas.pose_stamp_s != self._pose_stamp:
+            obs.correct(pose, meas.pose_stamp_s)
+            self._pose_stamp = meas.pose_stamp_s
+        if meas.joint_stamp_s != self._joint_stamp:
+            dt = None if self._joint_stamp is None else meas.joint_stamp_s - self._joint_stamp
+            self._joint_rate = self.joint_velocity(meas.q_joint_rad, dt)
+            self._joint_stamp = meas.joint_stamp_s
+        return obs.x.copy(), np.concatenate([obs.v, self._joint_rate])
+
+    def _adapt_translation(self, M, h, alpha_p, p_err, p_dot_err):
+        """The rows p of M and of h's C xi_dot part scaled by the estimate s of the true
+        translational inertia over the nominal one, and s adapted (Slotine and Li, Int. J.
+        Robotics Research 6(3), 1987, the adaptive computed torque with one parameter):
+
+          s_dot = -gamma alpha_p^T (e_v + lambda e_p),  e = actual - reference (zeta_r),
+          lambda = Kp,P / Kp,V
+
+        The vehicle lags behind an acceleration its inertia was underrated for: e then
+        points against alpha_p and s grows. In hover (alpha_p ~ 0) s holds; gravity is
+        not scaled (the nominal g(xi) is the model's, eq. 12)."""
+        g = self.gains
+        sliding = p_dot_err + (g.position_kp / g.position_kv) * p_err
+        s = self.translation_scale - g.translation_adaptation_rate * self.dt * float(
+            alpha_p @ sliding)
+        self.translation_scale = s = min(2.0, max(0.5, s))
+        M_p, h_p = M.copy(), h.copy()
+        grav = self.model.gravity_term
+        M_p[P] *= s
+        h_p[P] = s * (h[P] - grav[P]) + grav[P]
+        return M_p, h_p
+
+    def _predicted_pose_accel(self, M, h, alpha, euler_zyx_rad, f) -> np.ndarray:
+        """The pose's acceleration the nominal model predicts for these commands, as the
+        observer's input: the rows p of eq. (12) solved for p_ddot with the force the
+        rotors give, u_f = R_b [0, 0, f_z]^T (13), (15), and the other accelerations as
+        asked; the Euler angles' as asked (alpha_phi: the torque channel is fully
+        actuated)."""
+        f_z = float(np.sum(f))                                                    # (15)
+        u_f = rotation_from_zyx(euler_zyx_rad)[:, 2] * f_z                        # (13)
+        rest = M[P, 3:] @ alpha[3:]
+        p_ddot = np.linalg.solve(M[P, P], u_f - h[P] - rest)                      # (12)
+        return np.concatenate([p_ddot, alpha[3:6]])
+
+    def _estimate_rates(self, t_s: float, meas: Measurements):
+        """(pose, xi_dot): the measured pose and xi_dot from the first-order filter, or the
+        pose observer's pose and rate (gains `pose_observer`)."""
+        pose = np.concatenate([meas.p_world_m, meas.euler_zyx_rad])
+        if self.pose_observer is not None:
+            return self._observe(t_s, meas, pose)
+        return pose, self._filtered_rates(meas, pose)
+
+    def _filtered_rates(self, meas: Measurements, pose: np.ndarray) -> np.ndarray:
         """xi_dot from the first-order filter on measured positions (paper Section IV).
 
         Per sample: each new sample updates the filter with the time since the previous
         one and the estimate is held between samples. Per tick: the held values are
         filtered at the control rate (the 25 Hz pose then reads as a staircase).
         """
-        pose = np.concatenate([meas.p_world_m, meas.euler_zyx_rad])
         if not self.gains.velocity_filter_per_sample:
             self._pose_rate = self.pose_velocity(pose)
             self._joint_rate = self.joint_velocity(meas.q_joint_rad)
@@ -113,12 +186,35 @@ class PaperController:
                 self._joint_stamp = meas.joint_stamp_s
         return np.concatenate([self._pose_rate, self._joint_rate])
 
+    def _clik_tilt(self, t_s: float, xi: np.ndarray, xi_dot: np.ndarray):
+        """The tilt sigma_b the CLIK (16) takes, its rate and its acceleration (None: not
+        known). The paper's: the measured sigma_b (low-passed if configured), at the
+        measured rate. Planned (gains `clik_planned_tilt`): the tilt the reference needs,
+        sigma_p of (25), (27) for the EE reference's acceleration and the yaw reference,
+        with its rates from the reference's jerk and snap (flatness), plus the measured
+        deviation from it, low-passed: the arm is asked to compensate the tilt the vehicle
+        will fly, not the one it flew a filter's lag ago."""
+        sigma, sigma_dot = xi[4:6], xi_dot[4:6]
+        if not self.gains.clik_planned_tilt:
+            return self.sigma_lowpass(sigma), self.sigma_lowpass.rate(sigma, sigma_dot), None
+        a = self.trajectory.acceleration(t_s)[:3] + np.array([0.0, 0.0, self.g_m_s2])
+        jerk, snap = self.trajectory.jerk_and_snap(t_s)
+        psi = xi[3] if self.clik.zeta_r is None else self.clik.zeta_r[3]
+        _f, theta_p, phi_p = thrust_and_tilt(a, psi)                              # (24)-(27)
+        tr = tilt_reference_rates(a, jerk[:3], snap[:3], psi, *self._psi_r_rates)
+        plan = np.array([theta_p, phi_p])
+        plan_dot = np.array([tr.theta_dot, tr.phi_dot])
+        deviation = self.sigma_lowpass(sigma - plan)
+        deviation_dot = self.sigma_lowpass.rate(sigma - plan, sigma_dot - plan_dot)
+        return (plan + deviation, plan_dot + deviation_dot,
+                np.array([tr.theta_ddot, tr.phi_ddot]))
+
     def step(self, t_s: float, meas: Measurements) -> Commands:
         g = self.gains
-        xi = np.concatenate([meas.p_world_m, meas.euler_zyx_rad, meas.q_joint_rad])
-        xi_dot = self._estimate_rates(meas)
+        pose, xi_dot = self._estimate_rates(t_s, meas)
+        xi = np.concatenate([pose, meas.q_joint_rad])
         x_d, x_d_dot = self.trajectory(t_s)
-        sigma_clik = self.sigma_lowpass(xi[4:6])
+        sigma_clik, sigma_clik_dot, sigma_clik_ddot = self._clik_tilt(t_s, xi, xi_dot)
         if not self._started:
             self.clik.reset(np.concatenate([xi[:4], xi[6:]]), x_d, sigma_clik)
             self._started = True
@@ -126,15 +222,25 @@ class PaperController:
         p_dot, psi_dot, theta_dot, phi_dot, q_dot = xi_dot[:3], xi_dot[3], xi_dot[4], xi_dot[5], xi_dot[6:]
 
         # Top layer: CLIK (16) on the measured sigma_b (low-passed if configured).
-        zeta_r, zeta_r_dot = self.clik.step(
-            x_d, x_d_dot, sigma_clik, xi_dot[4:6] if g.clik_sigma_rate else None)
-        zeta_r_ddot = (self.reference_accel(zeta_r_dot) if self.reference_accel
-                       else np.zeros(9))
+        # Its reference accelerations: exact (16'), or the output differentiated through a
+        # filter (Remark 1), or none.
+        exact = g.clik_exact_accel
+        zeta_r, zeta_r_dot, zeta_r_ddot = self.clik.step(
+            x_d, x_d_dot, sigma_clik, sigma_clik_dot if g.clik_sigma_rate else None,
+            x_d_ddot=self.trajectory.acceleration(t_s) if exact else None,
+            sigma_b_motion=sigma_clik_dot, sigma_b_accel=sigma_clik_ddot)
+        if not exact:
+            zeta_r_ddot = (self.reference_accel(zeta_r_dot) if self.reference_accel
+                           else np.zeros(9))
+        self._psi_r_rates = (zeta_r_dot[3], zeta_r_ddot[3])
 
         # Bottom layer, nominal inverse dynamics at the measured state.
         M, h = self.model.dynamics(xi, xi_dot)
         alpha_p = position_accel(g.position_kp, g.position_kv, zeta_r[:3], zeta_r_dot[:3],
                                  zeta_r_ddot[:3], p, p_dot)                      # (20)
+        if g.position_ki > 0:         # (20) with integral action (not in the paper)
+            self._position_integral += self.dt * (zeta_r[:3] - p)
+            alpha_p = alpha_p + g.position_ki * self._position_integral
         alpha_psi = yaw_accel(g.yaw_kp, g.yaw_kv, zeta_r[3], zeta_r_dot[3], zeta_r_ddot[3],
                               psi, psi_dot)                                       # (21)
         alpha_q = joint_accel(g.arm_kp, g.arm_kv, zeta_r[4:], zeta_r_dot[4:], zeta_r_ddot[4:],
@@ -142,7 +248,12 @@ class PaperController:
         # alpha = [alpha_p, alpha_psi, alpha_theta, alpha_phi, alpha_q]; the tilt
         # accelerations follow from (24)-(29) and are zero in (23)
         alpha = np.concatenate([alpha_p, [alpha_psi, 0.0, 0.0], alpha_q])
-        u_f = force_demand(M, h, alpha)                                           # (23)
+        if g.translation_adaptation_rate > 0:
+            M_p, h_p = self._adapt_translation(M, h, alpha_p, p - zeta_r[:3],
+                                               p_dot - zeta_r_dot[:3])
+        else:
+            M_p, h_p = M, h
+        u_f = force_demand(M_p, h_p, alpha)                                       # (23)
         f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                           # (24)-(27)
         if g.tilt_flatness:           # Remark 2 exactly: from the reference's jerk and snap
             jerk, snap = self.trajectory.jerk_and_snap(t_s)
@@ -151,6 +262,9 @@ class PaperController:
                                       zeta_r_ddot[3])
             tilt_ref_rate = np.array([tr.theta_dot, tr.phi_dot])
             tilt_ref_accel = np.array([tr.theta_ddot, tr.phi_ddot])
+            if g.tilt_coupling:       # the terms (23) leaves out, with the tilt fed forward
+                u_f = u_f + M_p[P, 4:6] @ tilt_ref_accel
+                f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                   # (24)-(27)
         else:
             tilt_ref_rate = (self.tilt_rate_ff(np.array([theta_r, phi_r])) if self.tilt_rate_ff
                              else np.zeros(2))                                    # Remark 2
@@ -164,6 +278,8 @@ class PaperController:
         mu_b = body_torque(u_mu, xi[3:6])                                         # (31)
         tau = joint_torque(M, h, alpha)                                           # (33)
         f = self.allocation(f_z, mu_b)                                            # (32)
+        if self.pose_observer is not None:
+            self._pose_accel = self._predicted_pose_accel(M_p, h_p, alpha, xi[3:6], f)
         if self.rotor_lag_lead:            # the led setpoints, back within the limits
             w = self.allocation.N @ self.rotor_lag_lead(f)                        # (15)
             f = self.allocation(w[0], w[1:])                                      # (32)
