@@ -21,6 +21,12 @@ With a motor lag 1 / (tau_m s + 1) on the torque (the Pelican's rotors: tau_m 12
 gains the factor (tau_m s + 1) on its s^4 (tau s + 1) term; a profile with
 rotor_lag_lead = true leads the lag away (tau_m s + 1 in front of it), so its loop is the
 lag-free one, less the one tick of the backward difference the lead takes.
+With integral action on position (position_ki: alpha_x = -Kp,V x' - Kp,P x - Kp,I int x)
+the position factor is (Kp,V s^2 + Kp,P s + Kp,I) and the rest is multiplied by s. A profile
+with the pose observer takes its velocities without the first-order filter (D = s: the
+observer's own dynamics are left out, as the sampling is), and one with tilt_flatness
+feeds the tilt references' rates forward from the reference alone (F = 0: nothing of it
+is in the loop).
 Usage: python tools/hover_poles.py [gains.toml] [--motor-lag-s 0.025]
 """
 
@@ -33,26 +39,32 @@ from quadarm_sim.tomlcheck import load_toml
 
 
 def poles(kp_att: float, kv_att: float, kp_pos: float, kv_pos: float,
-          ff_tau: float = 0.0, lag_s: float = 0.0) -> np.ndarray:
+          ff_tau: float = 0.0, lag_s: float = 0.0, ki_pos: float = 0.0) -> np.ndarray:
     """Roots of s^4 (tau s + 1)(tau_m s + 1) + (k_V s + k_P) s^2 (tau s + 1)
     + (k_V s [ff] + k_P (tau s + 1)) (Kp,V s + Kp,P); without feedforward tau = 0 and the
-    k_V s [ff] term is 0 (the polynomials of the module docstring)."""
+    k_V s [ff] term is 0 (the polynomials of the module docstring); with Kp,I all of it
+    times s, the position factor Kp,V s^2 + Kp,P s + Kp,I."""
     P = np.polynomial.polynomial
     ff = [1.0, ff_tau] if ff_tau > 0 else [1.0]
     lhs = P.polymul(P.polymul([0, 0, 0, 0, 1], ff), [1.0, lag_s])
     lhs = P.polyadd(lhs, P.polymul(P.polymul([0, 0, kp_att, kv_att], [1.0]), ff))
     outer = ([kp_att, kv_att + kp_att * ff_tau] if ff_tau > 0 else [kp_att])
-    rhs = P.polymul(outer, [kp_pos, kv_pos])
+    position = [kp_pos, kv_pos]
+    if ki_pos > 0:
+        lhs, position = P.polymul(lhs, [0, 1]), [ki_pos, kp_pos, kv_pos]
+    rhs = P.polymul(outer, position)
     return np.roots(P.polyadd(lhs, rhs)[::-1])       # np.roots drops leading zeros
 
 
 def delay_margin_s(kp_att: float, kv_att: float, kp_pos: float, kv_pos: float,
-                   ff_tau: float, vel_tau: float, lag_s: float = 0.0) -> float:
+                   ff_tau: float, vel_tau: float, lag_s: float = 0.0,
+                   ki_pos: float = 0.0) -> float:
     w = np.logspace(-2, 3, 200_000)
     s = 1j * w
     D = s / (vel_tau * s + 1)
     F = s / (ff_tau * s + 1) if ff_tau > 0 else 0.0 * s
-    L = (kv_att * D + kp_att) / s**2 + (kv_att * F + kp_att) * (kv_pos * D + kp_pos) / s**4
+    L = (kv_att * D + kp_att) / s**2 + (kv_att * F + kp_att) * (kv_pos * D + kp_pos
+                                                                + ki_pos / s) / s**4
     L = L / (lag_s * s + 1)
     crossings = np.nonzero(np.diff(np.sign(np.abs(L) - 1.0)))[0]
     if crossings.size == 0:
@@ -71,15 +83,17 @@ def main() -> None:
         print(f"with a motor lag of {lag_s * 1e3:g} ms (led away where rotor_lag_lead = true)")
     for name, g in profiles.items():
         lag = 0.0 if g.get("rotor_lag_lead") else lag_s
+        ff_tau = 0.0 if g.get("tilt_flatness") else g["attitude_feedforward_tau_s"]
+        vel_tau = 0.0 if g.get("pose_observer") else g["velocity_filter_tau_s"]
+        ki = g.get("position_ki", 0.0)
         for axis in ("pitch", "roll"):
             r = poles(g[f"{axis}_kp"], g[f"{axis}_kv"], g["position_kp"], g["position_kv"],
-                      g["attitude_feedforward_tau_s"], lag)
+                      ff_tau, lag, ki)
             verdict = "UNSTABLE" if np.any(r.real > 0) else "stable"
             roots = ", ".join(f"{z.real:+.2f}{z.imag:+.2f}j" for z in r)
             margin = "" if verdict == "UNSTABLE" else "  delay margin %.0f ms" % (1e3 * (
                 delay_margin_s(g[f"{axis}_kp"], g[f"{axis}_kv"], g["position_kp"],
-                               g["position_kv"], g["attitude_feedforward_tau_s"],
-                               g["velocity_filter_tau_s"], lag)))
+                               g["position_kv"], ff_tau, vel_tau, lag, ki)))
             print(f"{name:14s} {axis:5s}: {verdict:8s} poles {roots}{margin}")
 
 

@@ -35,6 +35,9 @@ from .rotor_lag import RotorLagLead
 from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
 
 
+ADAPTATION_ACCEL_M_S2 = 0.2    # a_0 of the adaptation's normalisation (_adapt_translation)
+
+
 class ControllerInternals(NamedTuple):
     """What the controller computed at one tick (for logs and plots)."""
     t_s: float
@@ -123,21 +126,26 @@ class PaperController:
             self._joint_stamp = meas.joint_stamp_s
         return obs.x.copy(), np.concatenate([obs.v, self._joint_rate])
 
-    def _adapt_translation(self, M, h, alpha_p, p_err, p_dot_err):
+    def _adapt_translation(self, M, h, p_r_ddot, p_err, p_dot_err):
         """The rows p of M and of h's C xi_dot part scaled by the estimate s of the true
         translational inertia over the nominal one, and s adapted (Slotine and Li, Int. J.
-        Robotics Research 6(3), 1987, the adaptive computed torque with one parameter):
+        Robotics Research 6(3), 1987, the adaptive computed torque with one parameter and
+        the reference's acceleration as its regressor):
 
-          s_dot = -gamma alpha_p^T (e_v + lambda e_p),  e = actual - reference (zeta_r),
-          lambda = Kp,P / Kp,V
+          s_dot = -gamma p_r_ddot^T (e_v + lambda e_p) / (a_0^2 + |p_r_ddot|^2),
+          e = actual - reference (zeta_r), lambda = Kp,P / Kp,V
 
+        normalised (the gradient law's rate does not grow with the square of the
+        acceleration; a_0 = ADAPTATION_ACCEL_M_S2 keeps it finite in hover).
         The vehicle lags behind an acceleration its inertia was underrated for: e then
-        points against alpha_p and s grows. In hover (alpha_p ~ 0) s holds; gravity is
-        not scaled (the nominal g(xi) is the model's, eq. 12)."""
+        points against p_r_ddot and s grows. The regressor is the reference's alone, so
+        the measurement noise in e averages out (with alpha_p, which carries the same
+        noise as e, s would drift up). In hover (p_r_ddot = 0) s holds; gravity is not
+        scaled (the nominal g(xi) is the model's, eq. 12)."""
         g = self.gains
         sliding = p_dot_err + (g.position_kp / g.position_kv) * p_err
         s = self.translation_scale - g.translation_adaptation_rate * self.dt * float(
-            alpha_p @ sliding)
+            p_r_ddot @ sliding) / (ADAPTATION_ACCEL_M_S2 ** 2 + float(p_r_ddot @ p_r_ddot))
         self.translation_scale = s = min(2.0, max(0.5, s))
         M_p, h_p = M.copy(), h.copy()
         grav = self.model.gravity_term
@@ -249,7 +257,7 @@ class PaperController:
         # accelerations follow from (24)-(29) and are zero in (23)
         alpha = np.concatenate([alpha_p, [alpha_psi, 0.0, 0.0], alpha_q])
         if g.translation_adaptation_rate > 0:
-            M_p, h_p = self._adapt_translation(M, h, alpha_p, p - zeta_r[:3],
+            M_p, h_p = self._adapt_translation(M, h, zeta_r_ddot[:3], p - zeta_r[:3],
                                                p_dot - zeta_r_dot[:3])
         else:
             M_p, h_p = M, h

@@ -20,8 +20,9 @@ K is the steady-state gain of the Kalman filter of that model over one sample pe
 measurement noise sigma_z (the sensor's, from the vehicle's data sheet), white
 acceleration noise sigma_a and a random walk of b of intensity sigma_b (gains of the
 profile), from the discrete Riccati equation iterated to its fixed point (with sigma_b = 0
-and b = 0 it is the alpha-beta filter: Bar-Shalom, Li and Kirubarajan, Estimation with
-Applications to Tracking and Navigation, 2001, sec. 6.5). b only corrects the
+it is the alpha-beta filter of the continuous white-noise acceleration model: Bar-Shalom,
+Li and Kirubarajan, Estimation with Applications to Tracking and Navigation, 2001,
+sec. 6.5). b only corrects the
 prediction; the controller does not act on it. Angle residuals are wrapped.
 """
 
@@ -43,7 +44,7 @@ def steady_state_gain(T: float, sigma_z: float, sigma_a: float, sigma_b: float,
                                   [T ** 4 / 8, T ** 3 / 3, T ** 2 / 2],
                                   [T ** 3 / 6, T ** 2 / 2, T]])
     Q, R = Qa + Qb, sigma_z ** 2
-    P = np.eye(3)
+    P = np.diag([1.0, 1.0, 1.0 if sigma_b > 0 else 0.0])   # sigma_b = 0: no drift, b = 0
     for _ in range(iterations):
         P_prior = F @ P @ F.T + Q
         K = P_prior[:, 0] / (P_prior[0, 0] + R)
@@ -84,6 +85,7 @@ class PoseObserver:
         z = np.asarray(z, float)
         if self.x is None:
             self.x, self.t_s = z.copy(), stamp_s
+            self._history[round(stamp_s, 9)] = self.x
             return
         nu = z - self._history.get(round(stamp_s, 9), self.x)
         nu[self.wrap] = wrap_angle(nu[self.wrap])
