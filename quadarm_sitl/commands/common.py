@@ -231,8 +231,8 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                                         "(`quadarm-sitl scenarios` lists them); default "
                                         "builtin:paper_helix")
     p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
-    p.add_argument("--gains", help="default | delay_tolerant | table2 | pelican | tuned (or a "
-                                    "profile in the gains file)")
+    p.add_argument("--gains", help="default | lagfree | delay_tolerant | table2 | pelican | "
+                                    "tuned (or a profile in the gains file)")
     add_vehicle_option(p)
     p.add_argument("--gains-file", metavar="PATH",
                    help="the gains file --gains names a profile of (default: the packaged "

@@ -126,26 +126,25 @@ class PaperController:
             self._joint_stamp = meas.joint_stamp_s
         return obs.x.copy(), np.concatenate([obs.v, self._joint_rate])
 
-    def _adapt_translation(self, M, h, p_r_ddot, p_err, p_dot_err):
+    def _adapt_translation(self, M, h, a_ref, p_err, p_dot_err):
         """The rows p of M and of h's C xi_dot part scaled by the estimate s of the true
         translational inertia over the nominal one, and s adapted (Slotine and Li, Int. J.
-        Robotics Research 6(3), 1987, the adaptive computed torque with one parameter and
-        the reference's acceleration as its regressor):
+        Robotics Research 6(3), 1987, the adaptive computed torque with one parameter),
+        normalised, with the EE reference's acceleration a_ref as the regressor:
 
-          s_dot = -gamma p_r_ddot^T (e_v + lambda e_p) / (a_0^2 + |p_r_ddot|^2),
-          e = actual - reference (zeta_r), lambda = Kp,P / Kp,V
+          s_dot = -gamma a_ref^T (e_v + lambda e_p) / (a_0^2 + |a_ref|^2),
+          e = actual - reference (zeta_r),  lambda = Kp,P / Kp,V
 
-        normalised (the gradient law's rate does not grow with the square of the
-        acceleration; a_0 = ADAPTATION_ACCEL_M_S2 keeps it finite in hover).
         The vehicle lags behind an acceleration its inertia was underrated for: e then
-        points against p_r_ddot and s grows. The regressor is the reference's alone, so
-        the measurement noise in e averages out (with alpha_p, which carries the same
-        noise as e, s would drift up). In hover (p_r_ddot = 0) s holds; gravity is not
-        scaled (the nominal g(xi) is the model's, eq. 12)."""
+        points against a_ref and s grows. The regressor is the scenario's trajectory alone
+        (the vehicle's own reference acceleration carries the measured tilt, whose noise
+        is in e too, and drove s up); the normalisation (a_0 = ADAPTATION_ACCEL_M_S2)
+        keeps the rate from growing with the square of the acceleration. In hover
+        (a_ref = 0) s holds; gravity is not scaled (the nominal g(xi) is the model's)."""
         g = self.gains
         sliding = p_dot_err + (g.position_kp / g.position_kv) * p_err
         s = self.translation_scale - g.translation_adaptation_rate * self.dt * float(
-            p_r_ddot @ sliding) / (ADAPTATION_ACCEL_M_S2 ** 2 + float(p_r_ddot @ p_r_ddot))
+            a_ref @ sliding) / (ADAPTATION_ACCEL_M_S2 ** 2 + float(a_ref @ a_ref))
         self.translation_scale = s = min(2.0, max(0.5, s))
         M_p, h_p = M.copy(), h.copy()
         grav = self.model.gravity_term
@@ -257,8 +256,8 @@ class PaperController:
         # accelerations follow from (24)-(29) and are zero in (23)
         alpha = np.concatenate([alpha_p, [alpha_psi, 0.0, 0.0], alpha_q])
         if g.translation_adaptation_rate > 0:
-            M_p, h_p = self._adapt_translation(M, h, zeta_r_ddot[:3], p - zeta_r[:3],
-                                               p_dot - zeta_r_dot[:3])
+            M_p, h_p = self._adapt_translation(M, h, self.trajectory.acceleration(t_s)[:3],
+                                               p - zeta_r[:3], p_dot - zeta_r_dot[:3])
         else:
             M_p, h_p = M, h
         u_f = force_demand(M_p, h_p, alpha)                                       # (23)
