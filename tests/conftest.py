@@ -143,6 +143,7 @@ MODULE_MARKS = {
     "test_fuzz_pair": ("slow", "netns"),
     "test_ground_station": ("slow", "netns"),
     "test_guard": ("slow", "netns"),
+    "test_lagfree_flight": ("slow", "netns"),
     "test_lockstep_load": ("slow", "netns"),
     "test_one_summary": ("slow", "netns"),
     "test_one_verdict": ("slow", "netns"),
@@ -168,7 +169,7 @@ MODULE_SECONDS = {
     "test_fuzz_pair": 30, "test_guard": 26, "test_scenarios": 25, "test_sitl_processes": 25,
     "test_spec_recipes": 16, "test_wire_edges": 15, "test_cli_errors": 15,
     "test_one_verdict": 60, "test_user_internals": 40, "test_settled": 10,
-    "test_config_flown": 6,
+    "test_config_flown": 6, "test_lagfree_flight": 45,
 }
 
 
