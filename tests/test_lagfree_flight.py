@@ -4,12 +4,6 @@ wire in lockstep it flies the in-process flight within the wire's quantisation."
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
-import numpy as np
-
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.flight.inproc import run_inproc
 
@@ -31,18 +25,5 @@ def test_lagfree_takes_the_lag_out_of_the_paper_task():
 
 
 def test_lagfree_in_lockstep_equals_in_process(tmp_path):
-    from test_wire import WIRE_EE_POS_BOUND_M, WIRE_EE_ROT_BOUND_RAD
-    traces = {}
-    for transport in ("wire", "inproc"):
-        summary, trace = tmp_path / f"{transport}.json", tmp_path / f"{transport}.npz"
-        proc = subprocess.run(
-            [sys.executable, "-m", "quadarm_sitl.cli", "run", "--transport", transport,
-             "--gains", "lagfree", "--quiet", "--no-log", "--seed", "3",
-             "--summary", str(summary), "--trace", str(trace)],
-            capture_output=True, text=True, timeout=600)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        traces[transport] = (json.loads(summary.read_text()), np.load(trace)["ee"])
-    (w, tw), (i, ti) = traces["wire"], traces["inproc"]
-    assert w["stable"] and i["stable"] and tw.shape == ti.shape
-    assert np.max(np.abs(tw[:, 1:4] - ti[:, 1:4])) <= WIRE_EE_POS_BOUND_M
-    assert np.max(np.abs(tw[:, 4:] - ti[:, 4:])) <= WIRE_EE_ROT_BOUND_RAD
+    from test_wire import assert_lockstep_flies_the_in_process_flight
+    assert_lockstep_flies_the_in_process_flight(tmp_path, "--gains", "lagfree", "--seed", "3")

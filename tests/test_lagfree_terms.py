@@ -15,7 +15,7 @@ from quadarm_iface.frames import euler_rate_map, euler_rate_map_dot
 from quadarm_sim.description import EE_FRAME, build_xi_model
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.controller.clik import Clik
-from quadarm_sitl.controller.dynamics import NominalModel, xi_from
+from quadarm_sitl.controller.dynamics import NominalModel
 from quadarm_sitl.controller.flatness import tilt_reference_rates
 from quadarm_sitl.controller.pose_observer import PoseObserver, steady_state_gain
 from quadarm_sitl.controller.position import thrust_and_tilt

@@ -4,8 +4,6 @@ exactly, derivatives against finite differences) and flown."""
 
 import json
 import math
-import subprocess
-import sys
 import tomllib
 
 import numpy as np
@@ -261,18 +259,6 @@ def test_vertical_circle_meets_the_helix_bar_on_the_paper_vehicle(circle_runs, s
 @pytest.mark.slow
 @pytest.mark.netns
 def test_vertical_circle_in_lockstep_equals_in_process(tmp_path):
-    from test_wire import WIRE_EE_POS_BOUND_M, WIRE_EE_ROT_BOUND_RAD
-    traces = {}
-    for transport in ("wire", "inproc"):
-        summary, trace = tmp_path / f"{transport}.json", tmp_path / f"{transport}.npz"
-        proc = subprocess.run(
-            [sys.executable, "-m", "quadarm_sitl.cli", "run", "--transport", transport,
-             "--quiet", "--no-log", "--scenario", "builtin:vertical_circle", "--seed", "2",
-             "--summary", str(summary), "--trace", str(trace)],
-            capture_output=True, text=True, timeout=600)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        traces[transport] = (json.loads(summary.read_text()), np.load(trace)["ee"])
-    (w, tw), (i, ti) = traces["wire"], traces["inproc"]
-    assert w["stable"] and i["stable"] and tw.shape == ti.shape
-    assert np.max(np.abs(tw[:, 1:4] - ti[:, 1:4])) <= WIRE_EE_POS_BOUND_M
-    assert np.max(np.abs(tw[:, 4:] - ti[:, 4:])) <= WIRE_EE_ROT_BOUND_RAD
+    from test_wire import assert_lockstep_flies_the_in_process_flight
+    assert_lockstep_flies_the_in_process_flight(tmp_path, "--scenario", "builtin:vertical_circle",
+                                                "--seed", "2")

@@ -26,6 +26,25 @@ WIRE_EE_POS_BOUND_M = 1e-5
 WIRE_EE_ROT_BOUND_RAD = 1e-4
 
 
+def assert_lockstep_flies_the_in_process_flight(tmp_path, *run_args: str) -> None:
+    """`quadarm-sitl run RUN_ARGS` over the wire in lockstep and in process: both stable,
+    the EE's path the same within the wire's quantisation (the bounds above)."""
+    traces = {}
+    for transport in ("wire", "inproc"):
+        summary, trace = tmp_path / f"{transport}.json", tmp_path / f"{transport}.npz"
+        proc = subprocess.run(
+            [sys.executable, "-m", "quadarm_sitl.cli", "run", "--transport", transport,
+             "--quiet", "--no-log", *run_args, "--summary", str(summary),
+             "--trace", str(trace)],
+            capture_output=True, text=True, timeout=600)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        traces[transport] = (json.loads(summary.read_text()), np.load(trace)["ee"])
+    (w, tw), (i, ti) = traces["wire"], traces["inproc"]
+    assert w["stable"] and i["stable"] and tw.shape == ti.shape
+    assert np.max(np.abs(tw[:, 1:4] - ti[:, 1:4])) <= WIRE_EE_POS_BOUND_M
+    assert np.max(np.abs(tw[:, 4:] - ti[:, 4:])) <= WIRE_EE_ROT_BOUND_RAD
+
+
 def test_joint_state_round_trip_within_quantisation():
     codec = JointBusCodec()
     rng = np.random.default_rng(0)

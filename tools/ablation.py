@@ -29,8 +29,12 @@ TERMS = {
     "translation_adaptation_rate": ("translational inertia's scale adapted (off: nominal)",
                                     {"translation_adaptation_rate": 0.0}),
     "position_ki": ("integral action on position (off: none)", {"position_ki": 0.0}),
-    "clik_sigma_filter_tau_s": ("the CLIK's tilt filter (off: default's 0.3 s)",
-                                {"clik_sigma_filter_tau_s": 0.3}),
+    "clik_planned_tilt": ("the CLIK on the planned tilt (off: the measured one through "
+                          "the same filter)", {"clik_planned_tilt": False}),
+}
+# terms a profile may leave off: turned on in turn
+EXTRA = {
+    "tilt_coupling": ("the tilt columns of M_pphi in (23), fed forward", {"tilt_coupling": True}),
 }
 
 
@@ -53,7 +57,9 @@ def main() -> None:
     cfg = load_run_config(overrides={"gains": args.gains})
     variants = [("all terms", {})] + [
         (f"without: {what}", off) for name, (what, off) in TERMS.items()
-        if getattr(cfg.gains, name) not in (False, 0.0, 0.3)]
+        if getattr(cfg.gains, name) not in (False, 0.0)] + [
+        (f"with: {what}", on) for name, (what, on) in EXTRA.items()
+        if not getattr(cfg.gains, name)]
     print(f"`{args.gains}`, seeds {', '.join(map(str, args.seeds))} (worst over the seeds)\n")
     print("| variant | EE error peak | EE error, last 5 s | rotors |")
     print("| --- | --- | --- | --- |")

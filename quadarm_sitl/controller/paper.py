@@ -6,6 +6,12 @@ sheet, the run's rates and the scenario's reference, and stepped once per contro
   velocity estimate (first-order filter on measured positions)
   -> CLIK (16) -> position (20), (21), (23)-(27) -> attitude (28)-(31)
   -> arm (19), (33) -> rotor allocation (32).
+The profile's options add, each in place of a filter (docs/gains.md, `lagfree`): the
+CLIK's reference accelerations from the derivative of (16) (clik.py, eq. 16'), the tilt
+references' rate and acceleration from the reference's jerk and snap (flatness.py), the
+CLIK on the tilt the reference needs (`_clik_tilt`), a pose observer between the pose
+samples (pose_observer.py), the translational inertia's scale adapted
+(`_adapt_translation`) and integral action on position.
 The controller knows the airframe description (its nominal model, with the run's model
 error: `inertia_scale`, `scale_gravity`) and the desired EE trajectory it is given; it
 never sees the plant's state. Its gains are a profile of gains.toml.
@@ -114,17 +120,19 @@ class PaperController:
         return None if self.last is None else self.last.as_dict()
 
     def _observe(self, t_s: float, meas: Measurements, pose: np.ndarray):
-        """The pose observer's pose and rate at t_s (the joints' rate as before)."""
+        """xi and xi_dot at t_s: the pose observer's pose and rate, and the joints as
+        measured, their rate through the first-order filter."""
         obs = self.pose_observer
         obs.predict(t_s, self._pose_accel)
         if meas.pose_stamp_s != self._pose_stamp:
             obs.correct(pose, meas.pose_stamp_s)
             self._pose_stamp = meas.pose_stamp_s
+        q = meas.q_joint_rad
         if meas.joint_stamp_s != self._joint_stamp:
             dt = None if self._joint_stamp is None else meas.joint_stamp_s - self._joint_stamp
-            self._joint_rate = self.joint_velocity(meas.q_joint_rad, dt)
+            self._joint_rate = self.joint_velocity(q, dt)
             self._joint_stamp = meas.joint_stamp_s
-        return obs.x.copy(), np.concatenate([obs.v, self._joint_rate])
+        return np.concatenate([obs.x, q]), np.concatenate([obs.v, self._joint_rate])
 
     def _adapt_translation(self, M, h, a_ref, p_err, p_dot_err):
         """The rows p of M and of h's C xi_dot part scaled by the estimate s of the true
@@ -165,12 +173,12 @@ class PaperController:
         return np.concatenate([p_ddot, alpha[3:6]])
 
     def _estimate_rates(self, t_s: float, meas: Measurements):
-        """(pose, xi_dot): the measured pose and xi_dot from the first-order filter, or the
-        pose observer's pose and rate (gains `pose_observer`)."""
+        """(xi, xi_dot): the measured xi and xi_dot from the first-order filter, or the
+        observers' (gains `pose_observer`)."""
         pose = np.concatenate([meas.p_world_m, meas.euler_zyx_rad])
         if self.pose_observer is not None:
             return self._observe(t_s, meas, pose)
-        return pose, self._filtered_rates(meas, pose)
+        return (np.concatenate([pose, meas.q_joint_rad]), self._filtered_rates(meas, pose))
 
     def _filtered_rates(self, meas: Measurements, pose: np.ndarray) -> np.ndarray:
         """xi_dot from the first-order filter on measured positions (paper Section IV).
@@ -218,8 +226,7 @@ class PaperController:
 
     def step(self, t_s: float, meas: Measurements) -> Commands:
         g = self.gains
-        pose, xi_dot = self._estimate_rates(t_s, meas)
-        xi = np.concatenate([pose, meas.q_joint_rad])
+        xi, xi_dot = self._estimate_rates(t_s, meas)
         x_d, x_d_dot = self.trajectory(t_s)
         sigma_clik, sigma_clik_dot, sigma_clik_ddot = self._clik_tilt(t_s, xi, xi_dot)
         if not self._started:
@@ -228,9 +235,9 @@ class PaperController:
         p, psi, theta, phi, q = xi[:3], xi[3], xi[4], xi[5], xi[6:]
         p_dot, psi_dot, theta_dot, phi_dot, q_dot = xi_dot[:3], xi_dot[3], xi_dot[4], xi_dot[5], xi_dot[6:]
 
-        # Top layer: CLIK (16) on the measured sigma_b (low-passed if configured).
-        # Its reference accelerations: exact (16'), or the output differentiated through a
-        # filter (Remark 1), or none.
+        # Top layer: CLIK (16) on the measured sigma_b (low-passed if configured), or on
+        # the planned one; its reference accelerations exact (16'), or the output
+        # differentiated through a filter (Remark 1), or none.
         exact = g.clik_exact_accel
         zeta_r, zeta_r_dot, zeta_r_ddot = self.clik.step(
             x_d, x_d_dot, sigma_clik, sigma_clik_dot if g.clik_sigma_rate else None,
@@ -263,8 +270,10 @@ class PaperController:
         u_f = force_demand(M_p, h_p, alpha)                                       # (23)
         f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                           # (24)-(27)
         if g.tilt_flatness:           # Remark 2 exactly: from the reference's jerk and snap
+            # u_f_dot = M_pp p_r_dddot, u_f_ddot = M_pp p_r_ddddot along the reference, the
+            # EE's jerk and snap standing for the vehicle's (the arm's offset moves slowly)
             jerk, snap = self.trajectory.jerk_and_snap(t_s)
-            m = M[0, 0]
+            m = M_p[0, 0]
             tr = tilt_reference_rates(u_f, m * jerk[:3], m * snap[:3], psi, zeta_r_dot[3],
                                       zeta_r_ddot[3])
             tilt_ref_rate = np.array([tr.theta_dot, tr.phi_dot])
