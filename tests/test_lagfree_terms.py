@@ -15,7 +15,7 @@ from quadarm_iface.frames import euler_rate_map, euler_rate_map_dot
 from quadarm_sim.description import EE_FRAME, build_xi_model
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.controller.clik import Clik
-from quadarm_sitl.controller.dynamics import NominalModel
+from quadarm_sitl.controller.dynamics import NominalModel, xi_from
 from quadarm_sitl.controller.flatness import tilt_reference_rates
 from quadarm_sitl.controller.pose_observer import PoseObserver, steady_state_gain
 from quadarm_sitl.controller.position import thrust_and_tilt
@@ -155,6 +155,33 @@ def test_the_clik_acceleration_follows_its_discrete_sequence(cfg):
         scale = np.abs(fd).max()
         np.testing.assert_allclose(outs[k][1][:3], fd[:3], rtol=0, atol=0.02 * scale + 1e-4)
         np.testing.assert_allclose(outs[k][1], fd, rtol=0, atol=0.10 * scale + 1e-4)
+
+
+def test_the_arms_tilt_correction_is_the_arms_least_squares_answer_to_the_tilt(cfg):
+    """The joints' correction for a tilt d_sigma the CLIK did not take: the first-order EE
+    twist it leaves, J_q dq + J_sigma d_sigma (eq. 10's columns), is orthogonal to what the
+    arm can move (least squares over the five joints); flown, the vehicle tilted by d_sigma
+    with the joints moved moves the EE's pose [position; rotation vector] less than without
+    the correction; the vehicle's references stay."""
+    controller = build_controller(load_run_config(overrides={"gains": "lagfree"}))
+    model = controller.model
+    q0 = np.asarray(cfg.scenario.initial.q_joint_rad)
+    zeta = np.concatenate([[0.2, -0.1, 1.0, 0.3], q0 + 0.1])
+    sigma = np.array([0.05, -0.03])
+    J = model.ee_jacobian(xi_from(zeta, sigma))
+    controller.clik.jacobian = J
+    d_sigma = np.array([0.02, -0.015])
+    moved, _rate = controller._arm_tilt_correction(zeta, np.zeros(9), d_sigma, np.zeros(2))
+    assert np.array_equal(moved[:4], zeta[:4])
+    residual = J[:, 6:] @ (moved[4:] - zeta[4:]) + J[:, 4:6] @ d_sigma
+    np.testing.assert_allclose(J[:, 6:].T @ residual, 0.0, atol=1e-12)
+
+    def pose_change(z):
+        p0, R0, _ = model.ee_pose_jacobian(xi_from(zeta, sigma))
+        p, R, _ = model.ee_pose_jacobian(xi_from(z, sigma + d_sigma))
+        return np.concatenate([p - p0, pin.log3(R @ R0.T)])
+
+    assert np.linalg.norm(pose_change(moved)) < 0.5 * np.linalg.norm(pose_change(zeta))
 
 
 def test_the_observers_gain_solves_the_discrete_riccati_equation():

@@ -31,6 +31,8 @@ TERMS = {
     "position_ki": ("integral action on position (off: none)", {"position_ki": 0.0}),
     "clik_planned_tilt": ("the CLIK on the planned tilt (off: the measured one through "
                           "the same filter)", {"clik_planned_tilt": False}),
+    "arm_tilt_correction": ("the arm takes up the tilt the CLIK's filter lags (off: none)",
+                            {"arm_tilt_correction": False}),
 }
 # terms a profile may leave off: turned on in turn
 EXTRA = {

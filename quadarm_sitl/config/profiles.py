@@ -32,6 +32,7 @@ class Gains:
     rotor_lag_lead: bool
     clik_exact_accel: bool = False
     clik_planned_tilt: bool = False
+    arm_tilt_correction: bool = False
     tilt_flatness: bool = False
     tilt_coupling: bool = False
     pose_observer: bool = False
@@ -74,6 +75,7 @@ def gains_from_table(t: Table) -> Gains:
         rotor_lag_lead=t.boolean("rotor_lag_lead"),
         clik_exact_accel=t.boolean("clik_exact_accel", False),
         clik_planned_tilt=t.boolean("clik_planned_tilt", False),
+        arm_tilt_correction=t.boolean("arm_tilt_correction", False),
         tilt_flatness=t.boolean("tilt_flatness", False),
         tilt_coupling=t.boolean("tilt_coupling", False),
         pose_observer=t.boolean("pose_observer", False),

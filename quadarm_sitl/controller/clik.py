@@ -56,6 +56,7 @@ class Clik:
         self.dt = dt_s
         self.zeta_r = None
         self.error = np.zeros(6)       # e of eq. (16): [position (m), ZYX angles (rad)]
+        self.jacobian = None           # J of the last step, at its xi_r
 
     def reset(self, zeta: np.ndarray, x_d: np.ndarray, sigma_b: np.ndarray,
               iterations: int = 500) -> None:
@@ -77,6 +78,7 @@ class Clik:
         `sigma_b_motion` (None: at rest) and accelerating at `sigma_b_accel` (None: 0)."""
         xi_r = xi_from(self.zeta_r, sigma_b)
         p_er, R_er, J = self.model.ee_pose_jacobian(xi_r)
+        self.jacobian = J               # at this tick's xi_r, for the arm's tilt correction
         phi_er = zyx_from_rotation(R_er)
         e = np.concatenate([x_d[:3] - p_er, wrap_angle(x_d[3:] - phi_er)])
         self.error = e

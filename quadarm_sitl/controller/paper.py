@@ -33,7 +33,7 @@ from .allocation import RotorAllocation
 from .arm import joint_accel, joint_torque
 from .attitude import body_torque, tilt_accel, torque_demand
 from .clik import Clik
-from .dynamics import P, NominalModel, mass_matrix_norms
+from .dynamics import P, SIGMA_COLS, NominalModel, mass_matrix_norms
 from .filters import DirtyDerivative, LowPass
 from .flatness import tilt_reference_rates
 from .pose_observer import PoseObserver
@@ -201,6 +201,21 @@ class PaperController:
                 self._joint_stamp = meas.joint_stamp_s
         return np.concatenate([self._pose_rate, self._joint_rate])
 
+    def _arm_tilt_correction(self, zeta_r, zeta_r_dot, d_sigma, d_sigma_dot):
+        """The joints' references moved to hold the EE where the CLIK (16) put it, against
+        the tilt the CLIK did not take (the estimated tilt less the CLIK's sigma_b: what its
+        filter has not passed yet): J_q dq_r = -J_sigma d_sigma (eq. 10's columns), least
+        squares over the arm alone, and its rate the same with d_sigma_dot. The vehicle's
+        references stay, so the correction makes no loop through the position controller
+        (the CLIK's own tilt does: the EE hangs below the CoM, and the fast part of the
+        measured tilt fed to (16) destabilises the cascade)."""
+        J = self.clik.jacobian
+        J_q_pinv, J_sigma = np.linalg.pinv(J[:, 6:]), J[:, SIGMA_COLS]
+        zeta_r, zeta_r_dot = zeta_r.copy(), zeta_r_dot.copy()
+        zeta_r[4:] -= J_q_pinv @ (J_sigma @ d_sigma)
+        zeta_r_dot[4:] -= J_q_pinv @ (J_sigma @ d_sigma_dot)
+        return zeta_r, zeta_r_dot
+
     def _clik_tilt(self, t_s: float, xi: np.ndarray, xi_dot: np.ndarray):
         """The tilt sigma_b the CLIK (16) takes, its rate and its acceleration (None: not
         known). The paper's: the measured sigma_b (low-passed if configured), at the
@@ -247,6 +262,9 @@ class PaperController:
             zeta_r_ddot = (self.reference_accel(zeta_r_dot) if self.reference_accel
                            else np.zeros(9))
         self._psi_r_rates = (zeta_r_dot[3], zeta_r_ddot[3])
+        if g.arm_tilt_correction:     # the tilt the CLIK's filter has not passed yet
+            zeta_r, zeta_r_dot = self._arm_tilt_correction(
+                zeta_r, zeta_r_dot, xi[4:6] - sigma_clik, xi_dot[4:6] - sigma_clik_dot)
 
         # Bottom layer, nominal inverse dynamics at the measured state.
         M, h = self.model.dynamics(xi, xi_dot)
