@@ -71,7 +71,8 @@ JSON_CHANNELS = {
             "t_s": {"type": "number"}, "x_e_d": _vec(6), "zeta_r": _vec(9),
             "zeta_r_dot": _vec(9), "clik_error": _vec(6), "f_z_n": {"type": "number"},
             "theta_r_rad": {"type": "number"}, "phi_r_rad": {"type": "number"},
-            "alpha": _vec(11), "M_norm": {"type": "number"}, "M0_norm": {"type": "number"}},
+            "alpha": _vec(11), "M_norm": {"type": "number"}, "M0_norm": {"type": "number"},
+            "sigma_b_clik": _vec(2)},
         "additionalProperties": {"oneOf": [
             {"type": ["number", "null"]},
             {"type": "array", "items": {"type": ["number", "null"]}}]}}),
