@@ -101,29 +101,24 @@ def test_the_square_sampled_at_the_plant_rate_has_no_jump_in_its_finite_differen
     assert np.max(np.abs(np.diff(acc, axis=0))) <= jerk_bound * dt
 
 
-def test_velocity_and_acceleration_match_finite_differences_of_the_same_reference(square):
+def test_each_derivative_matches_finite_differences_of_the_one_below(square):
+    """Velocity, acceleration, jerk and snap of the same reference, each against a central
+    difference of the derivative one order below (the last two to looser bounds: a
+    difference of a difference's worth of rounding)."""
     h = 1e-5
     for path in (square, BUILTIN["figure_eight"], BUILTIN["vertical_circle"],
                  BUILTIN["paper_helix"], BUILTIN["reach_and_hold"]):
         ref = reference(path)
-        for t in np.linspace(0.3, load_scenario(path).duration_s - 0.3, 41):
-            fd_v = (ref(t + h)[0] - ref(t - h)[0]) / (2 * h)
-            fd_a = (ref(t + h)[1] - ref(t - h)[1]) / (2 * h)
-            np.testing.assert_allclose(ref(t)[1], fd_v, rtol=0, atol=1e-7)
-            np.testing.assert_allclose(ref.acceleration(t), fd_a, rtol=0, atol=1e-7)
 
+        def orders(t):
+            x, v = ref(t)
+            return (x, v, ref.acceleration(t), *ref.jerk_and_snap(t))
 
-def test_jerk_and_snap_match_finite_differences_of_the_same_reference(square):
-    h = 1e-5
-    for path in (square, BUILTIN["figure_eight"], BUILTIN["vertical_circle"],
-                 BUILTIN["paper_helix"], BUILTIN["reach_and_hold"]):
-        ref = reference(path)
         for t in np.linspace(0.3, load_scenario(path).duration_s - 0.3, 41):
-            jerk, snap = ref.jerk_and_snap(t)
-            fd_j = (ref.acceleration(t + h) - ref.acceleration(t - h)) / (2 * h)
-            fd_s = (ref.jerk_and_snap(t + h)[0] - ref.jerk_and_snap(t - h)[0]) / (2 * h)
-            np.testing.assert_allclose(jerk, fd_j, rtol=0, atol=1e-6)
-            np.testing.assert_allclose(snap, fd_s, rtol=0, atol=1e-5)
+            here, ahead, behind = orders(t), orders(t + h), orders(t - h)
+            for n, atol in ((1, 1e-7), (2, 1e-7), (3, 1e-6), (4, 1e-5)):
+                fd = (ahead[n - 1] - behind[n - 1]) / (2 * h)
+                np.testing.assert_allclose(here[n], fd, rtol=0, atol=atol, err_msg=f"order {n}")
 
 
 def test_a_repeated_waypoint_is_a_hold_at_rest():

@@ -217,16 +217,19 @@ class PaperController:
         return zeta_r, zeta_r_dot
 
     def _clik_tilt(self, t_s: float, xi: np.ndarray, xi_dot: np.ndarray):
-        """The tilt sigma_b the CLIK (16) takes, its rate and its acceleration (None: not
-        known). The paper's: the measured sigma_b (low-passed if configured), at the
+        """The tilt sigma_b the CLIK (16) takes, its rate (None: not asked for) and its
+        acceleration (None: not known). The paper's: the measured sigma_b (low-passed if configured), at the
         measured rate. Planned (gains `clik_planned_tilt`): the tilt the reference needs,
         sigma_p of (25), (27) for the EE reference's acceleration and the yaw reference,
         with its rates from the reference's jerk and snap (flatness), plus the measured
         deviation from it, low-passed: the arm is asked to compensate the tilt the vehicle
         will fly, not the one it flew a filter's lag ago."""
         sigma, sigma_dot = xi[4:6], xi_dot[4:6]
-        if not self.gains.clik_planned_tilt:
-            return self.sigma_lowpass(sigma), self.sigma_lowpass.rate(sigma, sigma_dot), None
+        g = self.gains
+        if not g.clik_planned_tilt:
+            wanted = g.clik_sigma_rate or g.clik_exact_accel or g.arm_tilt_correction
+            return (self.sigma_lowpass(sigma),
+                    self.sigma_lowpass.rate(sigma, sigma_dot) if wanted else None, None)
         a = self.trajectory.acceleration(t_s)[:3] + np.array([0.0, 0.0, self.g_m_s2])
         jerk, snap = self.trajectory.jerk_and_snap(t_s)
         psi = xi[3] if self.clik.zeta_r is None else self.clik.zeta_r[3]

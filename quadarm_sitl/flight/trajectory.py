@@ -75,33 +75,37 @@ class DesiredTrajectory:
             self._helix_basis = np.zeros((6, 4))
             self._helix_basis[:3, 0], self._helix_basis[:3, 1] = u, np.cross(a, u)
             self._helix_basis[:3, 2], self._helix_basis[3:, 3] = a, turn
-        self._last: tuple[float, tuple] | None = None    # (t_s, its evaluation)
+        self._last: dict[int, tuple[float, tuple]] = {}  # orders -> (t_s, its evaluation)
 
-    def _at(self, t_s: float) -> tuple[np.ndarray, ...]:
-        """x_e,d(t_s) and its four derivatives, evaluated once a time: a tick's controller
-        and metrics ask for the same t; each caller gets its own copies."""
-        if self._last is None or self._last[0] != t_s:
-            self._last = (t_s, self._evaluate(t_s))
-        return tuple(a.copy() for a in self._last[1])
+    def _at(self, t_s: float, orders: int = 3) -> tuple[np.ndarray, ...]:
+        """x_e,d(t_s) and its derivatives up to orders - 1 (3: to the acceleration, 5: to
+        the snap, which only some controllers ask for), evaluated once a time: a tick's
+        controller and metrics ask for the same t (the public methods hand out copies)."""
+        last = self._last.get(orders)
+        if last is None or last[0] != t_s:
+            last = self._last[orders] = (t_s, self._evaluate(t_s, orders))
+        return last[1]
 
     def __call__(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """x_e,d(t) (6) and its time derivative (6)."""
-        return self._at(t_s)[:2]
+        x, x_dot = self._at(t_s)[:2]
+        return x.copy(), x_dot.copy()
 
     def acceleration(self, t_s: float) -> np.ndarray:
         """The second time derivative of x_e,d(t) (6)."""
-        return self._at(t_s)[2]
+        return self._at(t_s)[2].copy()
 
     def jerk_and_snap(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """The third and fourth time derivatives of x_e,d(t) (6 each). Where the
         trajectory's law steps its acceleration or jerk (the linear law's corners, the
         quintic's ends), the impulses are left out: the derivatives on either side."""
-        return self._at(t_s)[3:]
+        jerk, snap = self._at(t_s, 5)[3:]
+        return jerk.copy(), snap.copy()
 
-    def _hover(self, t_s: float):
-        return (self.x0.copy(),) + tuple(ZERO6.copy() for _ in range(4))
+    def _hover(self, t_s: float, orders: int):
+        return (self.x0.copy(),) + tuple(ZERO6.copy() for _ in range(orders - 1))
 
-    def _helix(self, t_s: float):
+    def _helix(self, t_s: float, orders: int):
         """p(s) = p0 + r (cos ws - 1) u + r sin ws (a x u) + rise s a, with a the axis, u the
         start direction (from the axis to the start), w = 2 pi turns; angles e0 + turn s.
         In the basis B = [u, a x u, a, turn]: x - x0 = B c(s), dx/ds = B c'(s),
@@ -114,23 +118,24 @@ class DesiredTrajectory:
         r, w = spec.radius_m, 2 * math.pi * spec.turns
         rise = spec.pitch_m_per_turn * spec.turns
         c, sn = math.cos(w * s), math.sin(w * s)
-        # c and its derivatives d^n c / ds^n, n = 0..4 (columns)
+        # c and its derivatives d^n c / ds^n, n = 0..orders-1 (columns)
         coeffs = np.array([
             [r * (c - 1), -r * w * sn, -r * w ** 2 * c, r * w ** 3 * sn, r * w ** 4 * c],
             [r * sn, r * w * c, -r * w ** 2 * sn, -r * w ** 3 * c, r * w ** 4 * sn],
             [rise * s, rise, 0.0, 0.0, 0.0],
-            [s, 1.0, 0.0, 0.0, 0.0]])
-        x_s, d1, d2, d3, d4 = (self._helix_basis @ coeffs).T
-        return (self.x0 + x_s,
-                d1 * s1,
-                d2 * s1 ** 2 + d1 * s2,
-                d3 * s1 ** 3 + 3 * d2 * s1 * s2 + d1 * s3,
-                d4 * s1 ** 4 + 6 * d3 * s1 ** 2 * s2 + d2 * (3 * s2 ** 2 + 4 * s1 * s3)
-                + d1 * s4)
+            [s, 1.0, 0.0, 0.0, 0.0]])[:, :orders]
+        x_s, d1, d2, *high = (self._helix_basis @ coeffs).T
+        low = (self.x0 + x_s, d1 * s1, d2 * s1 ** 2 + d1 * s2)
+        if orders == 3:
+            return low
+        d3, d4 = high
+        return low + (d3 * s1 ** 3 + 3 * d2 * s1 * s2 + d1 * s3,
+                      d4 * s1 ** 4 + 6 * d3 * s1 ** 2 * s2 + d2 * (3 * s2 ** 2 + 4 * s1 * s3)
+                      + d1 * s4)
 
-    def _waypoints(self, t_s: float):
+    def _waypoints(self, t_s: float, orders: int):
         if self._pieces is not None:
-            return self._min_jerk(t_s)
+            return self._min_jerk(t_s, orders)
         spec = self.spec
         prev_t, prev = spec.start_s, ZERO6
         for row in spec.waypoints:
@@ -140,18 +145,19 @@ class DesiredTrajectory:
                 s, *ds = time_law(spec.time_law, (t_s - prev_t) / T)
                 step = target - prev
                 return (self.x0 + prev + step * s,) + tuple(
-                    step * d / T ** (n + 1) for n, d in enumerate(ds))
+                    step * d / T ** (n + 1) for n, d in enumerate(ds[:orders - 1]))
             prev_t, prev = t1, target
-        return (self.x0 + prev,) + tuple(ZERO6.copy() for _ in range(4))
+        return (self.x0 + prev,) + tuple(ZERO6.copy() for _ in range(orders - 1))
 
-    def _min_jerk(self, t_s: float):
+    def _min_jerk(self, t_s: float, orders: int):
         for t_first, t_last, piece in self._pieces:
             if t_s < t_last:
                 if t_s <= t_first:        # before the piece (the start, or a hold)
                     break
-                return (self.x0 + piece(t_s),) + tuple(piece(t_s, n) for n in range(1, 5))
+                return (self.x0 + piece(t_s),) + tuple(piece(t_s, n)
+                                                      for n in range(1, orders))
         offset = _offset_at(self.spec, t_s)
-        return (self.x0 + offset,) + tuple(ZERO6.copy() for _ in range(4))
+        return (self.x0 + offset,) + tuple(ZERO6.copy() for _ in range(orders - 1))
 
 
 def _knots(spec: Trajectory) -> list[tuple[float, np.ndarray]]:
