@@ -84,7 +84,8 @@ class Clik:
         self.error = e
         T_er = euler_rate_map(phi_er)
         v_d = x_d_dot + self.K * e
-        rhs = np.concatenate([v_d[:3], T_er @ v_d[3:]])                  # T_A(phi_e,r)
+        rhs = v_d.copy()
+        rhs[3:] = T_er @ v_d[3:]                                         # T_A(phi_e,r)
         if sigma_b_dot is not None:
             rhs -= J[:, SIGMA_COLS] @ sigma_b_dot                        # - J_sigma sigma_b_dot
         J_zeta = J[:, ZETA_COLS]

@@ -175,10 +175,10 @@ class PaperController:
     def _estimate_rates(self, t_s: float, meas: Measurements):
         """(xi, xi_dot): the measured xi and xi_dot from the first-order filter, or the
         observers' (gains `pose_observer`)."""
-        pose = np.concatenate([meas.p_world_m, meas.euler_zyx_rad])
+        xi = np.concatenate([meas.p_world_m, meas.euler_zyx_rad, meas.q_joint_rad])
         if self.pose_observer is not None:
-            return self._observe(t_s, meas, pose)
-        return (np.concatenate([pose, meas.q_joint_rad]), self._filtered_rates(meas, pose))
+            return self._observe(t_s, meas, xi[:6])
+        return xi, self._filtered_rates(meas, xi[:6])
 
     def _filtered_rates(self, meas: Measurements, pose: np.ndarray) -> np.ndarray:
         """xi_dot from the first-order filter on measured positions (paper Section IV).
@@ -264,7 +264,8 @@ class PaperController:
         if not exact:
             zeta_r_ddot = (self.reference_accel(zeta_r_dot) if self.reference_accel
                            else np.zeros(9))
-        self._psi_r_rates = (zeta_r_dot[3], zeta_r_ddot[3])
+        if g.clik_planned_tilt:       # the next tick's plan turns with the yaw reference
+            self._psi_r_rates = (zeta_r_dot[3], zeta_r_ddot[3])
         if g.arm_tilt_correction:     # the tilt the CLIK's filter has not passed yet
             zeta_r, zeta_r_dot = self._arm_tilt_correction(
                 zeta_r, zeta_r_dot, xi[4:6] - sigma_clik, xi_dot[4:6] - sigma_clik_dot)
@@ -297,15 +298,15 @@ class PaperController:
             m = M_p[0, 0]
             tr = tilt_reference_rates(u_f, m * jerk[:3], m * snap[:3], psi, zeta_r_dot[3],
                                       zeta_r_ddot[3])
-            tilt_ref_rate = np.array([tr.theta_dot, tr.phi_dot])
-            tilt_ref_accel = np.array([tr.theta_ddot, tr.phi_ddot])
+            tilt_ref_rate = (tr.theta_dot, tr.phi_dot)
+            tilt_ref_accel = (tr.theta_ddot, tr.phi_ddot)
             if g.tilt_coupling:       # the terms (23) leaves out, with the tilt fed forward
-                u_f = u_f + M_p[P, 4:6] @ tilt_ref_accel
+                u_f = u_f + M_p[P, 4:6] @ np.array(tilt_ref_accel)
                 f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                   # (24)-(27)
         else:
             tilt_ref_rate = (self.tilt_rate_ff(np.array([theta_r, phi_r])) if self.tilt_rate_ff
-                             else np.zeros(2))                                    # Remark 2
-            tilt_ref_accel = np.zeros(2)
+                             else (0.0, 0.0))                                     # Remark 2
+            tilt_ref_accel = (0.0, 0.0)
         alpha_theta = tilt_ref_accel[0] + tilt_accel(
             g.pitch_kp, g.pitch_kv, theta_r, tilt_ref_rate[0], theta, theta_dot)  # (28)
         alpha_phi = tilt_ref_accel[1] + tilt_accel(
@@ -324,5 +325,5 @@ class PaperController:
         M_norm, M0_norm = mass_matrix_norms(M)                                    # Fig. 10
         self.last = ControllerInternals(
             t_s, x_d, zeta_r, zeta_r_dot, self.clik.error.copy(), f_z, theta_r, phi_r,
-            alpha, M_norm, M0_norm, sigma_clik.copy())
+            alpha, M_norm, M0_norm, sigma_clik)
         return Commands(rotor_thrust_n=f, joint_torque_nm=tau)

@@ -113,22 +113,27 @@ class DesiredTrajectory:
         the time derivatives by the chain rule (Faa di Bruno) with s_dot .. s_dddd."""
         spec = self.spec
         T = spec.move_duration_s
-        s, *ds = time_law(spec.time_law, (t_s - spec.start_s) / T)
-        s1, s2, s3, s4 = (d / T ** (n + 1) for n, d in enumerate(ds))
+        s, ds1, ds2, ds3, ds4 = time_law(spec.time_law, (t_s - spec.start_s) / T)
+        s1, s2 = ds1 / T, ds2 / (T * T)
         r, w = spec.radius_m, 2 * math.pi * spec.turns
         rise = spec.pitch_m_per_turn * spec.turns
         c, sn = math.cos(w * s), math.sin(w * s)
-        # c and its derivatives d^n c / ds^n, n = 0..orders-1 (columns)
-        coeffs = np.array([
-            [r * (c - 1), -r * w * sn, -r * w ** 2 * c, r * w ** 3 * sn, r * w ** 4 * c],
-            [r * sn, r * w * c, -r * w ** 2 * sn, -r * w ** 3 * c, r * w ** 4 * sn],
-            [rise * s, rise, 0.0, 0.0, 0.0],
-            [s, 1.0, 0.0, 0.0, 0.0]])[:, :orders]
-        x_s, d1, d2, *high = (self._helix_basis @ coeffs).T
+        # c and its derivatives d^n c / ds^n (columns), n = 0..2, and 3, 4 when asked for
+        coeffs = [[r * (c - 1), -r * w * sn, -r * w * w * c],
+                  [r * sn, r * w * c, -r * w * w * sn],
+                  [rise * s, rise, 0.0],
+                  [s, 1.0, 0.0]]
+        if orders == 5:
+            for row, high in zip(coeffs, ([r * w ** 3 * sn, r * w ** 4 * c],
+                                          [-r * w ** 3 * c, r * w ** 4 * sn],
+                                          [0.0, 0.0], [0.0, 0.0])):
+                row += high
+        x_s, d1, d2, *high = (self._helix_basis @ np.array(coeffs)).T
         low = (self.x0 + x_s, d1 * s1, d2 * s1 ** 2 + d1 * s2)
         if orders == 3:
             return low
         d3, d4 = high
+        s3, s4 = ds3 / T ** 3, ds4 / T ** 4
         return low + (d3 * s1 ** 3 + 3 * d2 * s1 * s2 + d1 * s3,
                       d4 * s1 ** 4 + 6 * d3 * s1 ** 2 * s2 + d2 * (3 * s2 ** 2 + 4 * s1 * s3)
                       + d1 * s4)
