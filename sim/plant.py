@@ -3,7 +3,9 @@
 State: q = [p_world (3), quat_xyzw (4), q_joint (5)], v = [v_body (3), w_body (3), qd (5)]
 (Pinocchio's free-flyer convention: the root velocity is the body's spatial velocity in
 the body frame). Inputs: 4 rotor thrusts through N (eq. 15), giving the body wrench
-[0, 0, f_z; mu_b] at the vehicle CoM, and the 5 joint torques.
+[0, 0, f_z; mu_b] at the vehicle CoM, and the 5 joint torques; and, when the scenario has a
+world (sim.world: wind and drag, payload, surface, pushes), the world's generalized forces
+at every RK4 stage.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
 from .description import EE_FRAME, LINK_NAMES, build_plant_model
 from .rotors import RotorModel
 from .vehicle import N_JOINTS, VehicleParams
+from .world import World, WorldSpec, WorldState
 
 
 class PlantTruth(NamedTuple):
@@ -36,7 +39,8 @@ class PlantTruth(NamedTuple):
 
 
 class Plant:
-    def __init__(self, params: VehicleParams, plant_rate_hz: float = 1000.0):
+    def __init__(self, params: VehicleParams, plant_rate_hz: float = 1000.0,
+                 world: WorldSpec | None = None, seed: int = 0):
         self.params = params
         self.model = build_plant_model(params)
         self.data = self.model.createData()
@@ -47,6 +51,10 @@ class Plant:
         self.v = np.zeros(self.model.nv)
         self.t_s = 0.0
         self._tau = np.zeros(self.model.nv)
+        # an empty world is none at all: the paper's model, at no cost
+        self.world = (None if world is None or world.empty else
+                      World(world, self.model, self.ee_frame_id, params, self.dt_s, seed))
+        self._world_step_t: float | None = None
 
     def reset(self, p_world_m, euler_zyx_rad, q_joint_rad, rotor_thrust_n=None) -> None:
         R = rotation_from_zyx(euler_zyx_rad)
@@ -62,9 +70,27 @@ class Plant:
 
     def _accel(self, q: np.ndarray, v: np.ndarray, wrench_body: np.ndarray) -> np.ndarray:
         """Forward dynamics (Pinocchio's ABA) with the body wrench [0, 0, f_z; mu_b] of eq.
-        (15) as the free-flyer's generalized force and the held joint torques."""
+        (15) as the free-flyer's generalized force, the held joint torques and the world's
+        generalized force at (q, v)."""
         self._tau[2:6] = wrench_body
-        return pin.aba(self.model, self.data, q, v, self._tau)
+        if self.world is None:
+            return pin.aba(self.model, self.data, q, v, self._tau)
+        tau = self._tau + self.world.generalized_force(q, v)
+        return pin.aba(self.model, self.data, q, v, tau)
+
+    def _begin_world_step(self) -> None:
+        """What the world holds over the step from t_s (once per step)."""
+        if self.world is not None and self._world_step_t != self.t_s:
+            self.world.begin_step(self.t_s, self.q, self.v, self.rotors.thrust_n)
+            self._world_step_t = self.t_s
+
+    def world_state(self) -> WorldState | None:
+        """What the world does over the step that starts now (None without a world): the
+        wind, drag, contact and pushes, and the payload held."""
+        if self.world is None:
+            return None
+        self._begin_world_step()
+        return self.world.state
 
     @staticmethod
     def _to_tangent_at_q(w: np.ndarray, v_at: np.ndarray) -> np.ndarray:
@@ -90,6 +116,7 @@ class Plant:
             # The rotor thrust at the step's start, middle and end (the exact response of
             # the motor lag to the held command), as body wrenches, eq. (15).
             # (Ideal rotors: one thrust, one wrench.)
+            self._begin_world_step()
             f0, f_mid, f1 = self.rotors.over_step(command_n, h)
             w0 = wrench(f0)
             w_mid = w0 if f_mid is f0 else wrench(f_mid)

@@ -81,12 +81,22 @@ class SensorParams:
 
 
 @dataclass(frozen=True)
+class AeroParams:
+    """The drag model's coefficients (sim.aero); all 0: the vehicle feels no air."""
+    body_drag_n_s2_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)   # per body axis
+    rotor_drag_n_s_m: float = 0.0        # k_drag, N per (m/s) per (rad/s)
+    rolling_moment_n_s: float = 0.0      # k_roll, N m per (m/s) per (rad/s)
+    rotor_height_m: float = 0.0          # the hubs' height above the CoM (body z)
+
+
+@dataclass(frozen=True)
 class VehicleParams:
     body: BodyParams
     rotors: RotorParams
     arm: ArmParams
     sensors: SensorParams
     gravity_m_s2: float
+    aero: AeroParams = AeroParams()
 
     @property
     def total_mass_kg(self) -> float:
@@ -179,5 +189,14 @@ def vehicle_from_dict(data: dict) -> VehicleParams:
     g = root.table("gravity")
     gravity = g.number("g_m_s2", 9.81, lo=0.0, hi=100.0)
     g.done()
+    aero = AeroParams()
+    if root.has("aero"):
+        w = root.table("aero")
+        aero = AeroParams(
+            body_drag_n_s2_m2=w.vector("body_drag_n_s2_m2", 3, (0.0, 0.0, 0.0), lo=0.0, hi=100.0),
+            rotor_drag_n_s_m=w.number("rotor_drag_n_s_m", 0.0, lo=0.0, hi=1.0),
+            rolling_moment_n_s=w.number("rolling_moment_n_s", 0.0, lo=0.0, hi=1.0),
+            rotor_height_m=w.number("rotor_height_m", 0.0, lo=-5.0, hi=5.0))
+        w.done()
     root.done()
-    return VehicleParams(body, rotors, arm, sensors, gravity)
+    return VehicleParams(body, rotors, arm, sensors, gravity, aero)

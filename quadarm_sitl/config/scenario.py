@@ -12,8 +12,10 @@ import numpy as np
 
 from quadarm_sim.tomlcheck import REQUIRED, ConfigError, Table, errors_name_source, load_toml
 from quadarm_sim.vehicle import N_JOINTS
+from quadarm_sim.world import WorldSpec
 
 from .files import BUILTIN, source_name
+from .world import world_from, world_to_dict
 
 TRAJECTORY_TYPES = ("hover", "helix", "waypoints")
 # The time laws each type takes, its default first.
@@ -70,6 +72,7 @@ class Scenario:
     duration_s: float
     initial: Initial
     trajectory: Trajectory
+    world: WorldSpec = WorldSpec()       # wind, payload, surface, pushes (none: still air)
 
     def to_dict(self) -> dict:
         """The scenario by the file's keys (defaults filled in)."""
@@ -79,7 +82,7 @@ class Scenario:
                 "initial": {"p_world_m": list(i.p_world_m),
                             "euler_zyx_rad": list(i.euler_zyx_rad),
                             "q_joint_rad": list(i.q_joint_rad)},
-                "trajectory": self.trajectory.to_dict()}
+                "trajectory": self.trajectory.to_dict(), **world_to_dict(self.world)}
 
 
 def load_scenario(path=None) -> Scenario:
@@ -109,8 +112,9 @@ def _scenario_from_file(source) -> Scenario:
     else:
         traj = _waypoints(t, start, duration)
     t.done()
+    world = world_from(root, duration)
     root.done()
-    return Scenario(name, description, duration, initial, traj)
+    return Scenario(name, description, duration, initial, traj, world)
 
 
 def _time_law(t: Table, kind: str) -> str:

@@ -14,6 +14,7 @@ import pinocchio as pin
 
 from quadarm_sim.description import EE_FRAME, build_xi_model
 from quadarm_sim.vehicle import VehicleParams
+from quadarm_sim.world import Payload, payload_inertia
 
 # Column indices of xi: eta_b = [p_b, psi] and q form zeta; sigma_b = [theta, phi].
 P = slice(0, 3)
@@ -47,6 +48,17 @@ class NominalModel:
         self.inertia_scale = inertia_scale
         self.gravity_scale = inertia_scale if scale_gravity else 1.0
         self.gravity_term = np.zeros(self.model.nv)   # g(xi) as in the last dynamics()'s h
+        frame = self.model.frames[self.ee_frame_id]
+        self._ee_joint = frame.parentJoint
+        self._bare_ee_inertia = self.model.inertias[self._ee_joint].copy()
+        self._ee_placement = frame.placement
+
+    def carry(self, payload: Payload | None) -> None:
+        """The payload held at the EE (a scenario's `told` payload), or none: added to the
+        last link's inertia as in the plant (quadarm_sim.world)."""
+        self.model.inertias[self._ee_joint] = (
+            self._bare_ee_inertia if payload is None
+            else self._bare_ee_inertia + payload_inertia(payload, self._ee_placement))
 
     def dynamics(self, xi: np.ndarray, xi_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nominal M(xi) (11x11, symmetric) and h = C(xi, xi_dot) xi_dot + g(xi) (eq. 12)."""

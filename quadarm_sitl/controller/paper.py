@@ -27,6 +27,7 @@ from quadarm_iface.controller import Rates, Reference
 from quadarm_iface.frames import rotation_from_zyx
 from quadarm_iface.types import Commands, Measurements
 from quadarm_sim.vehicle import VehicleParams
+from quadarm_sim.world import Payload
 
 from quadarm_sitl.config import Gains
 from .allocation import RotorAllocation
@@ -77,8 +78,13 @@ def _filter_or_none(tau_s: float, dt_s: float, n: int):
 
 class PaperController:
     def __init__(self, vehicle: VehicleParams, rates: Rates, reference: Reference, *,
-                 gains: Gains, inertia_scale: float = 1.0, scale_gravity: bool = False):
+                 gains: Gains, inertia_scale: float = 1.0, scale_gravity: bool = False,
+                 told_payload: Payload | None = None):
+        """`told_payload`: a payload the scenario tells the controller of (`told = true`):
+        the nominal model carries it while the scenario holds it."""
         self.gains = gains
+        self.told_payload = told_payload
+        self._carrying = False
         self.dt = rates.dt_s
         self.model = NominalModel(vehicle, inertia_scale, scale_gravity)
         self.clik = Clik(self.model, gains.clik_gain, self.dt)
@@ -244,6 +250,9 @@ class PaperController:
 
     def step(self, t_s: float, meas: Measurements) -> Commands:
         g = self.gains
+        if self.told_payload is not None and self.told_payload.held(t_s) != self._carrying:
+            self._carrying = not self._carrying
+            self.model.carry(self.told_payload if self._carrying else None)
         xi, xi_dot = self._estimate_rates(t_s, meas)
         x_d, x_d_dot = self.trajectory(t_s)
         sigma_clik, sigma_clik_dot, sigma_clik_ddot = self._clik_tilt(t_s, xi, xi_dot)

@@ -72,9 +72,11 @@ def build_controller(cfg: RunConfig, spec: str | None = None, reference=None):
     reference = reference_for(cfg) if reference is None else reference
     if spec in (None, PAPER):
         from quadarm_sitl.controller import PaperController
+        payload = cfg.scenario.world.payload
         return PaperController(cfg.vehicle, rates, reference, gains=cfg.gains,
                                inertia_scale=cfg.conditions.inertia_scale,
-                               scale_gravity=cfg.conditions.scale_gravity)
+                               scale_gravity=cfg.conditions.scale_gravity,
+                               told_payload=payload if payload and payload.told else None)
     cls = load_controller_class(spec)
     try:
         return cls(cfg.vehicle, rates, reference)

@@ -20,8 +20,8 @@ class FlightStart(NamedTuple):
 
 
 def flight_start(cfg: RunConfig) -> FlightStart:
-    plant = Plant(cfg.vehicle, cfg.plant_rate_hz)
     s = cfg.scenario
+    plant = Plant(cfg.vehicle, cfg.plant_rate_hz, world=s.world, seed=cfg.seed)
     plant.reset(s.initial.p_world_m, s.initial.euler_zyx_rad, s.initial.q_joint_rad)
     sensors = SensorSuite(SensorConfig(
         pose_every=cfg.ticks_per(cfg.conditions.pose_rate_hz),

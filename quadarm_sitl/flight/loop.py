@@ -35,6 +35,7 @@ from quadarm_sitl.flight.controllers import ControllerFailure, failure_of
 from quadarm_sitl.flight.failsafe import Failsafe, SensorFaults
 from quadarm_sitl.flight.inputs import FlightStart, flight_start
 from quadarm_sitl.flight.metrics import FlightMetrics
+from quadarm_sitl.flight.world_metrics import WorldMetrics
 
 
 class Answer(NamedTuple):
@@ -130,6 +131,8 @@ class TickLoop:
         self.dt = cfg.dt_s
         self.metrics = FlightMetrics(cfg.divergence, cfg.settled, rotors=cfg.vehicle.rotors,
                                      tick_s=self.dt)
+        self.world_metrics = (None if self.plant.world is None
+                              else WorldMetrics(tick_s=self.dt))
         self.sensor_faults = SensorFaults(cfg, self.on_fault)
         self.tick = -1                 # the tick being flown (log time of the wire's events)
         self.failsafe: Failsafe | None = None
@@ -157,10 +160,13 @@ class TickLoop:
         if self.on_failure:
             self.on_failure(failure)
 
-    def _log(self, record: TickRecord | None, k: int, t: float, truth, x_e_d, x_e_d_dot):
-        """The last tick's outcome and this tick's ground truth."""
+    def _log(self, record: TickRecord | None, k: int, t: float, truth, world, x_e_d,
+             x_e_d_dot):
+        """The last tick's outcome and this tick's ground truth (and world's)."""
         self._log_record(record)
         self.recorder.truth(k, t, truth, self.plant.frame_tree, x_e_d, x_e_d_dot)
+        if world is not None:
+            self.recorder.world(k, t, world, self.cfg.scenario.world.surface, truth)
 
     def _log_record(self, record: TickRecord | None) -> None:
         self.link.log_traffic(self.recorder)
@@ -187,6 +193,9 @@ class TickLoop:
             self.tick = k
             link.begin_tick(k, t)
             truth = self.plant.truth()
+            world = self.plant.world_state()           # None in still air
+            if world is not None:
+                self.world_metrics.record(world)
             meas, pose_new, joint_new = self.sensors.sample(k, truth)
             meas, pose_new, joint_new = self.sensor_faults.apply(t, meas, pose_new, joint_new)
             pose_count += int(pose_new)
@@ -197,10 +206,10 @@ class TickLoop:
             link.send(k, truth, meas, pose_new, pose_count, joint_new)
             x_e_d, x_e_d_dot = self.desired(t)
             if rec and link.log_while_waiting:          # while the controller works
-                self._log(record, k, t, truth, x_e_d, x_e_d_dot)
+                self._log(record, k, t, truth, world, x_e_d, x_e_d_dot)
             answer = link.answer(k)
             if rec and not link.log_while_waiting:      # real time: after the answer
-                self._log(record, k, t, truth, x_e_d, x_e_d_dot)
+                self._log(record, k, t, truth, world, x_e_d, x_e_d_dot)
             if answer.failure is not None:
                 self._controller_failed(t, answer.failure)
             if answer.lost is not None:
@@ -236,6 +245,7 @@ class TickLoop:
             m.failsafe_ended(fs.engaged["engaged_at_s"], fs.engaged["reason"])
         summary = m.summary(sim_time, wall, config_record(self.cfg))
         summary["code"] = code_version()      # which code flew (quadarm_sitl.code_version)
+        summary["world"] = None if self.world_metrics is None else self.world_metrics.summary()
         wire = self.link.report(fs, self.sensor_faults)
         if wire is not None:
             summary["mode"] = self.link.mode

@@ -117,7 +117,18 @@ def format_summary(s: dict) -> str:
         _clik_line(s),
         _rotor_line(s),
         f"  joint torque max     [{tau}] N m",
-    ] + lines)
+    ] + _world_lines(s) + lines)
+
+
+def _world_lines(s: dict) -> list[str]:
+    """The world's line (scenarios with wind, a payload, a surface or pushes)."""
+    w = s.get("world")
+    if not w:
+        return []
+    return [f"  world                wind max {w['wind_speed_max_m_s']:.2f} m/s; contact "
+            f"force max {w['contact_force_max_n']:.2f} N, mean {w['contact_force_mean_n']:.2f} N, "
+            f"in contact {w['contact_time_s']:.2f} s; payload held {w['payload_held_s']:.2f} s; "
+            f"push max {w['push_force_max_n']:.1f} N"]
 
 
 def _rotor_line(s: dict) -> str:

@@ -20,6 +20,7 @@ import numpy as np
 import orjson
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.writer import register_schema
 import pinocchio as pin
@@ -27,6 +28,7 @@ import pinocchio as pin
 from quadarm_iface.frames import rotation_from_zyx
 from quadarm_iface.types import Commands
 from quadarm_sim.plant import PlantTruth
+from quadarm_sim.world import WorldState
 
 from quadarm_sitl.code_version import code_version
 from quadarm_sitl.flightlog import topics as T
@@ -76,6 +78,11 @@ JSON_CHANNELS = {
         "additionalProperties": {"oneOf": [
             {"type": ["number", "null"]},
             {"type": "array", "items": {"type": ["number", "null"]}}]}}),
+    T.WORLD: ("quadarm.WorldState", _object({
+        "t_s": {"type": "number"}, "wind_world_m_s": _vec(3), "drag_body": _vec(6),
+        "contact_force_world_n": _vec(3), "penetration_m": {"type": "number"},
+        "ee_v_world_m_s": _vec(3), "push_vehicle_world": _vec(6), "push_ee_world": _vec(6),
+        "payload_held": {"type": "boolean"}, "payload_mass_kg": {"type": "number"}})),
     T.MAVLINK_SIM_TO_CONTROLLER: ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
     T.MAVLINK_CONTROLLER_TO_SIM: ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
     T.CAN_JOINT_BUS: ("quadarm.CanFrame", _object({
@@ -88,7 +95,10 @@ JSON_CHANNELS = {
         "detail": {"type": "object"}})),
 }
 PROTOBUF_CHANNELS = {T.TF: FrameTransforms, T.EE_DESIRED_POSE: PoseInFrame,
-                     T.EE_ACTUAL_POSE: PoseInFrame}
+                     T.EE_ACTUAL_POSE: PoseInFrame, T.WORLD_SCENE: SceneUpdate}
+# the 3-D view's arrows: metres per m/s of wind, per newton of force
+WIND_ARROW_M_PER_M_S = 0.1
+FORCE_ARROW_M_PER_N = 0.05
 
 
 def git_revision() -> str:
@@ -151,6 +161,12 @@ def _l(v) -> list:
     return [float(x) for x in np.asarray(v).ravel()]
 
 
+def _place(pose, position, quaternion: pin.Quaternion) -> None:
+    pose.position.x, pose.position.y, pose.position.z = (float(v) for v in position)
+    o = pose.orientation
+    o.x, o.y, o.z, o.w = (float(v) for v in quaternion.coeffs())
+
+
 class FlightRecorder:
     def __init__(self, path: str | Path, config: dict, seed: int, transport: str,
                  mode: str | None = None):
@@ -169,13 +185,19 @@ class FlightRecorder:
             "started_wall_ns": str(time.time_ns()),
             **({"mode": mode} if mode else {})})
         self._channels = {}
-        for topic, (name, schema) in JSON_CHANNELS.items():
+        for topic in (*JSON_CHANNELS, *PROTOBUF_CHANNELS):
+            if topic not in T.WORLD_TOPICS:        # those when the world first speaks
+                self._register(topic)
+        self.finished = False
+
+    def _register(self, topic: str) -> None:
+        if topic in JSON_CHANNELS:
+            name, schema = JSON_CHANNELS[topic]
             sid = self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
             self._channels[topic] = self.writer.register_channel(topic, "json", sid)
-        for topic, cls in PROTOBUF_CHANNELS.items():
-            sid = register_schema(self.writer, cls)
+        else:
+            sid = register_schema(self.writer, PROTOBUF_CHANNELS[topic])
             self._channels[topic] = self.writer.register_channel(topic, "protobuf", sid)
-        self.finished = False
 
     def _write(self, topic: str, t_s: float, data: bytes) -> None:
         self.writer.add_message(self._channels[topic], log_time=_ns(t_s), data=data,
@@ -222,6 +244,51 @@ class FlightRecorder:
             o = pose.pose.orientation
             o.x, o.y, o.z, o.w = qx, qy, qz, qw
             self._write(topic, t, pose.SerializeToString())
+
+    def world(self, tick: int, t: float, state: WorldState, surface,
+              truth: PlantTruth) -> None:
+        """What the world does at tick (scenarios with a world): every tick as JSON, and
+        every TF_EVERY-th tick as a Foxglove scene (the wind at the vehicle, the contact
+        force and the pushes as arrows, the surface as a thin box)."""
+        if T.WORLD not in self._channels:
+            for topic in T.WORLD_TOPICS:
+                self._register(topic)
+        self._json(T.WORLD, t, {k: v for k, v in state._asdict().items() if k != "t_s"})
+        if tick % TF_EVERY == 0:
+            self._world_scene(t, state, surface, truth.p_world_m, truth.ee_p_world_m)
+
+    def _world_scene(self, t: float, state: WorldState, surface, vehicle_p, ee_p) -> None:
+        sec, nsec = divmod(_ns(t), 1_000_000_000)
+        update = SceneUpdate()
+        entity = update.entities.add()
+        entity.timestamp.seconds, entity.timestamp.nanos = sec, nsec
+        entity.frame_id, entity.id = "world", "world"
+        arrows = ((vehicle_p, state.wind_world_m_s * WIND_ARROW_M_PER_M_S,
+                   (0.2, 0.6, 1.0)),
+                  (ee_p, state.contact_force_world_n * FORCE_ARROW_M_PER_N,
+                   (1.0, 0.3, 0.2)),
+                  (ee_p, state.push_ee_world[:3] * FORCE_ARROW_M_PER_N,
+                   (1.0, 0.8, 0.1)),
+                  (vehicle_p, state.push_vehicle_world[:3] * FORCE_ARROW_M_PER_N,
+                   (1.0, 0.8, 0.1)))
+        for at, vector, rgb in arrows:
+            length = float(np.linalg.norm(vector))
+            if length < 1e-6:
+                continue
+            a = entity.arrows.add()
+            _place(a.pose, at, pin.Quaternion.FromTwoVectors(np.array([1.0, 0.0, 0.0]),
+                                                            vector / length))
+            a.shaft_length, a.shaft_diameter = 0.8 * length, 0.01
+            a.head_length, a.head_diameter = 0.2 * length, 0.025
+            a.color.r, a.color.g, a.color.b, a.color.a = (*rgb, 1.0)
+        if surface is not None:
+            c = entity.cubes.add()
+            n = np.asarray(surface.normal_world)
+            _place(c.pose, np.asarray(surface.point_world_m) - 0.005 * n,
+                   pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), n))
+            c.size.x, c.size.y, c.size.z = 1.0, 1.0, 0.01
+            c.color.r, c.color.g, c.color.b, c.color.a = 0.6, 0.6, 0.6, 0.5
+        self._write(T.WORLD_SCENE, t, update.SerializeToString())
 
     def commands(self, t_s: float, cmd: Commands, source: str) -> None:
         self._json(T.COMMANDS, t_s, {"rotor_thrust_n": cmd.rotor_thrust_n,

@@ -11,6 +11,7 @@ TRUTH = "/truth/state"                       # quadarm.PlantTruth
 DESIRED_EE = "/desired/ee"                   # quadarm.DesiredEE
 COMMANDS = "/commands/applied"               # quadarm.Commands
 INTERNALS = "/controller/internals"          # quadarm.ControllerInternals
+WORLD = "/world/state"                       # quadarm.WorldState (scenarios with a world)
 
 # -- the wire (wire runs only) ---------------------------------------------------------------
 MAVLINK_SIM_TO_CONTROLLER = "/mavlink/sim_to_controller"    # quadarm.MavlinkMessage
@@ -22,11 +23,13 @@ WIRE_EVENTS = "/wire/events"                 # quadarm.WireEvent: resend, failsa
 TF = "/tf"                                   # foxglove.FrameTransforms
 EE_DESIRED_POSE = "/ee/desired"              # foxglove.PoseInFrame
 EE_ACTUAL_POSE = "/ee/actual"                # foxglove.PoseInFrame
+WORLD_SCENE = "/world/scene"                 # foxglove.SceneUpdate: wind, forces, surface
 
 MAVLINK = (MAVLINK_SIM_TO_CONTROLLER, MAVLINK_CONTROLLER_TO_SIM)
+WORLD_TOPICS = (WORLD, WORLD_SCENE)           # only a scenario with a world has them
 WIRE_TRAFFIC = (*MAVLINK, CAN_JOINT_BUS)     # the messages only a wire run carries
 WIRE = (*WIRE_TRAFFIC, WIRE_EVENTS)          # everything of the wire in the log
 FLIGHT = (TRUTH, DESIRED_EE, COMMANDS, INTERNALS)
-JSON = (*FLIGHT, *WIRE)                      # message encoding json (a JSON Schema each)
-PROTOBUF = (TF, EE_DESIRED_POSE, EE_ACTUAL_POSE)
+JSON = (*FLIGHT, WORLD, *WIRE)               # message encoding json (a JSON Schema each)
+PROTOBUF = (TF, EE_DESIRED_POSE, EE_ACTUAL_POSE, WORLD_SCENE)
 ALL = (*JSON, *PROTOBUF)

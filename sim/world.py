@@ -1,0 +1,162 @@
+"""The world around the plant: wind and drag, a payload at the EE, a surface, pushes.
+
+A scenario's `[wind]`, `[payload]`, `[surface]` and `[[pushes]]` (docs/scenarios.md) make a
+`WorldSpec`; a scenario with none of them has an empty one and the plant flies exactly the
+paper's model (no `World` is made: nothing costs a thing). Otherwise the plant asks the
+world, at each of its RK4 stages, for the generalized forces it adds to the rotors' and
+the joints' (`generalized_force`); `state` is what it does over the step (logged).
+
+Once per plant step, `begin_step` advances the wind's gusts (their own random stream from
+the run's seed), takes which pushes act, and puts on or takes off the payload, whose point
+mass (and inertia) is added to the last link's inertia in the plant's model at the grasp
+and taken off at the release (Pinocchio's ABA then carries it). Deterministic: the same
+seed gives the same world, bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from .aero import Drag
+from .contact import Push, Surface, contact_force, penetration
+from .vehicle import VehicleParams
+from .wind import Wind, WindParams
+
+WIND_STREAM = 2       # the run's seed's third random stream (the sensors have the first two)
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A point mass (and optional inertia about its CoM, EE axes) held at the EE from
+    grasp_s until release_s; its CoM at com_ee_m in the EE frame."""
+    mass_kg: float
+    grasp_s: float = 0.0
+    release_s: float = math.inf
+    inertia_diag_kg_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    com_ee_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    told: bool = False        # the controller's model carries it too (while held)
+
+    def held(self, t_s: float) -> bool:
+        return self.grasp_s <= t_s < self.release_s
+
+
+@dataclass(frozen=True)
+class WorldSpec:
+    wind: WindParams | None = None
+    payload: Payload | None = None
+    surface: Surface | None = None
+    pushes: tuple[Push, ...] = ()
+
+    @property
+    def empty(self) -> bool:
+        return (self.wind is None and self.payload is None and self.surface is None
+                and not self.pushes)
+
+
+class WorldState(NamedTuple):
+    """What the world does over the plant step that starts at t_s (world frame z-up), for
+    the log and the metrics."""
+    t_s: float
+    wind_world_m_s: np.ndarray
+    drag_body: np.ndarray              # [force; torque] on the vehicle, body frame
+    contact_force_world_n: np.ndarray
+    penetration_m: float               # > 0 in contact (0 without a surface)
+    ee_v_world_m_s: np.ndarray         # the EE point's velocity (zeros without a surface)
+    push_vehicle_world: np.ndarray     # [force; torque] acting on the vehicle now
+    push_ee_world: np.ndarray          # [force; torque] acting on the EE now
+    payload_held: bool
+    payload_mass_kg: float             # held now (0 when not)
+
+
+def payload_inertia(payload: Payload, ee_placement: pin.SE3) -> pin.Inertia:
+    """The payload's inertia in the frame of the joint that carries the EE."""
+    local = pin.Inertia(payload.mass_kg, np.asarray(payload.com_ee_m, float),
+                        np.diag(payload.inertia_diag_kg_m2))
+    return ee_placement.act(local)
+
+
+class World:
+    """Held over a plant step (from its start state): the wind, the drag (its time
+    constant, mass over drag slope, is seconds: 4 ms steps see it constant), the pushes
+    (on the EE through the Jacobian at the step's start). At every RK4 stage: the contact,
+    which is stiff."""
+
+    def __init__(self, spec: WorldSpec, model: pin.Model, ee_frame_id: int,
+                 vehicle: VehicleParams, dt_s: float, seed: int):
+        self.spec = spec
+        self.model = model
+        self.data = model.createData()            # its own: the plant's data is ABA's
+        self.ee_frame_id = ee_frame_id
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(WIND_STREAM,)))
+        self.wind = None if spec.wind is None else Wind(spec.wind, dt_s, rng)
+        self.drag = Drag(vehicle) if spec.wind is not None and spec.wind.drag else None
+        frame = model.frames[ee_frame_id]
+        self._ee_joint = frame.parentJoint
+        self._bare_inertia = model.inertias[self._ee_joint].copy()
+        self._payload_inertia = (None if spec.payload is None
+                                 else payload_inertia(spec.payload, frame.placement))
+        self._pushes_on_ee = any(p.on == "ee" for p in spec.pushes)
+        nv = model.nv
+        self._held_tau = np.zeros(nv)             # drag and pushes, over the step
+        self._state: WorldState | None = None
+
+    def _ee_motion(self, q: np.ndarray, v: np.ndarray):
+        """The EE point (world), its velocity (world) and the 6 x nv Jacobian (world-aligned)."""
+        J = pin.computeFrameJacobian(self.model, self.data, q, self.ee_frame_id,
+                                     pin.LOCAL_WORLD_ALIGNED)
+        p = pin.updateFramePlacement(self.model, self.data, self.ee_frame_id).translation
+        return p, J[:3] @ v, J
+
+    def _set_payload(self, t_s: float) -> bool:
+        p = self.spec.payload
+        held = p is not None and p.held(t_s)
+        if p is not None and (self._state is None or held != self._state.payload_held):
+            self.model.inertias[self._ee_joint] = (
+                self._bare_inertia + self._payload_inertia if held else self._bare_inertia)
+        return held
+
+    def begin_step(self, t_s: float, q: np.ndarray, v: np.ndarray, thrust_n: np.ndarray) -> None:
+        """What holds over the plant step from t_s, at its start state (q, v, thrust_n)."""
+        wind = np.zeros(3) if self.wind is None else self.wind.step(t_s)
+        held = self._set_payload(t_s)
+        push_vehicle = sum((p.wrench_world for p in self.spec.pushes
+                            if p.on == "vehicle" and p.active(t_s)), np.zeros(6))
+        push_ee = sum((p.wrench_world for p in self.spec.pushes
+                       if p.on == "ee" and p.active(t_s)), np.zeros(6))
+        tau = np.zeros(self.model.nv)
+        R = pin.Quaternion(q[3:7]).toRotationMatrix()       # body -> world
+        drag = (np.zeros(6) if self.drag is None else
+                self.drag.body_wrench(R, v[:3], v[3:6], wind, thrust_n))
+        tau[:6] += drag
+        tau[:3] += R.T @ push_vehicle[:3]                   # the root's wrench: body frame
+        tau[3:6] += R.T @ push_vehicle[3:]
+        f_contact, d, v_ee = np.zeros(3), 0.0, np.zeros(3)
+        surface = self.spec.surface
+        if surface is not None or push_ee.any():
+            p_ee, v_ee, J = self._ee_motion(q, v)
+            tau += J.T @ push_ee                            # tau_ext = J_e^T [F; T]
+            if surface is not None:
+                f_contact = contact_force(surface, p_ee, v_ee)
+                d = max(0.0, penetration(surface, p_ee))
+        self._held_tau = tau
+        self._state = WorldState(t_s, wind, drag, f_contact, d, v_ee.copy(), push_vehicle,
+                                 push_ee, held, self.spec.payload.mass_kg if held else 0.0)
+
+    def generalized_force(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The world's generalized force on the plant at an RK4 stage (q, v) (Pinocchio's
+        v convention: the root's body-frame twist, then the joints' rates)."""
+        if self.spec.surface is None:
+            return self._held_tau
+        p_ee, v_ee, J = self._ee_motion(q, v)
+        f = contact_force(self.spec.surface, p_ee, v_ee)
+        return self._held_tau + J[:3].T @ f if f.any() else self._held_tau   # J_e^T F
+
+    @property
+    def state(self) -> WorldState | None:
+        """The last begin_step's (None before the first)."""
+        return self._state
