@@ -155,6 +155,7 @@ MODULE_MARKS = {
     "test_vcan_vm": ("slow", "vm"),
     "test_wire": ("slow", "netns"),
     "test_wire_edges": ("slow", "netns"),
+    "test_world_flights": ("slow", "netns"),
 }
 
 
@@ -169,7 +170,7 @@ MODULE_SECONDS = {
     "test_fuzz_pair": 30, "test_guard": 26, "test_scenarios": 25, "test_sitl_processes": 25,
     "test_spec_recipes": 16, "test_wire_edges": 15, "test_cli_errors": 15,
     "test_one_verdict": 60, "test_user_internals": 40, "test_settled": 10,
-    "test_config_flown": 6, "test_lagfree_flight": 45,
+    "test_config_flown": 6, "test_lagfree_flight": 45, "test_world_flights": 70,
 }
 
 

@@ -44,13 +44,14 @@ def test_the_discrete_gust_filters_have_the_intensities_asked_for():
 
 
 def test_sampled_gusts_have_the_intensities_and_no_mean():
-    """Over 2000 s at 250 Hz (length scales of 2 m at 1 m/s: ~1000 correlation times), each
-    component's sample standard deviation is its sigma to 5 %, its mean near zero."""
-    g = DrydenGusts(intensity_m_s=(1.5, 1.0, 0.5), length_scale_m=(2.0, 2.0, 1.0),
+    """Over 1000 s at 250 Hz (length scales of 1 m at 1 m/s: ~1000 correlation times),
+    each component's sample standard deviation is its sigma to 6 % (the estimate's own
+    spread is about 2 %), its mean near zero."""
+    g = DrydenGusts(intensity_m_s=(1.5, 1.0, 0.5), length_scale_m=(1.0, 1.0, 1.0),
                     speed_m_s=1.0)
     wind = Wind(WindParams(gusts=g), 0.004, np.random.default_rng(7))
-    samples = np.array([wind.step(k * 0.004) for k in range(500_000)])
-    np.testing.assert_allclose(samples.std(axis=0), g.intensity_m_s, rtol=0.05)
+    samples = np.array([wind.step(k * 0.004) for k in range(250_000)])
+    np.testing.assert_allclose(samples.std(axis=0), g.intensity_m_s, rtol=0.06)
     assert np.all(np.abs(samples.mean(axis=0)) < 0.1 * np.array(g.intensity_m_s))
 
 

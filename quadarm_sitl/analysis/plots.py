@@ -1,6 +1,7 @@
 """Figures of a flight, from its log alone: the paper's (Figs. 4-10,
 quadarm_sitl.analysis.paper_figures), where the EE error comes from
-(quadarm_sitl.analysis.split_figure) and the wire's (quadarm_sitl.analysis.wire_figure).
+(quadarm_sitl.analysis.split_figure), the wire's (quadarm_sitl.analysis.wire_figure) and the
+world's (quadarm_sitl.analysis.world_figure: wind, forces, payload).
 
 `write_plots(log, out_dir)` writes one PNG per figure whose topics the log holds and
 returns their paths. Logs cut short (fewer messages) and diverged runs (a short time axis)
@@ -21,11 +22,12 @@ from quadarm_sitl.analysis.paper_figures import (fig4_path3d, fig5_clik_errors,
                                                  fig9_joint_torques, fig10_inertia_norm)
 from quadarm_sitl.analysis.split_figure import ee_error_split_figure
 from quadarm_sitl.analysis.wire_figure import wire_health
+from quadarm_sitl.analysis.world_figure import world_figure
 from quadarm_sitl.flightlog.reader import FlightLog
 
 FIGURES = (fig4_path3d, fig5_clik_errors, fig6_ee_position, fig6_ee_orientation,
            fig7_tracking_errors, ee_error_split_figure, fig8_rotor_thrusts, fig9_joint_torques,
-           fig10_inertia_norm, wire_health)
+           fig10_inertia_norm, wire_health, world_figure)
 
 
 def write_plots(log: FlightLog, out_dir: Path) -> list[Path]:

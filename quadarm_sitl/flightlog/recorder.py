@@ -253,7 +253,7 @@ class FlightRecorder:
         if T.WORLD not in self._channels:
             for topic in T.WORLD_TOPICS:
                 self._register(topic)
-        self._json(T.WORLD, t, {k: v for k, v in state._asdict().items() if k != "t_s"})
+        self._write(T.WORLD, t, _dumps(state._asdict()))    # its t_s: the plant's clock
         if tick % TF_EVERY == 0:
             self._world_scene(t, state, surface, truth.p_world_m, truth.ee_p_world_m)
 

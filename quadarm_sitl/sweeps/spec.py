@@ -16,7 +16,9 @@ the draws. Keys joined by "+" pair their values: `"vehicle+gains" = [["paper", "
 flies each vehicle's own gain profile unless the base sets `gains` or an axis sweeps
 them. Keys: `seed`, `scenario`, `vehicle`, `conditions`, `gains` (a profile name),
 `plant_rate_hz`, `gains.NAME` (one gain of the profile, or a group: `attitude.kp` sets
-pitch_kp and roll_kp), `faults.KEY` (a `--fault` key), `divergence.KEY`, `wire.KEY`.
+pitch_kp and roll_kp), `faults.KEY` (a `--fault` key), `divergence.KEY`, `wire.KEY`,
+`scenario.KEY` (a dotted key of the scenario's file, a number indexing a list:
+`scenario.wind.mean_world_m_s.0`, `scenario.payload.mass_kg`).
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ import hashlib
 import itertools
 import json
 import math
+import tempfile
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,8 +40,8 @@ import tomli_w
 from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml, nearest
 
 from quadarm_sitl.code_version import code_version
-from quadarm_sitl.config import Gains, gains_from_table, load_gains, resolve
-from quadarm_sitl.config.files import VEHICLES
+from quadarm_sitl.config import Gains, gains_from_table, load_gains, load_scenario, resolve
+from quadarm_sitl.config.files import BUILTIN, VEHICLES
 
 TRANSPORTS = ("inproc", "wire")
 MODES = ("lockstep", "realtime")
@@ -271,10 +275,12 @@ def _axis_spec(name: str, kind: str, spec):
 def flight_for(sweep: Sweep, values: dict) -> Flight:
     """The flight of the sweep's base with `values` (axis key -> value)."""
     run = {k: v for k, v in sweep.base.items() if k != "folder"}
-    gain_values = {}
+    gain_values, scenario_values = {}, {}
     for key, value in unpaired(values).items():
         if key.startswith("gains."):
             gain_values[key.removeprefix("gains.")] = value
+        elif key.startswith("scenario."):
+            scenario_values[key.removeprefix("scenario.")] = value
         elif key == "vehicle" and value not in VEHICLES:
             _check_vehicle_name("sweep.axes.vehicle", value, Path(sweep.base["folder"]))
             _set(run, key, value)
@@ -295,6 +301,10 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
             except OSError as exc:
                 raise ConfigError(f"sweep: {key} {ref!r}: cannot be read ({exc.strerror})") from None
             run[key] = name
+    if scenario_values:
+        files["scenario.toml"] = scenario_with(run["scenario"], files.get("scenario.toml"),
+                                               scenario_values)
+        run["scenario"] = "scenario.toml"
     gains = profile_with(run, folder, gain_values, sweep.gains_where)
     run["gains_file"], run["gains"] = "gains.toml", FLIGHT_PROFILE
     if sweep.transport == "wire":
@@ -303,6 +313,42 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
     files["gains.toml"] = tomli_w.dumps({FLIGHT_PROFILE: dataclasses.asdict(gains)})
     files["run.toml"] = tomli_w.dumps(run)
     return Flight.make(values, files, sweep.transport, sweep.mode, sweep.log)
+
+
+def scenario_with(ref: str, text: str | None, values: dict) -> str:
+    """The scenario (`ref`, builtin:NAME, or the file's `text`) with `values` set: dotted
+    keys of its TOML ("wind.mean_world_m_s", "payload.mass_kg"), a number indexing a list
+    ("wind.mean_world_m_s.0": one component). Checked as a scenario file is."""
+    data = tomllib.loads(BUILTIN[ref.removeprefix("builtin:")].read_text() if text is None
+                         else text)
+    for key, value in values.items():
+        where = f"sweep.axes.scenario.{key}"
+        *parents, last = key.split(".")
+        node = data
+        for part in parents:
+            node = _child(node, part, where)
+        if isinstance(node, list):
+            _child(node, last, where)           # the index must exist
+            node[int(last)] = value
+        else:
+            node[last] = value
+    out = tomli_w.dumps(data)
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "scenario.toml"
+        path.write_text(out)
+        try:
+            load_scenario(path)
+        except ConfigError as exc:
+            raise ConfigError(f"sweep.axes.scenario: {exc.args[0].split(': ', 1)[1]}") from None
+    return out
+
+
+def _child(node, part: str, where: str):
+    if isinstance(node, list):
+        if not part.isdigit() or int(part) >= len(node):
+            raise ConfigError(f"{where}: {part!r} is not an index of a list of {len(node)}")
+        return node[int(part)]
+    return node.setdefault(part, {})
 
 
 def _set(run: dict, key: str, value) -> None:

@@ -1,0 +1,88 @@
+"""The world's built-ins flown (docs/scenarios.md, "The world"): over the wire in lockstep
+they fly the in-process flight; a payload's grasp is in the truth and in the EE error, from
+the grasp on only; a contact force is logged as the surface's stiffness times the
+penetration (plus its damping); `analyze` draws the world beside the errors."""
+
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from quadarm_sitl.analysis.plots import write_plots
+from quadarm_sitl.config import config_record, load_run_config
+from quadarm_sitl.config.files import BUILTIN
+from quadarm_sitl.flight.inproc import run_inproc
+from quadarm_sitl.flightlog import topics as T
+from quadarm_sitl.flightlog.reader import read_log
+from quadarm_sitl.flightlog.recorder import FlightRecorder
+
+WORLD_BUILTINS = ("hover_in_gusts", "helix_in_wind", "pick_and_place", "push_wall")
+
+
+# hover_in_gusts flown for its first 8 s (the ramp in and the gusts: the suite's time), the
+# others whole
+SHORTENED_S = {"hover_in_gusts": 8.0}
+
+
+@pytest.mark.parametrize("name", WORLD_BUILTINS)
+def test_each_world_builtin_flies_the_in_process_flight_in_lockstep(tmp_path, name):
+    from test_wire import assert_lockstep_flies_the_in_process_flight
+    path = BUILTIN[name]
+    if name in SHORTENED_S:
+        text = path.read_text()
+        duration = tomllib.loads(text)["duration_s"]
+        path = tmp_path / f"{name}.toml"
+        path.write_text(text.replace(f"duration_s = {duration}",
+                                     f"duration_s = {SHORTENED_S[name]}"))
+    assert_lockstep_flies_the_in_process_flight(tmp_path, "--scenario", str(path),
+                                                "--seed", "2")
+
+
+def _logged(tmp_path, scenario: str, label: str, seed: int = 1):
+    cfg = load_run_config(overrides={"scenario": scenario, "seed": seed})
+    path = tmp_path / f"{label}.mcap"
+    with FlightRecorder(path, config_record(cfg), cfg.seed, "inproc") as rec:
+        summary = run_inproc(cfg, recorder=rec, trace_path=tmp_path / f"{label}.npz")
+        rec.finish(summary)
+    return summary, read_log(path), np.load(tmp_path / f"{label}.npz")["ee"]
+
+
+def test_a_grasp_shows_in_the_truth_and_in_the_error_from_the_grasp_on(tmp_path):
+    """pick_and_place against the same file without its [payload]: the same flight, bit for
+    bit, up to the grasp (4 s); the payload's 0.2 kg in the logged world from the grasp to
+    the release; the EE's path moved by it after the grasp; analyze draws world.png."""
+    text = BUILTIN["pick_and_place"].read_text()
+    bare = tmp_path / "no_payload.toml"
+    bare.write_text(text[:text.index("[payload]")])
+    s_with, log, ee_with = _logged(tmp_path, str(BUILTIN["pick_and_place"]), "with")
+    _s, _log, ee_without = _logged(tmp_path, str(bare), "without")
+    before = ee_with[:, 0] < 4.0
+    assert np.array_equal(ee_with[before], ee_without[before])
+    after = (ee_with[:, 0] >= 4.0) & (ee_with[:, 0] < 8.0)
+    moved = np.linalg.norm(ee_with[after, 1:4] - ee_without[after, 1:4], axis=1)
+    assert moved.max() > 2e-3
+    world = [(d["t_s"], d["payload_mass_kg"]) for _t, d in log.topic(T.WORLD)]
+    assert all(m == (0.2 if 4.0 <= t < 11.0 else 0.0) for t, m in world)   # the plant's clock
+    assert s_with["world"]["payload_held_s"] == pytest.approx(7.0, abs=0.005)
+    written = {p.name for p in write_plots(log, tmp_path / "plots")}
+    assert "world.png" in written
+    assert "world.png" not in {p.name for p in write_plots(_log, tmp_path / "bare_plots")}
+
+
+def test_the_logged_contact_force_is_stiffness_times_penetration(tmp_path):
+    """push_wall: every logged tick in contact has F_n = k d - c v_n along the normal (the
+    friction across it), and the summary's contact time is the ticks in contact."""
+    summary, log, _ee = _logged(tmp_path, str(BUILTIN["push_wall"]), "wall")
+    surface = load_run_config(overrides={"scenario": str(BUILTIN["push_wall"])}).scenario.world.surface
+    n = np.asarray(surface.normal_world)
+    rows = [d for _t, d in log.topic(T.WORLD) if d["penetration_m"] > 0.0]
+    assert len(rows) > 50
+    for d in rows:
+        f = np.asarray(d["contact_force_world_n"])
+        v_n = float(np.asarray(d["ee_v_world_m_s"]) @ n)
+        expected = max(0.0, surface.stiffness_n_m * d["penetration_m"] - surface.damping_n_s_m * v_n)
+        assert float(f @ n) == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    assert summary["world"]["contact_time_s"] == pytest.approx(len(rows) * 0.004)
+    assert summary["world"]["contact_force_max_n"] > 0.0
