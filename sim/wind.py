@@ -23,7 +23,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import linalg, signal
 
 
 @dataclass(frozen=True)
@@ -79,6 +78,7 @@ NOISE_INTENSITY = math.pi     # of the white noise driving the filters: output v
 def discrete_gust_filter(g: DrydenGusts, dt_s: float):
     """(A, B, C, D) of the three filters side by side, zero-order hold over dt_s: the
     state x advances x <- A x + B e and the gust [u, v, w] is C x + D e."""
+    from scipy import linalg, signal        # only a flight with gusts pays for the import
     parts = []
     for num, den in dryden_filters(g):
         A, B, C, D = signal.tf2ss(num, den)

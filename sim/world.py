@@ -100,9 +100,7 @@ class World:
         self._bare_inertia = model.inertias[self._ee_joint].copy()
         self._payload_inertia = (None if spec.payload is None
                                  else payload_inertia(spec.payload, frame.placement))
-        self._pushes_on_ee = any(p.on == "ee" for p in spec.pushes)
-        nv = model.nv
-        self._held_tau = np.zeros(nv)             # drag and pushes, over the step
+        self._held_tau = np.zeros(model.nv)       # drag and pushes, over the step
         self._state: WorldState | None = None
 
     def _ee_motion(self, q: np.ndarray, v: np.ndarray):

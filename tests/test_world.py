@@ -248,6 +248,8 @@ type = "hover"
     ("[[wind.changes]]\nat_s = 2.0\nto_world_m_s = [1.0, 0.0, 0.0]\nramp_s = -1.0",
      r"wind\.changes\.0\.ramp_s: -1\.0 out of range"),
     ("[wind]\nchanges = 3", r"wind\.changes: must be an array of tables"),
+    ("[[wind.changes]]\nat_s = 2.0\nto_world_m_s = [1.0, \"x\", 0.0]",
+     r"wind\.changes\.0\.to_world_m_s\[1\]"),
     ("[payload]\nmass_kg = 0.0", r"payload\.mass_kg: 0\.0 out of range"),
     ("[payload]\nmass_kg = 0.2\ngrasp_s = 5.0\nrelease_s = 4.0",
      r"payload\.release_s: 4 must be after scenario\.payload\.grasp_s"),
@@ -266,6 +268,8 @@ type = "hover"
      "stiffness_n_m = 100.0\nfriction = 3.0", r"surface\.friction: 3\.0 out of range"),
     ("[surface]\nnormal_world = [1.0, 0.0, 0.0]\nstiffness_n_m = 100.0",
      r"surface\.point_world_m: missing"),
+    ("[[pushes]]\nat_s = -1.0\nduration_s = 0.1\non = \"vehicle\"\nforce_world_n = [1.0, 0.0, 0.0]",
+     r"pushes\.0\.at_s: -1\.0 out of range"),
     ("[[pushes]]\nat_s = 1.0\nduration_s = 0.0\non = \"vehicle\"\nforce_world_n = [1.0, 0.0, 0.0]",
      r"pushes\.0\.duration_s: 0\.0 out of range"),
     ("[[pushes]]\nat_s = 1.0\nduration_s = 0.1\non = \"arm\"\nforce_world_n = [1.0, 0.0, 0.0]",
@@ -283,3 +287,21 @@ def test_each_world_key_has_its_bad_value_error(tmp_path, tables, pattern):
     with pytest.raises(ConfigError, match=pattern) as err:
         load_scenario(path)
     assert "\n" not in str(err.value) and "bad.toml" in str(err.value)
+
+
+@pytest.mark.parametrize("aero, pattern", [
+    ("body_drag_n_s2_m2 = [-0.01, 0.01, 0.02]", r"vehicle\.aero\.body_drag_n_s2_m2\[0\]"),
+    ("rotor_drag_n_s_m = 2.0", r"vehicle\.aero\.rotor_drag_n_s_m: 2\.0 out of range"),
+    ("rolling_moment_n_s = -1e-6", r"vehicle\.aero\.rolling_moment_n_s: -1e-06 out of range"),
+    ("rotor_height_m = 9.0", r"vehicle\.aero\.rotor_height_m: 9\.0 out of range"),
+    ("rotor_drag = 1e-4", r"vehicle\.aero: unknown field\(s\) vehicle\.aero\.rotor_drag"),
+])
+def test_each_aero_key_has_its_bad_value_error(tmp_path, aero, pattern):
+    text = BUILTIN["pelican"].read_text()
+    start = text.index("[aero]")
+    end = text.index("[gravity]")
+    path = tmp_path / "v.toml"
+    path.write_text(text[:start] + "[aero]\n" + aero + "\n\n" + text[end:])
+    with pytest.raises(ConfigError, match=pattern) as err:
+        load_vehicle(path)
+    assert "\n" not in str(err.value)
