@@ -53,3 +53,36 @@ def test_a_pair_of_the_wrong_length_names_the_row(tmp_path):
     with pytest.raises(ConfigError, match=r"sweep\.axes\.vehicle\+gains\[1\]: must be a list "
                                           r"of 2 values, one for each of vehicle, gains"):
         flown(tmp_path, '[axes]\n"vehicle+gains" = [["paper", "default"], ["pelican"]]\n')
+
+
+def _scenarios(tmp_path, base: str, axes: str) -> list[dict]:
+    path = tmp_path / "w.toml"
+    path.write_text(f'[sweep]\nname = "w"\n[base]\nscenario = "{base}"\n[axes]\n{axes}')
+    return [tomllib.loads(f.files["scenario.toml"]) for f in load_sweep(path).flights()]
+
+
+def test_a_scenario_axis_sets_the_world_keys_of_the_flights_scenario(tmp_path):
+    """Wind speed (one component of a vector, by index), gust intensity (a whole list)
+    and payload mass: each flight's scenario.toml carries its value, the rest untouched."""
+    flights = _scenarios(tmp_path, "builtin:hover_in_gusts",
+                         '"scenario.wind.changes.0.to_world_m_s.0" = [1.0, 3.0]\n'
+                         '"scenario.wind.gusts.intensity_m_s" = [[0.5, 0.5, 0.25]]\n')
+    assert [f["wind"]["changes"][0]["to_world_m_s"] for f in flights] == [[1.0, 0.0, 0.0],
+                                                                          [3.0, 0.0, 0.0]]
+    assert all(f["wind"]["gusts"]["intensity_m_s"] == [0.5, 0.5, 0.25] for f in flights)
+    assert all(f["wind"]["gusts"]["length_scale_m"] == [15.0, 7.5, 1.0] for f in flights)
+    masses = _scenarios(tmp_path, "builtin:pick_and_place",
+                        '"scenario.payload.mass_kg" = [0.1, 0.3]\n')
+    assert [f["payload"]["mass_kg"] for f in masses] == [0.1, 0.3]
+
+
+@pytest.mark.parametrize("axes, pattern", [
+    ('"scenario.wind.mean_world_m_s.3" = [1.0]', r"scenario\.wind\.mean_world_m_s\.3: '3' is "
+                                                   r"not an index of a list of 3"),
+    ('"scenario.payload.mass_kg" = [-1.0]', r"sweep\.axes\.scenario: scenario\.payload\.mass_kg"),
+    ('"scenario.wind.gust" = [1.0]', r"unknown field\(s\) scenario\.wind\.gust"),
+])
+def test_a_bad_scenario_axis_is_named_when_the_sweep_loads(tmp_path, axes, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        _scenarios(tmp_path, "builtin:pick_and_place" if "payload" in axes
+                   else "builtin:hover_in_gusts", axes + "\n")
