@@ -216,15 +216,7 @@ def test_a_still_air_summary_has_no_world():
 
 
 # -- the scenario keys: each bad value named -------------------------------------------------
-BASE = """name = "w"
-duration_s = 10.0
-[initial]
-p_world_m = [0.0, 0.0, 0.0]
-euler_zyx_rad = [0.0, 0.0, 0.0]
-q_joint_rad = [-1.5707963267948966, -1.5707963267948966, 1.5707963267948966, 0.0, 0.0]
-[trajectory]
-type = "hover"
-"""
+BASE = BUILTIN["hover"].read_text().replace("duration_s = 20.0", "duration_s = 10.0")
 
 
 @pytest.mark.parametrize("tables, pattern", [
