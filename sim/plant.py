@@ -20,7 +20,8 @@ from quadarm_iface.frames import rotation_from_zyx, zyx_from_rotation
 from .description import EE_FRAME, LINK_NAMES, build_plant_model
 from .rotors import RotorModel
 from .vehicle import N_JOINTS, VehicleParams
-from .world import World, WorldSpec, WorldState
+from .world import World, WorldState
+from .world_spec import WorldSpec
 
 
 class PlantTruth(NamedTuple):

@@ -15,47 +15,18 @@ seed gives the same world, bit for bit.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
 from .aero import Drag
-from .contact import Push, Surface, contact_force, penetration
+from .contact import contact_force, penetration
 from .vehicle import VehicleParams
-from .wind import Wind, WindParams
+from .wind import Wind
+from .world_spec import Payload, WorldSpec
 
 WIND_STREAM = 2       # the run's seed's third random stream (the sensors have the first two)
-
-
-@dataclass(frozen=True)
-class Payload:
-    """A point mass (and optional inertia about its CoM, EE axes) held at the EE from
-    grasp_s until release_s; its CoM at com_ee_m in the EE frame."""
-    mass_kg: float
-    grasp_s: float = 0.0
-    release_s: float = math.inf
-    inertia_diag_kg_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    com_ee_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    told: bool = False        # the controller's model carries it too (while held)
-
-    def held(self, t_s: float) -> bool:
-        return self.grasp_s <= t_s < self.release_s
-
-
-@dataclass(frozen=True)
-class WorldSpec:
-    wind: WindParams | None = None
-    payload: Payload | None = None
-    surface: Surface | None = None
-    pushes: tuple[Push, ...] = ()
-
-    @property
-    def empty(self) -> bool:
-        return (self.wind is None and self.payload is None and self.surface is None
-                and not self.pushes)
 
 
 class WorldState(NamedTuple):

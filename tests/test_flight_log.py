@@ -104,7 +104,8 @@ def test_mcap_is_valid_and_every_channel_decodes_with_its_schema(logs):
             assert decoded.DESCRIPTOR.full_name in ("foxglove.FrameTransforms",
                                                     "foxglove.PoseInFrame")
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-    assert set(JSON_CHANNELS) <= {c.topic for c in summary.channels.values()}
+    still_air = set(JSON_CHANNELS) - set(T.WORLD_TOPICS)     # a world's: when it has one
+    assert still_air <= {c.topic for c in summary.channels.values()}
     run = meta["run"]
     assert run["seed"] == "1" and run["transport"] == "wire"
     assert json.loads(run["config"])["scenario"]["name"] == "short_hop"

@@ -19,7 +19,7 @@ from quadarm_sim.tomlcheck import ConfigError
 from quadarm_sim.vehicle import load_vehicle
 from quadarm_sim.wind import (NOISE_INTENSITY, DrydenGusts, Wind, WindChange, WindParams,
                               discrete_gust_filter, mean_wind)
-from quadarm_sim.world import Payload, WorldSpec
+from quadarm_sim.world_spec import Payload, WorldSpec
 
 from quadarm_sitl.config import load_run_config, load_scenario
 from quadarm_sitl.config.files import BUILTIN
@@ -63,6 +63,11 @@ def test_the_mean_wind_steps_and_ramps_at_their_times():
     np.testing.assert_allclose(mean_wind(p, 3.0), [2, 0, 0])
     np.testing.assert_allclose(mean_wind(p, 4.5), [3, 0, 0])
     np.testing.assert_allclose(mean_wind(p, 5.0), [0, -1, 0])
+
+
+def test_the_gusts_are_carried_at_the_fastest_mean_wind_by_default():
+    assert load_scenario(BUILTIN["helix_in_wind"]).world.wind.gusts.speed_m_s == 3.0
+    assert load_scenario(BUILTIN["hover_in_gusts"]).world.wind.gusts.speed_m_s == 1.0
 
 
 def test_the_gust_axes_follow_the_mean_wind():

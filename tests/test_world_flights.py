@@ -5,10 +5,9 @@ penetration (plus its damping); `analyze` draws the world beside the errors."""
 
 from __future__ import annotations
 
-import tomllib
-
 import numpy as np
 import pytest
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
 from quadarm_sitl.analysis.plots import write_plots
 from quadarm_sitl.config import config_record, load_run_config
@@ -21,21 +20,26 @@ from quadarm_sitl.flightlog.recorder import FlightRecorder
 WORLD_BUILTINS = ("hover_in_gusts", "helix_in_wind", "pick_and_place", "push_wall")
 
 
-# hover_in_gusts flown for its first 8 s (the ramp in and the gusts: the suite's time), the
-# others whole
-SHORTENED_S = {"hover_in_gusts": 8.0}
+# For the suite's time the two wind built-ins are flown for 8 s: hover_in_gusts' first 8 s
+# (the ramp in and the gusts), helix_in_wind's wind with its helix a fifth as long (half a
+# turn in 8 s, the same speed); the payload's and the contact's built-ins whole.
+SHORTENED = {"hover_in_gusts": (("duration_s = 20.0", "duration_s = 8.0"),),
+             "helix_in_wind": (("duration_s = 36.0", "duration_s = 8.0"),
+                               ("move_duration_s = 31.0", "move_duration_s = 6.2"),
+                               ("turns = 2.5", "turns = 0.5"))}
 
 
 @pytest.mark.parametrize("name", WORLD_BUILTINS)
 def test_each_world_builtin_flies_the_in_process_flight_in_lockstep(tmp_path, name):
     from test_wire import assert_lockstep_flies_the_in_process_flight
     path = BUILTIN[name]
-    if name in SHORTENED_S:
+    if name in SHORTENED:
         text = path.read_text()
-        duration = tomllib.loads(text)["duration_s"]
+        for old, new in SHORTENED[name]:
+            assert old in text
+            text = text.replace(old, new, 1)
         path = tmp_path / f"{name}.toml"
-        path.write_text(text.replace(f"duration_s = {duration}",
-                                     f"duration_s = {SHORTENED_S[name]}"))
+        path.write_text(text)
     assert_lockstep_flies_the_in_process_flight(tmp_path, "--scenario", str(path),
                                                 "--seed", "2")
 
@@ -86,3 +90,10 @@ def test_the_logged_contact_force_is_stiffness_times_penetration(tmp_path):
         assert float(f @ n) == pytest.approx(expected, rel=1e-9, abs=1e-12)
     assert summary["world"]["contact_time_s"] == pytest.approx(len(rows) * 0.004)
     assert summary["world"]["contact_force_max_n"] > 0.0
+    # the 3-D view: the wall as a plate, and an arrow for the contact force while in contact
+    touching = {round(d["t_s"], 3) for d in rows
+                if np.linalg.norm(d["contact_force_world_n"]) > 1e-3}
+    scenes = [(t, SceneUpdate.FromString(data)) for t, data in log.topic(T.WORLD_SCENE)]
+    assert scenes and all(len(sc.entities[0].cubes) == 1 for _t, sc in scenes)
+    arrows = [len(sc.entities[0].arrows) for t, sc in scenes if round(t * 1e-9, 3) in touching]
+    assert arrows and all(n == 1 for n in arrows)

@@ -12,6 +12,7 @@ Every key of the run's own summary (its `--summary` JSON, which is also the log'
   None for a vehicle without limits; `rotor_saturated_s`, per rotor the sum of the tick
   durations whose applied command is at or beyond a limit (the simulator's rule,
   `quadarm_sim.rotors.saturated_between`), over the ticks flown: the tick a divergence ends the run at is not);
+  `world` (from the `/world/state` records, by the run's `WorldMetrics`; None in still air);
 - read from the `run` metadata, written when the run started (`FROM_RUN_METADATA`):
   `config`, `code` (which code flew) and, for wire runs, `mode`;
 - carried from the `summary` metadata (`CARRIED`), because no record holds them:
@@ -27,12 +28,15 @@ null, and `log_complete: false`.
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
+
 import numpy as np
 
 from quadarm_sim.rotors import saturated_between as saturated  # numpy only, no Pinocchio
 from quadarm_sim.vehicle import NO_LIMIT_N
 from quadarm_sitl.config import Divergence, SettledBand
 from quadarm_sitl.flight.metrics import FlightMetrics
+from quadarm_sitl.flight.world_metrics import WorldMetrics
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 
@@ -42,13 +46,13 @@ METRIC_KEYS = ("stable", "settled", "sim_time_s", "ee_pos_err_max_m", "ee_rot_er
                "rotor_limits_n", "rotor_saturated_s",
                "joint_torque_max_nm", "diverged_at_s", "divergence_reason", "divergence_kind")
 SATURATION_KEYS = ("rotor_limits_n", "rotor_saturated_s")   # not in logs of before them
-RECOMPUTED = (*METRIC_KEYS, "failsafe", "controller_failed")
+RECOMPUTED = (*METRIC_KEYS, "failsafe", "controller_failed", "world")
 FROM_RUN_METADATA = ("config", "mode", "code")
 CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
 
 # The keys of a summary, in the run's order, when the log has none to follow (cut short)
 INPROC_KEYS = (METRIC_KEYS[:3] + ("wall_time_s", "rtf") + METRIC_KEYS[3:]
-               + ("config", "code", "failsafe", "controller_failed", "interrupted"))
+               + ("config", "code", "world", "failsafe", "controller_failed", "interrupted"))
 WIRE_KEYS = INPROC_KEYS[:-3] + ("mode", "wire", "failsafe", "controller_failed", "interrupted",
                                 "faults")
 
@@ -121,6 +125,18 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
                      "rotor_saturated_s": [float(v) for v in saturated_s]}
 
 
+def recompute_world(log: FlightLog) -> dict | None:
+    """The summary's `world` from the `/world/state` records (None: a still-air log), one
+    record a tick as the run counted them."""
+    records = log.topic(T.WORLD)
+    if not records:
+        return None
+    world = WorldMetrics(tick_s=1.0 / log.config["conditions"]["control_rate_hz"])
+    for _t, d in records:
+        world.record(SimpleNamespace(**d))
+    return world.summary()
+
+
 def recompute_summary(log: FlightLog) -> dict:
     """The run's summary from the log: equal to the run's own, key for key (above)."""
     metrics, extra = recompute_metrics(log)
@@ -131,6 +147,7 @@ def recompute_summary(log: FlightLog) -> dict:
             if k not in CARRIED}
     for k in ("failsafe", "controller_failed", *SATURATION_KEYS):
         ours[k] = extra[k]
+    ours["world"] = recompute_world(log)
     if "code" in log.run_info:      # a log of before it: carried
         ours["code"] = json.loads(log.run_info["code"])
     if wire:

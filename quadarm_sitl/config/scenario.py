@@ -12,7 +12,7 @@ import numpy as np
 
 from quadarm_sim.tomlcheck import REQUIRED, ConfigError, Table, errors_name_source, load_toml
 from quadarm_sim.vehicle import N_JOINTS
-from quadarm_sim.world import WorldSpec
+from quadarm_sim.world_spec import WorldSpec
 
 from .files import BUILTIN, source_name
 from .world import world_from, world_to_dict

@@ -11,12 +11,12 @@ import numpy as np
 from quadarm_sim.contact import PUSH_TARGETS, Push, Surface
 from quadarm_sim.tomlcheck import ConfigError, Table
 from quadarm_sim.wind import DrydenGusts, WindChange, WindParams
-from quadarm_sim.world import Payload, WorldSpec
+from quadarm_sim.world_spec import Payload, WorldSpec
 
 MAX_WIND_M_S = 50.0
 MAX_GUST_INTENSITY_M_S = 20.0
 MAX_LENGTH_SCALE_M = 1.0e4
-MIN_GUST_SPEED_M_S = 1.0        # the default V of the Dryden filters: at least this
+MIN_GUST_SPEED_M_S = 1.0        # the default V of the Dryden filters is at least this
 MAX_PAYLOAD_KG = 100.0
 MAX_FORCE_N = 1.0e3
 MAX_TORQUE_NM = 1.0e2
@@ -48,7 +48,9 @@ def _wind(t: Table, duration_s: float) -> WindParams:
     gusts = None
     if t.has("gusts"):
         g = t.table("gusts")
-        default_speed = max(MIN_GUST_SPEED_M_S, float(np.linalg.norm(mean)))
+        # the field is carried past at the wind's speed: the fastest mean the file gives
+        default_speed = max([MIN_GUST_SPEED_M_S, float(np.linalg.norm(mean))]
+                            + [float(np.linalg.norm(c.to_world_m_s)) for c in changes])
         gusts = DrydenGusts(
             intensity_m_s=g.vector("intensity_m_s", 3, lo=0.0, hi=MAX_GUST_INTENSITY_M_S),
             length_scale_m=g.vector("length_scale_m", 3, lo=1e-3, hi=MAX_LENGTH_SCALE_M),

@@ -14,7 +14,8 @@ import pinocchio as pin
 
 from quadarm_sim.description import EE_FRAME, build_xi_model
 from quadarm_sim.vehicle import VehicleParams
-from quadarm_sim.world import Payload, payload_inertia
+from quadarm_sim.world import payload_inertia
+from quadarm_sim.world_spec import Payload
 
 # Column indices of xi: eta_b = [p_b, psi] and q form zeta; sigma_b = [theta, phi].
 P = slice(0, 3)

@@ -27,7 +27,7 @@ from quadarm_iface.controller import Rates, Reference
 from quadarm_iface.frames import rotation_from_zyx
 from quadarm_iface.types import Commands, Measurements
 from quadarm_sim.vehicle import VehicleParams
-from quadarm_sim.world import Payload
+from quadarm_sim.world_spec import Payload
 
 from quadarm_sitl.config import Gains
 from .allocation import RotorAllocation
