@@ -332,9 +332,20 @@ def search(tune: Tune, study, out: Path, progress: bool = True):
         finally:
             for ref, (trial, _f) in running.items():
                 ray.cancel(ref)
-            for number in per_trial:                        # interrupted: not a result
-                study.tell(number, state=optuna.trial.TrialState.FAIL)
+            _fail_unfinished(study, per_trial)
     return study
+
+
+def _fail_unfinished(study, numbers) -> None:
+    """Interrupted: the trials still flying are not results. A signal that landed inside a
+    storage call leaves its session unusable ("database is locked"): those trials then stay
+    RUNNING in the file, and the next `open_study` marks them failed, as a killed run's."""
+    import optuna
+    for number in numbers:
+        try:
+            study.tell(number, state=optuna.trial.TrialState.FAIL)
+        except optuna.exceptions.StorageInternalError:
+            return
 
 
 def _end_trial(study, trial, running: dict, state) -> None:
