@@ -338,14 +338,20 @@ def search(tune: Tune, study, out: Path, progress: bool = True):
 
 def _fail_unfinished(study, numbers) -> None:
     """Interrupted: the trials still flying are not results. A signal that landed inside a
-    storage call leaves its session unusable ("database is locked"): those trials then stay
-    RUNNING in the file, and the next `open_study` marks them failed, as a killed run's."""
+    storage call leaves the thread's session in its broken transaction ("database is
+    locked"): that session is dropped (Optuna's `remove_session`, which rolls it back) and
+    the trials are told again. Told or not, the next `open_study` fails what it finds
+    RUNNING, as after a killed run."""
     import optuna
     for number in numbers:
-        try:
-            study.tell(number, state=optuna.trial.TrialState.FAIL)
-        except optuna.exceptions.StorageInternalError:
-            return
+        for attempt in (1, 2):
+            try:
+                study.tell(number, state=optuna.trial.TrialState.FAIL)
+                break
+            except optuna.exceptions.StorageInternalError:
+                if attempt == 2:
+                    return
+                study._storage.remove_session()   # the study's storage: Optuna's API
 
 
 def _end_trial(study, trial, running: dict, state) -> None:
