@@ -286,7 +286,6 @@ def search(tune: Tune, study, out: Path, progress: bool = True):
     flight Ray loses after its retries, or that fails, fails its trial (not scored; a
     rerun flies another in its place)."""
     import optuna
-    import ray
     from tqdm import tqdm
 
     from .engine import ready_results, remote_fly, result_of, keep
@@ -330,8 +329,10 @@ def search(tune: Tune, study, out: Path, progress: bool = True):
                     save_sampler(study, out)
                     bar.update(1)
         finally:
-            for ref, (trial, _f) in running.items():
-                ray.cancel(ref)
+            # interrupted (or failed): the trials still flying are not results. Their
+            # flights are not cancelled here: Ray's cancel races the completion of a task
+            # that is just finishing and can abort the driver (ray-project/ray#54260); the
+            # driver's exit ends them.
             _fail_unfinished(study, per_trial)
     return study
 
