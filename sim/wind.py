@@ -100,10 +100,6 @@ class Wind:
             self._x = np.zeros(self._filter[0].shape[0])
         self.gust_world_m_s = np.zeros(3)
 
-    @property
-    def has_gusts(self) -> bool:
-        return self._filter is not None
-
     @staticmethod
     def gust_axes(mean: np.ndarray) -> np.ndarray:
         """Columns u (along the mean wind, horizontal), v (across it), w (up), world."""

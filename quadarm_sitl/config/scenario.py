@@ -15,7 +15,7 @@ from quadarm_sim.vehicle import N_JOINTS
 from quadarm_sim.world_spec import WorldSpec
 
 from .files import BUILTIN, source_name
-from .world import world_from, world_to_dict
+from .world import unit_vector, world_from, world_to_dict
 
 TRAJECTORY_TYPES = ("hover", "helix", "waypoints")
 # The time laws each type takes, its default first.
@@ -123,8 +123,8 @@ def _time_law(t: Table, kind: str) -> str:
 
 
 def _helix(t: Table, start: float, duration: float) -> Trajectory:
-    axis = _unit(t, "axis_world", (0.0, 0.0, 1.0))
-    direction = _unit(t, "start_direction_world", (1.0, 0.0, 0.0))
+    axis = unit_vector(t, "axis_world", (0.0, 0.0, 1.0))
+    direction = unit_vector(t, "start_direction_world", (1.0, 0.0, 0.0))
     if abs(float(np.dot(axis, direction))) > 1e-6:
         raise ConfigError(f"{t.path}.start_direction_world: {list(direction)} must be "
                           f"perpendicular to {t.path}.axis_world {list(axis)}")
@@ -137,15 +137,6 @@ def _helix(t: Table, start: float, duration: float) -> Trajectory:
         ee_euler_change_rad=t.vector("ee_euler_change_rad", 3, (0.0, 0.0, 0.0),
                                      lo=-2 * math.pi, hi=2 * math.pi),
         axis_world=axis, start_direction_world=direction)
-
-
-def _unit(t: Table, key: str, default) -> tuple[float, float, float]:
-    """A direction in the world frame, given as any non-zero vector; kept as a unit one."""
-    v = np.asarray(t.vector(key, 3, default, lo=-1e3, hi=1e3))
-    n = float(np.linalg.norm(v))
-    if n < 1e-9:
-        raise ConfigError(f"{t.path}.{key}: must be a non-zero vector, got {list(v)}")
-    return tuple(float(x) for x in v / n)
 
 
 def _waypoints(t: Table, start: float, duration: float) -> Trajectory:

@@ -103,8 +103,9 @@ def _payload(t: Table, duration_s: float) -> Payload:
     return p
 
 
-def _unit(t: Table, key: str) -> tuple[float, float, float]:
-    v = np.asarray(t.vector(key, 3, lo=-1e3, hi=1e3))
+def unit_vector(t: Table, key: str, default=None) -> tuple[float, float, float]:
+    """A direction in the world frame, given as any non-zero vector; kept as a unit one."""
+    v = np.asarray(t.vector(key, 3, default, lo=-1e3, hi=1e3))
     n = float(np.linalg.norm(v))
     if n < 1e-9:
         raise ConfigError(f"{t.path}.{key}: must be a non-zero vector, got {list(v)}")
@@ -113,7 +114,7 @@ def _unit(t: Table, key: str) -> tuple[float, float, float]:
 
 def _surface(t: Table) -> Surface:
     s = Surface(point_world_m=t.vector("point_world_m", 3, lo=-1e4, hi=1e4),
-                normal_world=_unit(t, "normal_world"),
+                normal_world=unit_vector(t, "normal_world"),
                 stiffness_n_m=t.number("stiffness_n_m", lo=0.0, lo_open=True,
                                        hi=MAX_STIFFNESS_N_M),
                 damping_n_s_m=t.number("damping_n_s_m", 0.0, lo=0.0, hi=MAX_DAMPING_N_S_M),
