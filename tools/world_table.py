@@ -17,6 +17,7 @@ import multiprocessing
 from quadarm_sitl.commands.common import vehicle_overrides
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.flight.inproc import run_inproc
+from scenario_table import span          # tools/, beside this script
 
 WORLD_BUILTINS = ["hover_in_gusts", "helix_in_wind", "pick_and_place", "push_wall"]
 
@@ -27,12 +28,6 @@ def fly(job: tuple) -> dict:
                                      "scenario": scenario, "seed": seed})
     s = run_inproc(cfg)
     return {"vehicle": vehicle, "scenario": scenario, "gains": cfg.gains_name, **s}
-
-
-def span(values, scale=1.0, fmt="{:.1f}") -> str:
-    lo, hi = min(values) * scale, max(values) * scale
-    return fmt.format(lo) if fmt.format(lo) == fmt.format(hi) else \
-        f"{fmt.format(lo)}-{fmt.format(hi)}"
 
 
 def row(runs: list[dict]) -> str:
