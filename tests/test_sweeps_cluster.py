@@ -49,6 +49,7 @@ pytestmark = [
 ]
 
 CLUSTER_START_S = 90.0          # both nodes alive within this, or the test fails
+CLUSTER_ATTEMPTS = 2            # starts of the cluster when Ray's own startup wait runs out
 STOP_GRACE_S = 30.0             # SIGTERM, then this long, then SIGKILL
 GONE_WITHIN_S = 10.0            # after the SIGKILL
 
@@ -239,14 +240,26 @@ def start_cluster(temp_dir: Path, node2_cpus: int = 1, node2_prefix: tuple[str, 
     return cluster
 
 
+class NodeStartTimedOut(Exception):
+    """`ray start` gave up on its own node: Ray waits a fixed 30 s (not configurable,
+    ray/_private/node.py) for the raylet to register with the GCS, which a loaded
+    machine can miss. The cluster is then started anew."""
+
+
+RAY_START_TIMEOUT = "The current node timed out during startup"
+
+
 def wait_for_two_nodes(cluster: Cluster) -> list[str]:
     deadline = time.monotonic() + CLUSTER_START_S
     last = ""
     while time.monotonic() < deadline:
         for name, p in cluster.nodes.items():
             if p.poll() is not None:
+                tails = cluster.log_tails()
+                if RAY_START_TIMEOUT in cluster.logs[name].read_text(errors="replace"):
+                    raise NodeStartTimedOut(f"the {name}'s `ray start` timed out:\n{tails}")
                 pytest.fail(f"`ray start` of the {name} exited with {p.returncode}:\n"
-                            f"{cluster.log_tails()}", pytrace=False)
+                            f"{tails}", pytrace=False)
         n, ips, last = _alive_nodes(cluster)
         if n >= 2:
             return ips
@@ -296,18 +309,25 @@ def stop_cluster(cluster: Cluster) -> None:
 
 @contextlib.contextmanager
 def two_node_cluster(**node2):
-    temp_dir = Path(tempfile.mkdtemp(prefix="rq", dir="/tmp"))   # Ray's socket paths: short
-    c = None
-    try:
-        c = start_cluster(temp_dir, **node2)
-        c.ips = wait_for_two_nodes(c)
-        yield c
-    finally:
+    for attempt in range(1, CLUSTER_ATTEMPTS + 1):
+        temp_dir = Path(tempfile.mkdtemp(prefix="rq", dir="/tmp"))   # Ray's socket paths: short
+        c = None
         try:
-            if c is not None:
-                stop_cluster(c)
+            c = start_cluster(temp_dir, **node2)
+            try:
+                c.ips = wait_for_two_nodes(c)
+            except NodeStartTimedOut as e:
+                if attempt == CLUSTER_ATTEMPTS:
+                    pytest.fail(f"{e}\n(after {attempt} starts of the cluster)", pytrace=False)
+                continue                        # the finally below stops what started
+            yield c
+            return
         finally:
-            shutil.rmtree(temp_dir, ignore_errors=True)
+            try:
+                if c is not None:
+                    stop_cluster(c)
+            finally:
+                shutil.rmtree(temp_dir, ignore_errors=True)
 
 
 @pytest.fixture
