@@ -17,7 +17,8 @@ from quadarm_sitl.config import load_run_config
 from quadarm_sitl.controller.clik import Clik
 from quadarm_sitl.controller.dynamics import NominalModel, xi_from
 from quadarm_sitl.controller.flatness import tilt_reference_rates
-from quadarm_sitl.controller.pose_observer import PoseObserver, steady_state_gain
+from quadarm_sitl.controller.pose_observer import (PoseObserver, start_gains,
+                                                   steady_state_gain)
 from quadarm_sitl.controller.position import thrust_and_tilt
 from quadarm_sitl.flight.controllers import build_controller
 from quadarm_sitl.flight.inputs import flight_start
@@ -201,6 +202,25 @@ def test_the_observers_gain_solves_the_discrete_riccati_equation():
         expected = (P @ H.T / (H @ P @ H.T + sigma_z ** 2)).ravel()
         K = steady_state_gain(T, sigma_z, sigma_a, sigma_b)
         np.testing.assert_allclose(K, expected, rtol=1e-5, atol=1e-9)
+
+
+def test_the_observer_started_at_rest_averages_its_first_samples():
+    """A body at rest, with no process noise: the Kalman filter started from it (x = z_0,
+    v = b = 0 known) is the running mean of the samples, so its estimate after k + 1
+    samples is their mean; the gains then reach the steady state's."""
+    dt, T, sigma_z = 0.004, 0.04, 5e-3
+    obs = PoseObserver(dt, T, [sigma_z], [1e-9], [1e-9], [False], start_at_rest=True)
+    z = 0.3 + sigma_z * np.random.default_rng(7).standard_normal(40)
+    for k in range(40 * 10):
+        obs.predict(k * dt, np.zeros(1))
+        if k % 10 == 0:
+            obs.correct(z[k // 10 : k // 10 + 1], k * dt)
+            assert obs.x[0] == pytest.approx(z[: k // 10 + 1].mean(), abs=1e-9)
+            assert abs(obs.v[0]) < 1e-9
+    gains = start_gains(T, sigma_z, 0.013, 0.23)
+    assert gains[0, 0] == pytest.approx(0.5, abs=1e-3)      # z_1 against z_0: half each
+    np.testing.assert_allclose(gains[-1], steady_state_gain(T, sigma_z, 0.013, 0.23),
+                               rtol=1e-3)
 
 
 def test_the_observer_predicts_exactly_between_samples_and_takes_a_late_sample_at_its_stamp():
