@@ -204,6 +204,38 @@ def test_the_observers_gain_solves_the_discrete_riccati_equation():
         np.testing.assert_allclose(K, expected, rtol=1e-5, atol=1e-9)
 
 
+def test_the_planned_vehicle_paths_jerk_and_snap_are_its_positions_finite_differences():
+    """`lagfree`'s tilt flatness takes the vehicle's planned path's jerk and snap
+    (planned_path.py: the EE's, plus the filtered rates of the vehicle's acceleration
+    less the EE's, the filter's delay taken back by running ahead). Against third and
+    fourth finite differences of that path's own positions over the paper's helix (past
+    the move's first and last second, where the time law's jerk steps): within 1 % and 5 %
+    of their largest values; and the vehicle's jerk is not the EE's (3-4 % apart)."""
+    cfg = load_run_config(overrides={"gains": "lagfree"})
+    ctrl = build_controller(cfg)
+    path = ctrl.vehicle_path
+    init = cfg.scenario.initial
+    path.start(np.concatenate([init.p_world_m, init.euler_zyx_rad[:1], init.q_joint_rad]), 0.0)
+    dt, lead = path.dt, path.lead_ticks
+    n = round(cfg.scenario.trajectory.move_duration_s / dt)
+    ahead, jerk, snap, ee_jerk = [], [], [], []
+    for k in range(n):
+        ahead.append(path.clik.zeta_r[:3].copy())          # p_r at t_{k + lead}
+        j, s = path.jerk_and_snap(k * dt)
+        jerk.append(j)
+        snap.append(s)
+        ee_jerk.append(ctrl.trajectory.jerk_and_snap(k * dt)[0][:3])
+    p = np.array(ahead)
+    fd_jerk = np.gradient(np.gradient(np.gradient(p, dt, axis=0), dt, axis=0), dt, axis=0)
+    fd_snap = np.gradient(fd_jerk, dt, axis=0)
+    inner = slice(round(1.0 / dt), n - round(1.0 / dt))
+    at = slice(inner.start - lead, inner.stop - lead)       # the same times in `ahead`
+    jerk, snap, ee_jerk = np.array(jerk)[inner], np.array(snap)[inner], np.array(ee_jerk)[inner]
+    assert np.abs(jerk - fd_jerk[at]).max() <= 0.01 * np.abs(jerk).max()
+    assert np.abs(snap - fd_snap[at]).max() <= 0.05 * np.abs(snap).max()
+    assert np.abs(jerk - ee_jerk).max() >= 0.02 * np.abs(ee_jerk).max()
+
+
 def test_the_observer_started_at_rest_averages_its_first_samples():
     """A body at rest, with no process noise: the Kalman filter started from it (x = z_0,
     v = b = 0 known) is the running mean of the samples, so its estimate after k + 1

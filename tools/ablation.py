@@ -23,6 +23,8 @@ TERMS = {
     "tilt_flatness": ("tilt reference rate and acceleration from jerk and snap "
                       "(off: s/(0.2 s + 1) of theta_r, phi_r)",
                       {"tilt_flatness": False, "attitude_feedforward_tau_s": 0.2}),
+    "flatness_vehicle_path": ("the vehicle's planned path's jerk and snap in the tilt's "
+                              "flatness (off: the EE's)", {"flatness_vehicle_path": False}),
     "pose_observer": ("pose observer (off: first-order filter, 0.03 s, per sample)",
                       {"pose_observer": False, "velocity_filter_tau_s": 0.03,
                        "velocity_filter_per_sample": True}),

@@ -34,6 +34,7 @@ class Gains:
     clik_planned_tilt: bool = False
     arm_tilt_correction: bool = False
     tilt_flatness: bool = False
+    flatness_vehicle_path: bool = False
     tilt_coupling: bool = False
     pose_observer: bool = False
     observer_accel_std_m_s2: float = 0.5
@@ -77,6 +78,7 @@ def gains_from_table(t: Table) -> Gains:
         clik_planned_tilt=t.boolean("clik_planned_tilt", False),
         arm_tilt_correction=t.boolean("arm_tilt_correction", False),
         tilt_flatness=t.boolean("tilt_flatness", False),
+        flatness_vehicle_path=t.boolean("flatness_vehicle_path", False),
         tilt_coupling=t.boolean("tilt_coupling", False),
         pose_observer=t.boolean("pose_observer", False),
         observer_accel_std_m_s2=t.number("observer_accel_std_m_s2", 0.5, lo=0.0, lo_open=True,

@@ -37,6 +37,7 @@ from .clik import Clik
 from .dynamics import P, SIGMA_COLS, NominalModel, mass_matrix_norms
 from .filters import DirtyDerivative, LowPass
 from .flatness import tilt_reference_rates
+from .planned_path import PlannedVehiclePath
 from .pose_observer import PoseObserver
 from .rotor_lag import RotorLagLead
 from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
@@ -88,6 +89,9 @@ class PaperController:
         self.dt = rates.dt_s
         self.model = NominalModel(vehicle, inertia_scale, scale_gravity)
         self.clik = Clik(self.model, gains.clik_gain, self.dt)
+        self.vehicle_path = (PlannedVehiclePath(Clik(self.model, gains.clik_gain, self.dt),
+                                                reference, self._tilt_plan)
+                             if gains.tilt_flatness and gains.flatness_vehicle_path else None)
         tau_v = gains.velocity_filter_tau_s
         self.pose_velocity = DirtyDerivative(tau_v, self.dt, 6, wrap=[0, 0, 0, 1, 1, 1])
         self.joint_velocity = DirtyDerivative(tau_v, self.dt, 5)
@@ -236,16 +240,21 @@ class PaperController:
             wanted = g.clik_sigma_rate or g.clik_exact_accel or g.arm_tilt_correction
             return (self.sigma_lowpass(sigma),
                     self.sigma_lowpass.rate(sigma, sigma_dot) if wanted else None, None)
-        a = self.trajectory.acceleration(t_s)[:3] + np.array([0.0, 0.0, self.g_m_s2])
-        jerk, snap = self.trajectory.jerk_and_snap(t_s)
         psi = xi[3] if self.clik.zeta_r is None else self.clik.zeta_r[3]
-        _f, theta_p, phi_p = thrust_and_tilt(a, psi)                              # (24)-(27)
-        tr = tilt_reference_rates(a, jerk[:3], snap[:3], psi, *self._psi_r_rates)
-        plan = np.array([theta_p, phi_p])
-        plan_dot = np.array([tr.theta_dot, tr.phi_dot])
+        plan, plan_dot, plan_ddot = self._tilt_plan(t_s, psi, *self._psi_r_rates)
         deviation = self.sigma_lowpass(sigma - plan)
         deviation_dot = self.sigma_lowpass.rate(sigma - plan, sigma_dot - plan_dot)
-        return (plan + deviation, plan_dot + deviation_dot,
+        return plan + deviation, plan_dot + deviation_dot, plan_ddot
+
+    def _tilt_plan(self, t_s: float, psi: float, psi_dot: float, psi_ddot: float):
+        """sigma_p = [theta_p, phi_p] of (25), (27) for the EE reference's acceleration
+        and the yaw psi, and its first two rates from the reference's jerk and snap
+        (flatness.py)."""
+        a = self.trajectory.acceleration(t_s)[:3] + np.array([0.0, 0.0, self.g_m_s2])
+        jerk, snap = self.trajectory.jerk_and_snap(t_s)
+        _f, theta_p, phi_p = thrust_and_tilt(a, psi)                              # (24)-(27)
+        tr = tilt_reference_rates(a, jerk[:3], snap[:3], psi, psi_dot, psi_ddot)
+        return (np.array([theta_p, phi_p]), np.array([tr.theta_dot, tr.phi_dot]),
                 np.array([tr.theta_ddot, tr.phi_ddot]))
 
     def step(self, t_s: float, meas: Measurements) -> Commands:
@@ -258,6 +267,8 @@ class PaperController:
         sigma_clik, sigma_clik_dot, sigma_clik_ddot = self._clik_tilt(t_s, xi, xi_dot)
         if not self._started:
             self.clik.reset(np.concatenate([xi[:4], xi[6:]]), x_d, sigma_clik)
+            if self.vehicle_path is not None:
+                self.vehicle_path.start(np.concatenate([xi[:4], xi[6:]]), t_s)
             self._started = True
         p, psi, theta, phi, q = xi[:3], xi[3], xi[4], xi[5], xi[6:]
         p_dot, psi_dot, theta_dot, phi_dot, q_dot = xi_dot[:3], xi_dot[3], xi_dot[4], xi_dot[5], xi_dot[6:]
@@ -301,11 +312,15 @@ class PaperController:
         u_f = force_demand(M_p, h_p, alpha)                                       # (23)
         f_z, theta_r, phi_r = thrust_and_tilt(u_f, psi)                           # (24)-(27)
         if g.tilt_flatness:           # Remark 2 exactly: from the reference's jerk and snap
-            # u_f_dot = M_pp p_r_dddot, u_f_ddot = M_pp p_r_ddddot along the reference, the
-            # EE's jerk and snap standing for the vehicle's (the arm's offset moves slowly)
-            jerk, snap = self.trajectory.jerk_and_snap(t_s)
+            # u_f_dot = M_pp p_r_dddot, u_f_ddot = M_pp p_r_ddddot along the reference: the
+            # vehicle's planned path's jerk and snap (planned_path.py), or the EE's
+            # standing for them (gains `flatness_vehicle_path` off)
+            if self.vehicle_path is not None:
+                jerk, snap = self.vehicle_path.jerk_and_snap(t_s)
+            else:
+                jerk, snap = (v[:3] for v in self.trajectory.jerk_and_snap(t_s))
             m = M_p[0, 0]
-            tr = tilt_reference_rates(u_f, m * jerk[:3], m * snap[:3], psi, zeta_r_dot[3],
+            tr = tilt_reference_rates(u_f, m * jerk, m * snap, psi, zeta_r_dot[3],
                                       zeta_r_ddot[3])
             tilt_ref_rate = (tr.theta_dot, tr.phi_dot)
             tilt_ref_accel = (tr.theta_ddot, tr.phi_ddot)

@@ -1,0 +1,94 @@
+"""The vehicle's planned path: its reference's jerk and snap, for the tilt's flatness.
+
+The attitude references' rates (flatness.py, Remark 2 done exactly) need u_f_dot and
+u_f_ddot along the reference. The rotors' force moves the whole vehicle-arm system,
+u_f = m (p_ddot + g e_z) + (the arm's terms) with p the vehicle's position, so those are
+m times the jerk and the snap of the vehicle's reference path p_r, not of the EE's: with
+the arm holding the EE's orientation while the vehicle tilts, the vehicle flies a path of
+its own (on the paper's helix its jerk is 3-4 % below the EE's), and a tilt rate fed
+forward from the EE's path leaves the attitude loop 1-2 mrad behind, which the soft
+position loop turns into up to 10 mm of EE error (noise-free, exact model).
+
+p_r comes from the CLIK (16): its zeta_r_ddot (16') is the reference's acceleration, but
+the CLIK the loops fly runs on the measured tilt's deviation too, so its derivatives carry
+the sensors' noise and close a loop through the attitude. The planned path is a second
+CLIK (16), (16') of the same gain, run on the planned tilt alone (the tilt the EE
+reference's acceleration needs, (25), (27), with its rates from flatness): a function of
+time only. What it adds to the EE's jerk and snap (the trajectory's, exact) is the rate
+and the acceleration of
+
+  d = p_r_ddot - p_e,d_ddot          (the vehicle's planned acceleration less the EE's)
+
+taken through a critically damped second-order filter of bandwidth omega (its state
+[d_f, d_f_dot], and d_f_ddot = omega^2 (d - d_f) - 2 omega d_f_dot):
+
+  p_r_dddot = p_e,d_dddot + d_f_dot,   p_r_ddddot = p_e,d_ddddot + d_f_ddot
+
+d is smooth along the path but steps where the time law's jerk does (the CLIK's tilt rate
+steps with it, at the move's start and end): the filter turns those steps into bounded
+bumps. Its delay (2 / omega) is taken back by running the planned path that far ahead:
+it depends on time alone, so the filter's output at t + 2 / omega stands for d at t.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from scipy.linalg import expm
+
+from .clik import Clik
+
+# (t_s, psi, psi_dot, psi_ddot) -> (sigma_p, sigma_p_dot, sigma_p_ddot): the planned tilt
+TiltPlan = Callable[[float, float, float, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+BANDWIDTH_RAD_S = 20.0     # omega: passes the helix's ~1 rad/s, bounds the time law's steps
+
+
+class PlannedVehiclePath:
+    def __init__(self, clik: Clik, reference, tilt_plan: TiltPlan,
+                 bandwidth_rad_s: float = BANDWIDTH_RAD_S):
+        self.clik, self.reference, self.tilt_plan = clik, reference, tilt_plan
+        self.dt = dt = clik.dt
+        w = self.omega = bandwidth_rad_s
+        # the filter d_f'' = w^2 (d - d_f) - 2 w d_f', held d over a tick (zero-order hold)
+        A = np.array([[0.0, 1.0], [-w * w, -2.0 * w]])
+        B = np.array([[0.0], [w * w]])
+        Phi = expm(np.block([[A, B], [np.zeros((1, 3))]]) * dt)
+        self._Ad, self._Bd = Phi[:2, :2], Phi[:2, 2]
+        self.lead_ticks = round(2.0 / (w * dt))         # the filter's delay, in ticks
+        self._state = np.zeros((2, 3))                  # [d_f, d_f_dot], per axis
+        self._d = np.zeros(3)
+        self._psi_rates = (0.0, 0.0)
+        self._t = 0.0                                   # where the planned path is
+
+    def start(self, zeta: np.ndarray, t_s: float) -> None:
+        """At the flight's first tick: from the measured zeta, at rest on the plan (as the
+        flown CLIK starts), then run ahead by the filter's delay."""
+        x_d, _ = self.reference(t_s)
+        sigma, _, _ = self.tilt_plan(t_s, zeta[3], 0.0, 0.0)
+        self.clik.reset(zeta, x_d, sigma)
+        self._t = t_s
+        for _ in range(self.lead_ticks):
+            self._advance()
+
+    def _advance(self) -> None:
+        t = self._t
+        x_d, x_d_dot = self.reference(t)
+        x_d_ddot = self.reference.acceleration(t)
+        sigma, sigma_dot, sigma_ddot = self.tilt_plan(t, self.clik.zeta_r[3], *self._psi_rates)
+        _zeta, zeta_dot, zeta_ddot = self.clik.step(
+            x_d, x_d_dot, sigma, None, x_d_ddot=x_d_ddot,
+            sigma_b_motion=sigma_dot, sigma_b_accel=sigma_ddot)              # (16), (16')
+        self._psi_rates = (zeta_dot[3], zeta_ddot[3])
+        self._d = zeta_ddot[:3] - x_d_ddot[:3]
+        self._state = self._Ad @ self._state + np.outer(self._Bd, self._d)
+        self._t = t + self.dt
+
+    def jerk_and_snap(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """p_r_dddot and p_r_ddddot (world z-up) at this tick t_s, then one tick on."""
+        jerk, snap = (v[:3] for v in self.reference.jerk_and_snap(t_s))
+        d_f, d_f_dot = self._state
+        d_f_ddot = self.omega ** 2 * (self._d - d_f) - 2.0 * self.omega * d_f_dot
+        self._advance()
+        return jerk + d_f_dot, snap + d_f_ddot
