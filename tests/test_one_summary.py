@@ -238,7 +238,8 @@ def test_a_wire_log_holds_every_topic_and_an_inproc_log_no_wire_one(flights):
     with_messages = lambda path: set(read_log(path).messages)          # noqa: E731
     still_air = set(T.ALL) - set(T.WORLD_TOPICS)        # the world's: scenarios with one
     assert with_messages(flights["wire_failsafe"][0]) == still_air
-    assert with_messages(flights["inproc"][0]) == (set(T.FLIGHT) | set(T.PROTOBUF)) & still_air
+    assert with_messages(flights["inproc"][0]) == (set(T.FLIGHT) | set(T.STATUS)
+                                                   | set(T.PROTOBUF)) & still_air
 
 
 def test_no_module_of_the_log_or_the_analysis_spells_a_topic_itself():

@@ -135,13 +135,15 @@ def _wire(cfg):
     return cfg.wire, resolve_can_interface(cfg.wire)
 
 
-def _recorder(args, cfg, transport: str):
-    """The flight recorder for --log PATH (default runs/<time>.mcap), None with --no-log."""
-    if getattr(args, "no_log", False) or not getattr(args, "log", None):
+def _recorder(args, cfg, transport: str, live=None):
+    """The flight recorder for --log PATH (default runs/<time>.mcap) and the live sink;
+    with --no-log the live sink's alone, None without one."""
+    path = None if getattr(args, "no_log", False) else getattr(args, "log", None)
+    if path is None and live is None:
         return None
     from quadarm_sitl.flightlog.recorder import FlightRecorder
-    return FlightRecorder(args.log, config_record(cfg), cfg.seed, transport,
-                          mode=args.mode if transport == "wire" else None)
+    return FlightRecorder(path, config_record(cfg), cfg.seed, transport,
+                          mode=args.mode if transport == "wire" else None, live=live)
 
 
 def default_log_path() -> str:
@@ -259,6 +261,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                         "has it in any case)")
     if p.prog.split()[-1] in ("run", "sim"):
         _add_gcs_options(p)
+        _add_live_options(p)
 
 
 def add_vehicle_option(p: argparse.ArgumentParser) -> None:
@@ -280,6 +283,44 @@ def _port_number(text: str) -> int:
     if not 1 <= n <= 65535:
         raise argparse.ArgumentTypeError(f"{n}: a port is 1 to 65535")
     return n
+
+
+def _live_port(text: str) -> int:
+    """argparse type of --live: a TCP port, 0 (any free one, printed) to 65535."""
+    return 0 if text == "0" else _port_number(text)
+
+
+def _add_live_options(p: argparse.ArgumentParser) -> None:
+    from quadarm_sitl.flightlog.live import DEFAULT_HOST, DEFAULT_PORT
+    p.add_argument("--live", nargs="?", const=DEFAULT_PORT, type=_live_port, metavar="PORT",
+                   help="a live view: a Foxglove WebSocket server on ws://HOST:PORT (default "
+                        f"{DEFAULT_PORT}; 0: any free port) with the flight log's topics, "
+                        "while it flies (docs/live.md)")
+    p.add_argument("--live-host", default=DEFAULT_HOST, metavar="HOST",
+                   help=f"the address --live serves on (default {DEFAULT_HOST}, this machine "
+                        "only; 0.0.0.0: every interface)")
+    # the socketpair end a `run --live` in the host's namespace passes down (internal)
+    p.add_argument("--live-fd", type=int, default=None, help=argparse.SUPPRESS)
+
+
+def _live_sink(args):
+    """The live sink of --live (a server here) or --live-fd (the relay's end), else None;
+    raises LiveError when the server cannot start."""
+    if getattr(args, "live_fd", None) is not None:
+        from quadarm_sitl.flightlog.live import LiveFeed
+        return LiveFeed(args.live_fd)
+    if getattr(args, "live", None) is None:
+        return None
+    from quadarm_sitl.flightlog.live import LiveView
+    view = LiveView(args.live_host, args.live)
+    say_live(view.url)
+    return view
+
+
+def say_live(url: str) -> None:
+    from quadarm_sitl.flightlog.live import layout_path
+    print(f"quadarm-sitl: live view on {url} (Foxglove: Open connection, Foxglove "
+          f"WebSocket; layout: {layout_path()})", file=sys.stderr)
 
 
 def _add_gcs_options(p: argparse.ArgumentParser) -> None:

@@ -9,7 +9,8 @@ import sys
 from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_CONTROLLER_FAILED, EXIT_INTERRUPTED,
                                           EXIT_PROCESS_DIED, _common_argv, _config_error,
                                           _controller, _end_of_run, _load, _on_stop_signals,
-                                          _progress, _recorder, _sigterm_interrupts, _wire,
+                                          _live_sink, _progress, _recorder,
+                                          _sigterm_interrupts, _wire, say_live,
                                           default_log_path, exit_status, fault_keys,
                                           say_controller_failure)
 from quadarm_sitl.flight.summary import write_summary
@@ -25,7 +26,10 @@ def cmd_sim(args) -> int:
     from quadarm_sitl.wire.simulator import Simulator
     controller = ControllerWatch(args.controller_pid) if args.controller_pid else None
     wire, interface = _wire(cfg)
-    recorder = _recorder(args, cfg, "wire")
+    live = _live_or_none(args)
+    if live is False:
+        return EXIT_CONFIG
+    recorder = _recorder(args, cfg, "wire", live)
     dt = cfg.dt_s
     every = max(1, round(0.5 / dt))
     with recorder or contextlib.nullcontext():       # finished however the run ends
@@ -45,9 +49,21 @@ def cmd_sim(args) -> int:
         summary = _final_summary(summary, interface, args.controller_report, controller)
         if recorder:
             recorder.finish(summary)
+    if live is not None:
+        live.close()
     if args.summary:
         write_summary(summary, args.summary)
     return exit_status(summary)
+
+
+def _live_or_none(args):
+    """The live sink (None without --live), or False after a one-line error."""
+    from quadarm_sitl.flightlog.live import LiveError
+    try:
+        return _live_sink(args)
+    except LiveError as exc:
+        _config_error(str(exc))
+        return False
 
 
 def _final_summary(summary: dict, interface: str, controller_report, controller) -> dict:
@@ -115,6 +131,9 @@ def cmd_run(args) -> int:
     controller = _controller(cfg, args, start.reference)
     if controller is None:
         return EXIT_CONFIG
+    live = _live_or_none(args)
+    if live is False:
+        return EXIT_CONFIG
     dt = cfg.dt_s
     every = max(1, round(0.5 / dt))
     with _progress(cfg.scenario.duration_s, not args.quiet and sys.stderr.isatty()) as bar:
@@ -122,7 +141,7 @@ def cmd_run(args) -> int:
             if (k + 1) % every == 0 or k + 1 == n:
                 bar.n = round((k + 1) * dt, 2)
                 bar.refresh()
-        recorder = _recorder(args, cfg, "inproc")
+        recorder = _recorder(args, cfg, "inproc", live)
         stop = []                # a signal ends the run at the next tick, never mid-write
         _on_stop_signals(stop.append)
         summary = None
@@ -135,7 +154,9 @@ def cmd_run(args) -> int:
         finally:
             if recorder:
                 recorder.finish(summary)
-    return _end_of_run(summary, args, logged=recorder is not None)
+            if live is not None:
+                live.close()
+    return _end_of_run(summary, args, logged=recorder is not None and recorder.path is not None)
 
 
 def _say_gcs(port: int) -> None:
@@ -143,18 +164,35 @@ def _say_gcs(port: int) -> None:
           f"(mavproxy.py --master udpin:127.0.0.1:{port})", file=sys.stderr)
 
 
-def _reexec_with_gcs_relay(argv: list[str], port: int) -> int:
-    """The pair in its private namespace, the ground station on the host's loopback: a
-    socketpair made here, one end passed down to the simulator (--gcs-fd), the other
-    relayed to 127.0.0.1:PORT by a thread of this process (quadarm_sitl.wire.pair.GcsRelay)."""
+def _reexec_with_relays(argv: list[str], args) -> int:
+    """The pair in its private namespace, the ground station and the live view on the
+    host's side: a socketpair each, made here, one end passed down to the simulator
+    (--gcs-fd, --live-fd), the other served by a thread of this process
+    (quadarm_sitl.wire.pair.GcsRelay to 127.0.0.1:PORT; quadarm_sitl.flightlog.live.LiveRelay,
+    the Foxglove server)."""
+    from quadarm_sitl.flightlog.live import LiveError, LiveRelay
     from quadarm_sitl.wire.pair import GcsRelay, reexec_in_netns
-    relay = GcsRelay(port)
-    _say_gcs(port)
-    fd = relay.inner.fileno()
+    relays, extra = [], []
     try:
-        return reexec_in_netns([*argv, "--gcs-fd", str(fd)], pass_fds=(fd,))
+        if getattr(args, "live", None) is not None:
+            try:
+                live = LiveRelay(args.live_host, args.live)
+            except LiveError as exc:
+                _config_error(str(exc))
+                return EXIT_CONFIG
+            relays.append(live)
+            say_live(live.view.url)
+            extra += ["--live-fd", str(live.inner.fileno())]
+        if getattr(args, "gcs", None):
+            gcs = GcsRelay(args.gcs)
+            relays.append(gcs)
+            _say_gcs(args.gcs)
+            extra += ["--gcs-fd", str(gcs.inner.fileno())]
+        fds = tuple(r.inner.fileno() for r in relays)
+        return reexec_in_netns([*argv, *extra], pass_fds=fds)
     finally:
-        relay.close()
+        for relay in relays:
+            relay.close()
 
 
 def _run_wire(cfg, args) -> int:
@@ -165,11 +203,12 @@ def _run_wire(cfg, args) -> int:
         return EXIT_CONFIG
     _wire_cfg, interface = _wire(cfg)
     gcs, gcs_fd = getattr(args, "gcs", None), getattr(args, "gcs_fd", None)
+    live, live_fd = getattr(args, "live", None), getattr(args, "live_fd", None)
     if interface == "udp_multicast" and not in_private_netns():
         argv = sys.argv[1:] if args.argv is None else args.argv
-        if not gcs:
+        if not gcs and live is None:
             return reexec_in_netns(argv)
-        return _reexec_with_gcs_relay(argv, gcs)
+        return _reexec_with_relays(argv, args)
     common = _common_argv(args) + ["--can-interface", interface]
     sim_extra = (["--trace", args.trace] if args.trace else []) + \
         (["--log", args.log] if args.log and not args.no_log else [])
@@ -180,6 +219,11 @@ def _run_wire(cfg, args) -> int:
     elif gcs:                               # no namespace between (vcan, or made already)
         sim_extra += ["--gcs", str(gcs)]
         _say_gcs(gcs)
+    if live_fd is not None:                 # the live relay's end, as the ground station's
+        sim_extra += ["--live-fd", str(live_fd)]
+        sim_fds = (*sim_fds, live_fd)
+    elif live is not None:                  # the simulator serves the live view itself
+        sim_extra += ["--live", str(live), "--live-host", args.live_host]
     rc, sim, controller = run_pair(common, sim_extra,
                                    progress=not args.quiet and sys.stderr.isatty(),
                                    sim_fds=sim_fds,

@@ -64,6 +64,10 @@ class ControllerLink(Protocol):
     def end(self, end_tick: int, truth, meas: Measurements) -> None: ...
     def log_traffic(self, recorder) -> None: ...
     def report(self, failsafe: "Failsafe", sensor_faults: "SensorFaults") -> dict | None: ...
+    def health(self) -> dict | None: ...
+
+
+STATUS_EVERY_S = 1.0       # the flight log's /flight/status: once a second of sim time
 
 
 class InProcessLink:
@@ -103,6 +107,9 @@ class InProcessLink:
 
     def report(self, failsafe, sensor_faults) -> dict | None:
         return None                # no wire: nothing to account for
+
+    def health(self) -> dict | None:
+        return None
 
 
 class TickRecord(NamedTuple):
@@ -175,10 +182,26 @@ class TickLoop:
         self.recorder.commands(record.t_s, record.commands, record.source)
         if record.internals is not None:
             self.recorder.internals(record.answered * self.dt, record.internals)
+        m = self.metrics
+        if m.t_s:                      # what the metrics measured at that tick
+            self.recorder.ee_error(record.t_s, m.ee_pos_err_m[-1], m.ee_rot_err_rad[-1])
+
+    def _log_status(self, t: float, wall_s: float, source: str) -> None:
+        """/flight/status: the pace, the rotors' limits (the layout's lines), the command
+        source and the failsafe, the wire's health since the last one."""
+        rotors = self.cfg.vehicle.rotors
+        limit = lambda f: float(f) if np.isfinite(f) else None          # noqa: E731
+        self.recorder.status(t, {
+            "wall_s": wall_s, "rtf": t / wall_s if wall_s > 0 else 0.0,
+            "rotor_limit_min_n": limit(rotors.thrust_min_n),
+            "rotor_limit_max_n": limit(rotors.thrust_max_n),
+            "command_source": source, "failsafe": self.failsafe.engaged is not None,
+            "wire": self.link.health()})
 
     def run(self, trace_path=None) -> dict:
         cfg, link, rec, dt = self.cfg, self.link, self.recorder, self.dt
         n_ticks = round(cfg.scenario.duration_s / dt)
+        status_every = max(1, round(STATUS_EVERY_S / dt))
         link.start()
         wall0 = time.perf_counter()
         failsafe = self.failsafe = self.make_failsafe(link.now(0.0))
@@ -217,6 +240,8 @@ class TickLoop:
                                 f"the controller is lost: {answer.lost}")
             cmd, source = failsafe.commands(t, link.now(t), answer.commands)
             record = TickRecord(t, cmd, source, answer.tick, answer.internals)
+            if rec and k % status_every == 0:
+                self._log_status(t, time.perf_counter() - wall0, source)
             end_tick = k + 1
             clik = None if answer.internals is None else answer.internals.get("clik_error")
             if not self.metrics.record(truth, x_e_d, None if clik is None else np.asarray(clik),

@@ -22,7 +22,7 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.writer import CompressionType, Writer
-from mcap_protobuf.writer import register_schema
+from mcap_protobuf.schema import build_file_descriptor_set
 import pinocchio as pin
 
 from quadarm_iface.frames import rotation_from_zyx
@@ -32,6 +32,7 @@ from quadarm_sim.world import WorldState
 
 from quadarm_sitl.code_version import code_version
 from quadarm_sitl.flightlog import topics as T
+from quadarm_sitl.flightlog.live import ChannelSpec
 
 CHUNK_SIZE = 64 * 1024        # ~0.2 s of flight: what a SIGKILL may lose at most
 TF_EVERY = 5                  # FrameTransforms and poses every 5th tick (50 Hz at 250 Hz)
@@ -78,6 +79,9 @@ JSON_CHANNELS = {
         "additionalProperties": {"oneOf": [
             {"type": ["number", "null"]},
             {"type": "array", "items": {"type": ["number", "null"]}}]}}),
+    T.EE_ERROR: ("quadarm.EeError", _object({
+        "t_s": {"type": "number"}, "position_m": {"type": "number"},
+        "orientation_rad": {"type": "number"}})),
     T.WORLD: ("quadarm.WorldState", _object({
         "t_s": {"type": "number"}, "wind_world_m_s": _vec(3), "drag_body": _vec(6),
         "contact_force_world_n": _vec(3), "penetration_m": {"type": "number"},
@@ -93,9 +97,26 @@ JSON_CHANNELS = {
     T.WIRE_EVENTS: ("quadarm.WireEvent", _object({
         "t_s": {"type": "number"}, "event": {"type": "string"},
         "detail": {"type": "object"}})),
+    T.FLIGHT_STATUS: ("quadarm.FlightStatus", _object({
+        "t_s": {"type": "number"}, "wall_s": {"type": "number"}, "rtf": {"type": "number"},
+        "rotor_limit_min_n": {"type": ["number", "null"]},
+        "rotor_limit_max_n": {"type": ["number", "null"]},
+        "command_source": {"type": "string", "enum": ["controller", "held", "failsafe"]},
+        "failsafe": {"type": "boolean"},
+        "wire": {"type": ["object", "null"]}})),
 }
 PROTOBUF_CHANNELS = {T.TF: FrameTransforms, T.EE_DESIRED_POSE: PoseInFrame,
                      T.EE_ACTUAL_POSE: PoseInFrame, T.WORLD_SCENE: SceneUpdate}
+
+
+def channel_spec(topic: str) -> ChannelSpec:
+    """The topic's message encoding and schema, as the MCAP and the live view give them."""
+    if topic in JSON_CHANNELS:
+        name, schema = JSON_CHANNELS[topic]
+        return ChannelSpec("json", name, "jsonschema", json.dumps(schema).encode())
+    cls = PROTOBUF_CHANNELS[topic]
+    return ChannelSpec("protobuf", cls.DESCRIPTOR.full_name, "protobuf",
+                       build_file_descriptor_set(message_class=cls).SerializeToString())
 # the 3-D view's arrows: metres per m/s of wind, per newton of force
 WIND_ARROW_M_PER_M_S = 0.1
 FORCE_ARROW_M_PER_N = 0.05
@@ -168,22 +189,27 @@ def _place(pose, position, quaternion: pin.Quaternion) -> None:
 
 
 class FlightRecorder:
-    def __init__(self, path: str | Path, config: dict, seed: int, transport: str,
-                 mode: str | None = None):
-        """`mode` (lockstep, realtime: wire runs) goes into the `run` metadata."""
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = _ChunkFlushingFile(open(self.path, "wb"))
-        self.writer = Writer(self._file, chunk_size=CHUNK_SIZE,
-                             compression=CompressionType.ZSTD)
-        self.writer.start(profile="", library="quadarm-sitl")
-        self.writer.add_metadata("run", {
-            "seed": str(seed), "transport": transport, "git_revision": git_revision(),
-            "config": json.dumps(config, default=str),
-            "packages": json.dumps(package_versions()),
-            "code": json.dumps(code_version()),
-            "started_wall_ns": str(time.time_ns()),
-            **({"mode": mode} if mode else {})})
+    def __init__(self, path: str | Path | None, config: dict, seed: int, transport: str,
+                 mode: str | None = None, live=None):
+        """`mode` (lockstep, realtime: wire runs) goes into the `run` metadata. `live`: a
+        live sink (quadarm_sitl.flightlog.live) that gets every message as it is written;
+        with `path` None there is no file and only what the live view asks for is made."""
+        self.path = None if path is None else Path(path)
+        self.live = live
+        self.writer = None
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = _ChunkFlushingFile(open(self.path, "wb"))
+            self.writer = Writer(self._file, chunk_size=CHUNK_SIZE,
+                                 compression=CompressionType.ZSTD)
+            self.writer.start(profile="", library="quadarm-sitl")
+            self.writer.add_metadata("run", {
+                "seed": str(seed), "transport": transport, "git_revision": git_revision(),
+                "config": json.dumps(config, default=str),
+                "packages": json.dumps(package_versions()),
+                "code": json.dumps(code_version()),
+                "started_wall_ns": str(time.time_ns()),
+                **({"mode": mode} if mode else {})})
         self._channels = {}
         for topic in (*JSON_CHANNELS, *PROTOBUF_CHANNELS):
             if topic not in T.WORLD_TOPICS:        # those when the world first speaks
@@ -191,20 +217,31 @@ class FlightRecorder:
         self.finished = False
 
     def _register(self, topic: str) -> None:
-        if topic in JSON_CHANNELS:
-            name, schema = JSON_CHANNELS[topic]
-            sid = self.writer.register_schema(name, "jsonschema", json.dumps(schema).encode())
-            self._channels[topic] = self.writer.register_channel(topic, "json", sid)
+        spec = channel_spec(topic)
+        if self.writer is not None:
+            sid = self.writer.register_schema(spec.schema_name, spec.schema_encoding,
+                                              spec.schema_data)
+            self._channels[topic] = self.writer.register_channel(
+                topic, spec.message_encoding, sid)
         else:
-            sid = register_schema(self.writer, PROTOBUF_CHANNELS[topic])
-            self._channels[topic] = self.writer.register_channel(topic, "protobuf", sid)
+            self._channels[topic] = None
+        if self.live is not None:
+            self.live.advertise(topic, spec)
+
+    def _wanted(self, topic: str) -> bool:
+        """Whether a message of `topic` goes anywhere: the file takes every one."""
+        return self.writer is not None or self.live.wants(topic)
 
     def _write(self, topic: str, t_s: float, data: bytes) -> None:
-        self.writer.add_message(self._channels[topic], log_time=_ns(t_s), data=data,
-                                publish_time=time.time_ns())
+        if self.writer is not None:
+            self.writer.add_message(self._channels[topic], log_time=_ns(t_s), data=data,
+                                    publish_time=time.time_ns())
+        if self.live is not None:
+            self.live.publish(topic, _ns(t_s), data)
 
     def _json(self, topic: str, t_s: float, obj: dict) -> None:
-        self._write(topic, t_s, _dumps({"t_s": t_s, **obj}))
+        if self._wanted(topic):
+            self._write(topic, t_s, _dumps({"t_s": t_s, **obj}))
 
     # -- the plant's side -------------------------------------------------------
     def truth(self, tick: int, t: float, truth: PlantTruth, frame_tree, x_e_d,
@@ -212,30 +249,36 @@ class FlightRecorder:
         """One tick of ground truth at log time t = tick * dt (its own `t_s` is the plant's
         clock, which the metrics use). `frame_tree()` gives the bodies' placements (asked
         for on the ticks that log them)."""
-        self._write(T.TRUTH, t, _dumps({
-            "t_s": truth.t_s,
-            "p_world_m": truth.p_world_m, "euler_zyx_rad": truth.euler_zyx_rad,
-            "v_world_m_s": truth.v_world_m_s, "omega_body_rad_s": truth.omega_body_rad_s,
-            "q_joint_rad": truth.q_joint_rad, "qd_joint_rad_s": truth.qd_joint_rad_s,
-            "ee_p_world_m": truth.ee_p_world_m, "ee_R_world": truth.ee_R_world.ravel(),
-            "ee_euler_zyx_rad": truth.ee_euler_zyx_rad,
-            "rotor_thrust_n": truth.rotor_thrust_n}))
+        if self._wanted(T.TRUTH):
+            self._write(T.TRUTH, t, _dumps({
+                "t_s": truth.t_s,
+                "p_world_m": truth.p_world_m, "euler_zyx_rad": truth.euler_zyx_rad,
+                "v_world_m_s": truth.v_world_m_s, "omega_body_rad_s": truth.omega_body_rad_s,
+                "q_joint_rad": truth.q_joint_rad, "qd_joint_rad_s": truth.qd_joint_rad_s,
+                "ee_p_world_m": truth.ee_p_world_m, "ee_R_world": truth.ee_R_world.ravel(),
+                "ee_euler_zyx_rad": truth.ee_euler_zyx_rad,
+                "rotor_thrust_n": truth.rotor_thrust_n}))
         self._json(T.DESIRED_EE, t, {"x_e_d": x_e_d, "x_e_d_dot": x_e_d_dot})
         if tick % TF_EVERY == 0:
-            self._foxglove(t, truth, frame_tree(), x_e_d)
+            self._foxglove(t, truth, frame_tree, x_e_d)
+
+    def ee_error(self, t_s: float, position_m: float, orientation_rad: float) -> None:
+        """The EE errors the metrics measured at t_s (FlightMetrics.record)."""
+        self._json(T.EE_ERROR, t_s, {"position_m": position_m,
+                                     "orientation_rad": orientation_rad})
+
+    def status(self, t_s: float, status: dict) -> None:
+        """Once a second: the flight's pace, the command source, the wire's health."""
+        self._json(T.FLIGHT_STATUS, t_s, status)
 
     def _foxglove(self, t: float, truth: PlantTruth, frame_tree, x_e_d) -> None:
         sec, nsec = divmod(_ns(t), 1_000_000_000)
-        tf = FrameTransforms()
-        for parent, child, p, q in frame_tree:
-            x = tf.transforms.add()
-            x.timestamp.seconds, x.timestamp.nanos = sec, nsec
-            x.parent_frame_id, x.child_frame_id = parent, child
-            x.translation.x, x.translation.y, x.translation.z = (float(v) for v in p)
-            x.rotation.x, x.rotation.y, x.rotation.z, x.rotation.w = (float(v) for v in q)
-        self._write(T.TF, t, tf.SerializeToString())
+        if self._wanted(T.TF):
+            self._transforms(t, sec, nsec, frame_tree())
         for topic, p, R in ((T.EE_DESIRED_POSE, x_e_d[:3], rotation_from_zyx(x_e_d[3:])),
                             (T.EE_ACTUAL_POSE, truth.ee_p_world_m, truth.ee_R_world)):
+            if not self._wanted(topic):
+                continue
             pose = PoseInFrame()
             pose.timestamp.seconds, pose.timestamp.nanos = sec, nsec
             pose.frame_id = "world"
@@ -245,6 +288,16 @@ class FlightRecorder:
             o.x, o.y, o.z, o.w = qx, qy, qz, qw
             self._write(topic, t, pose.SerializeToString())
 
+    def _transforms(self, t: float, sec: int, nsec: int, frame_tree) -> None:
+        tf = FrameTransforms()
+        for parent, child, p, q in frame_tree:
+            x = tf.transforms.add()
+            x.timestamp.seconds, x.timestamp.nanos = sec, nsec
+            x.parent_frame_id, x.child_frame_id = parent, child
+            x.translation.x, x.translation.y, x.translation.z = (float(v) for v in p)
+            x.rotation.x, x.rotation.y, x.rotation.z, x.rotation.w = (float(v) for v in q)
+        self._write(T.TF, t, tf.SerializeToString())
+
     def world(self, tick: int, t: float, state: WorldState, surface,
               truth: PlantTruth) -> None:
         """What the world does at tick (scenarios with a world): every tick as JSON, and
@@ -253,8 +306,9 @@ class FlightRecorder:
         if T.WORLD not in self._channels:
             for topic in T.WORLD_TOPICS:
                 self._register(topic)
-        self._write(T.WORLD, t, _dumps(state._asdict()))    # its t_s: the plant's clock
-        if tick % TF_EVERY == 0:
+        if self._wanted(T.WORLD):
+            self._write(T.WORLD, t, _dumps(state._asdict()))    # its t_s: the plant's clock
+        if tick % TF_EVERY == 0 and self._wanted(T.WORLD_SCENE):
             self._world_scene(t, state, surface, truth.p_world_m, truth.ee_p_world_m)
 
     def _world_scene(self, t: float, state: WorldState, surface, vehicle_p, ee_p) -> None:
@@ -301,6 +355,8 @@ class FlightRecorder:
 
     # -- the wire -------------------------------------------------------------------
     def mavlink(self, t_s: float, topic: str, msg) -> None:
+        if not self._wanted(topic):
+            return
         fields = {k: (v if not isinstance(v, (bytes, bytearray)) else v.hex())
                   for k, v in msg.to_dict().items() if k != "mavpackettype"}
         self._json(topic, t_s, {
@@ -309,6 +365,8 @@ class FlightRecorder:
             "raw_hex": bytes(msg.get_msgbuf()).hex(), "fields": fields})
 
     def can_frame(self, t_s: float, frame, decoded) -> None:
+        if not self._wanted(T.CAN_JOINT_BUS):
+            return
         self._json(T.CAN_JOINT_BUS, t_s, {
             "arbitration_id": frame.arbitration_id, "is_extended_id": frame.is_extended_id,
             "dlc": frame.dlc, "data_hex": bytes(frame.data).hex(),
@@ -331,10 +389,12 @@ class FlightRecorder:
         has it; none when the run ended without one) and the summary section."""
         if self.finished:
             return
+        self.finished = True
+        if self.writer is None:
+            return
         if summary is not None:
             from quadarm_sitl.flight.summary import clean
             self.writer.add_metadata("summary", {"json": json.dumps(clean(summary))})
         self.writer.finish()
         self._file.close()
-        self.finished = True
 

@@ -12,6 +12,8 @@ DESIRED_EE = "/desired/ee"                   # quadarm.DesiredEE
 COMMANDS = "/commands/applied"               # quadarm.Commands
 INTERNALS = "/controller/internals"          # quadarm.ControllerInternals
 WORLD = "/world/state"                       # quadarm.WorldState (scenarios with a world)
+EE_ERROR = "/ee/error"                       # quadarm.EeError: the metrics' EE errors
+FLIGHT_STATUS = "/flight/status"             # quadarm.FlightStatus: once a second
 
 # -- the wire (wire runs only) ---------------------------------------------------------------
 MAVLINK_SIM_TO_CONTROLLER = "/mavlink/sim_to_controller"    # quadarm.MavlinkMessage
@@ -29,7 +31,8 @@ MAVLINK = (MAVLINK_SIM_TO_CONTROLLER, MAVLINK_CONTROLLER_TO_SIM)
 WORLD_TOPICS = (WORLD, WORLD_SCENE)           # only a scenario with a world has them
 WIRE_TRAFFIC = (*MAVLINK, CAN_JOINT_BUS)     # the messages only a wire run carries
 WIRE = (*WIRE_TRAFFIC, WIRE_EVENTS)          # everything of the wire in the log
-FLIGHT = (TRUTH, DESIRED_EE, COMMANDS, INTERNALS)
-JSON = (*FLIGHT, WORLD, *WIRE)               # message encoding json (a JSON Schema each)
+FLIGHT = (TRUTH, DESIRED_EE, COMMANDS, INTERNALS, EE_ERROR)   # lockstep: the same each run
+STATUS = (FLIGHT_STATUS,)                    # wall-clock figures: not the same each run
+JSON = (*FLIGHT, WORLD, *WIRE, *STATUS)      # message encoding json (a JSON Schema each)
 PROTOBUF = (TF, EE_DESIRED_POSE, EE_ACTUAL_POSE, WORLD_SCENE)
 ALL = (*JSON, *PROTOBUF)

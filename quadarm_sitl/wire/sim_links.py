@@ -46,6 +46,7 @@ class _WireLink:
         self._sent = ([], [])          # this tick's datagrams and frames (for re-sends)
         self.sent_at = 0.0             # perf_counter when this tick's data went out
         self._failure_given = False    # the controller's failure handed to the loop
+        self._health_from = None       # (latencies, arrivals, wall time) at the last health()
 
     def start(self) -> None:
         self.sim.cpu = pin_to_cpu("simulator", self.wire.instance, self.wire.cpu_affinity)
@@ -74,6 +75,22 @@ class _WireLink:
 
     def log_traffic(self, recorder) -> None:
         self.sim.log_traffic(recorder)
+
+    def health(self) -> dict:
+        """The wire since the last call (the flight log's /flight/status, once a second):
+        the answers' latency, the controller's streams' arrival rates (wall clock), and
+        the stalls and re-sends so far."""
+        s, arrivals = self.stats, self.sim.arrivals
+        now = time.perf_counter()
+        start = self._health_from or (0, {name: 0 for name in arrivals}, None)
+        latency = np.asarray(s.latency_s[start[0]:]) * 1e3
+        elapsed = None if start[2] is None else now - start[2]
+        self._health_from = (len(s.latency_s), {n: len(v) for n, v in arrivals.items()}, now)
+        return {"ticks": s.ticks, "stalls": s.stalls, "resends": s.resends,
+                "reply_latency_ms_p50": float(np.median(latency)) if latency.size else None,
+                "reply_latency_ms_max": float(latency.max()) if latency.size else None,
+                **{f"{name}_hz": (len(times) - start[1].get(name, 0)) / elapsed
+                   if elapsed else None for name, times in arrivals.items()}}
 
     def report(self, failsafe, sensor_faults) -> dict:
         """The simulator's accounts (merged with the controller's into streams by the run)."""
