@@ -34,9 +34,10 @@ def _protobuf_class(schema_name: str, schema_b64: str):
 
 
 class FoxgloveClient:
-    def __init__(self, url: str, open_timeout: float = 10.0):
+    def __init__(self, url: str, open_timeout: float = 10.0, sock=None):
+        """`sock`: a socket connected to the server already (e.g. with a small buffer)."""
         self.ws = connect(url, subprotocols=SUBPROTOCOLS, open_timeout=open_timeout,
-                          max_size=None)
+                          max_size=None, sock=sock).__enter__()
         self.subprotocol = self.ws.subprotocol
         self.server_info = None
         self.channels: dict[int, dict] = {}          # channel id -> the advertised channel
@@ -44,7 +45,7 @@ class FoxgloveClient:
         self._decoders: dict[int, object] = {}
 
     def close(self) -> None:
-        self.ws.close()
+        self.ws.__exit__(None, None, None)
 
     def _on_text(self, msg: dict) -> None:
         if msg["op"] == "serverInfo":

@@ -8,7 +8,7 @@ import pytest
 
 from netns import in_netns
 
-KEYS = ("lockstep_rtf_log_on", "lockstep_rtf_log_off", "inproc_rtf", "realtime_deadline_miss_pct",
+KEYS = ("lockstep_rtf_log_on", "lockstep_rtf_live", "lockstep_rtf_log_off", "inproc_rtf", "realtime_deadline_miss_pct",
         "baseline_pacing_miss_pct", "latency_p50_ms", "latency_p99_ms", "sweep_speedup",
         "sweep_wall_s", "serial_wall_s")
 

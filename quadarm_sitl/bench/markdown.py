@@ -9,6 +9,7 @@ def markdown(r: dict) -> str:
              f"Vehicle {r.get('vehicle', 'paper')}, controller {r.get('controller', 'paper')}.", "",
              "| figure | value | baseline (same run) | ratio / target |", "| --- | --- | --- | --- |",
              f"| lockstep wire RTF, log on | {f(r['lockstep_rtf_log_on'], 'x')} | floor RTF {f(r['baseline_floor_rtf'], 'x')} | {r['ratios']['lockstep_rtf_log_on / floor_rtf']:.2f} of the floor; target >= 12x: {'met' if r['targets']['lockstep_rtf_log_on >= 12'] else 'NOT met'} |",
+             f"| lockstep wire RTF, log on, --live without a client | {f(r['lockstep_rtf_live'], 'x')} | log on | {r['ratios']['lockstep_rtf_live / lockstep_rtf_log_on']:.3f} of it; target >= 0.95: {'met' if r['targets']['--live, no client: >= 0.95 of log on'] else 'NOT met'} |",
              f"| lockstep wire RTF, log off | {f(r['lockstep_rtf_log_off'], 'x')} | floor RTF | {r['ratios']['lockstep_rtf_log_off / floor_rtf']:.2f} of the floor |",
              f"| in-process RTF | {f(r['inproc_rtf'], 'x')} | floor RTF | {r['ratios']['inproc_rtf / floor_rtf']:.2f} of the floor; target >= 30x: {'met' if r['targets']['inproc_rtf >= 30'] else 'NOT met'} |",
              f"| in-process tick (log on) | {f(r['inproc_tick_us'], ' us')} = {f(r['inproc_tick_aba'], ' ABA')} | one ABA call {f(r['aba_us'], ' us')} | target <= 60 ABA: {'met' if r['targets']['inproc_tick <= 60 ABA'] else 'NOT met'} |",

@@ -33,11 +33,15 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
     scenario = (["--scenario", "builtin:short_hop"] if quick else []) + who
     rt_scenario = scenario
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-bench-"))
-    runs = {"lockstep_log_on": [], "lockstep_log_off": [], "inproc": [], "realtime": []}
+    runs = {"lockstep_log_on": [], "lockstep_live": [], "lockstep_log_off": [], "inproc": [],
+            "realtime": []}
     baselines = {"udp": [], "pacing": [], "breakdown": [], "parts": []}
     sweeps, contended = [], []
     for i in range(repeats):
         runs["lockstep_log_on"].append(run_flight([*scenario, "--log", str(tmp / f"l{i}.mcap")], tmp, f"on{i}"))
+        # the same with the live view's server up (any free port) and no client
+        runs["lockstep_live"].append(run_flight([*scenario, "--log", str(tmp / f"v{i}.mcap"),
+                                                 "--live", "0"], tmp, f"live{i}"))
         runs["lockstep_log_off"].append(run_flight([*scenario, "--no-log"], tmp, f"off{i}"))
         runs["inproc"].append(run_flight([*scenario, "--transport", "inproc", "--no-log"], tmp, f"in{i}"))
         runs["realtime"].append(run_flight([*rt_scenario, "--mode", "realtime", "--no-log"], tmp, f"rt{i}"))
@@ -55,6 +59,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         "quick": quick, "repeats": repeats, "controller": controller or "paper",
         "vehicle": vehicle or "paper",
         "lockstep_rtf_log_on": rtf("lockstep_log_on"),
+        "lockstep_rtf_live": rtf("lockstep_live"),
         "lockstep_rtf_log_off": rtf("lockstep_log_off"),
         "inproc_rtf": rtf("inproc"),
         "realtime_deadline_miss_pct": stats([s["wire"]["realtime"]["deadline_miss_pct"] for s in rt]),
@@ -89,6 +94,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
     med = lambda d: d["median"]                                                # noqa: E731
     result["ratios"] = {
         "lockstep_rtf_log_on / floor_rtf": med(result["lockstep_rtf_log_on"]) / med(result["baseline_floor_rtf"]),
+        "lockstep_rtf_live / lockstep_rtf_log_on": med(result["lockstep_rtf_live"]) / med(result["lockstep_rtf_log_on"]),
         "lockstep_rtf_log_off / floor_rtf": med(result["lockstep_rtf_log_off"]) / med(result["baseline_floor_rtf"]),
         "inproc_rtf / floor_rtf": med(result["inproc_rtf"]) / med(result["baseline_floor_rtf"]),
         "realtime_miss_pct - pacing_miss_pct": med(result["realtime_deadline_miss_pct"]) - med(result["baseline_pacing_miss_pct"]),
@@ -97,6 +103,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
     result["targets"] = {
         "lockstep_rtf_log_on >= 12": med(result["lockstep_rtf_log_on"]) >= 12,
         "inproc_rtf >= 30": med(result["inproc_rtf"]) >= 30,
+        "--live, no client: >= 0.95 of log on": result["ratios"]["lockstep_rtf_live / lockstep_rtf_log_on"] >= 0.95,
         "inproc_tick <= 60 ABA": med(result["inproc_tick_aba"]) <= 60,
         "4 pairs >= 1.5x one alone, identical": (med(result["contention_ratio"]) >= 1.5
                                                  and result["contention_identical"]),

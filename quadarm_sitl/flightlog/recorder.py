@@ -36,7 +36,8 @@ from quadarm_sitl.flightlog.live import ChannelSpec
 
 CHUNK_SIZE = 64 * 1024        # ~0.2 s of flight: what a SIGKILL may lose at most
 TF_EVERY = 5                  # FrameTransforms and poses every 5th tick (50 Hz at 250 Hz)
-PACKAGES = ("quadarm-sitl", "pin", "numpy", "pymavlink", "python-can", "cantools", "mcap")
+PACKAGES = ("quadarm-sitl", "pin", "numpy", "pymavlink", "python-can", "cantools", "mcap",
+            "foxglove-sdk")
 
 def _vec(n: int) -> dict:
     return {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}
