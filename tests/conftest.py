@@ -171,6 +171,7 @@ MODULE_SECONDS = {
     "test_spec_recipes": 16, "test_wire_edges": 15, "test_cli_errors": 15,
     "test_one_verdict": 60, "test_user_internals": 40, "test_settled": 10,
     "test_config_flown": 6, "test_lagfree_flight": 45, "test_world_flights": 70,
+    "test_live": 100,
 }
 
 

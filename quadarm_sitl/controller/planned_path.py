@@ -26,8 +26,9 @@ taken through a critically damped second-order filter of bandwidth omega (its st
 
 d is smooth along the path but steps where the time law's jerk does (the CLIK's tilt rate
 steps with it, at the move's start and end): the filter turns those steps into bounded
-bumps. Its delay (2 / omega) is taken back by running the planned path that far ahead:
-it depends on time alone, so the filter's output at t + 2 / omega stands for d at t.
+bumps. Its delay (2 / omega, 0.4 s) is taken back by running the planned path that far
+ahead: it depends on time alone, so the filter's output at t + 2 / omega stands for d at t
+(at the helix's fastest turn, 1 rad/s, the phase left is 0.005 rad).
 """
 
 from __future__ import annotations
@@ -42,7 +43,9 @@ from .clik import Clik
 # (t_s, psi, psi_dot, psi_ddot) -> (sigma_p, sigma_p_dot, sigma_p_ddot): the planned tilt
 TiltPlan = Callable[[float, float, float, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
-BANDWIDTH_RAD_S = 20.0     # omega: passes the helix's ~1 rad/s, bounds the time law's steps
+BANDWIDTH_RAD_S = 5.0      # omega: passes the helix's <= 1 rad/s (96 %), bounds the steps
+                           # at the time law's ends (at 20 rad/s they reached the rotors:
+                           # short_hop flew -69 .. 79 N, at 5 rad/s -6.7 .. 21.7 N)
 
 
 class PlannedVehiclePath:
