@@ -67,13 +67,14 @@ class PlannedVehiclePath:
 
     def start(self, zeta: np.ndarray, t_s: float) -> None:
         """At the flight's first tick: from the measured zeta, at rest on the plan (as the
-        flown CLIK starts), then run ahead by the filter's delay."""
+        flown CLIK starts). The lead is taken up over the first ticks, two steps of the
+        planned path a tick, not at once: the first answer must not wait for a hundred
+        CLIK steps (in real time it would come late), and the reference barely moves in
+        the lead's first 0.4 s (a time law starts at rest)."""
         x_d, _ = self.reference(t_s)
         sigma, _, _ = self.tilt_plan(t_s, zeta[3], 0.0, 0.0)
         self.clik.reset(zeta, x_d, sigma)
         self._t = t_s
-        for _ in range(self.lead_ticks):
-            self._advance()
 
     def _advance(self) -> None:
         t = self._t
@@ -94,4 +95,6 @@ class PlannedVehiclePath:
         d_f, d_f_dot = self._state
         d_f_ddot = self.omega ** 2 * (self._d - d_f) - 2.0 * self.omega * d_f_dot
         self._advance()
+        if self._t < t_s + (self.lead_ticks + 0.5) * self.dt:     # still taking up the lead
+            self._advance()
         return jerk + d_f_dot, snap + d_f_ddot
