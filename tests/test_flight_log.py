@@ -43,9 +43,11 @@ def logs(tmp_path_factory):
 
 
 def _messages(path):
+    """Every message but the wall-clock ones (/flight/status: they differ run to run)."""
     with open(path, "rb") as f:
         return sorted((ch.topic, m.log_time, m.data)
-                      for _s, ch, m in make_reader(f).iter_messages())
+                      for _s, ch, m in make_reader(f).iter_messages()
+                      if ch.topic not in T.STATUS)
 
 
 def _resends(path) -> int:

@@ -152,10 +152,14 @@ def default_log_path() -> str:
 
 
 def _sigterm_interrupts() -> None:
-    """SIGTERM ends an in-process run like Ctrl-C (the log is finalised)."""
+    """SIGTERM ends an in-process run like Ctrl-C (the log is finalised); it is also kept
+    in quadarm_sitl.exits.STOP_SIGNALS, for the loops that look there (raise_if_stopped)."""
     import signal
 
-    def handler(_signum, _frame):
+    from quadarm_sitl.exits import STOP_SIGNALS
+
+    def handler(signum, _frame):
+        STOP_SIGNALS.append(signal.Signals(signum).name)
         raise KeyboardInterrupt
     signal.signal(signal.SIGTERM, handler)
 

@@ -10,6 +10,7 @@ from quadarm_sim.tomlcheck import ConfigError
 
 from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_INTERRUPTED, _config_error,
                                           _sigterm_interrupts)
+from quadarm_sitl.exits import raise_if_stopped
 
 
 def add_parsers(sub) -> None:
@@ -130,6 +131,7 @@ def cmd_tune(args) -> int:
     _sigterm_interrupts()
     try:
         result = tune_and_report(tune, out, args.address, progress=not args.quiet)
+        raise_if_stopped()           # a stop that came as it ended, its raise lost
     except (ConfigError, CodeMismatch) as exc:
         _config_error(exc)
         return EXIT_CONFIG

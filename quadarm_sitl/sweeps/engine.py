@@ -264,6 +264,8 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
     import ray
     from tqdm import tqdm
 
+    from quadarm_sitl.exits import raise_if_stopped
+
     flights = list(flights)
     results = {f.id: s for f in flights if (s := finished(out, f)) is not None}
     todo = [f for f in flights if f.id not in results]
@@ -278,6 +280,7 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
         with tqdm(total=len(flights), initial=len(results), unit="flight",
                   disable=not progress) as bar:
             while True:
+                raise_if_stopped()          # a stop whose KeyboardInterrupt was lost
                 for flight in queue:
                     pending[fly_on[flight.transport].remote(flight)] = flight
                     if len(pending) >= limit:

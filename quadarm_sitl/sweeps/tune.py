@@ -288,6 +288,7 @@ def search(tune: Tune, study, out: Path, progress: bool = True):
     import optuna
     from tqdm import tqdm
 
+    from quadarm_sitl.exits import raise_if_stopped
     from .engine import ready_results, remote_fly, result_of, keep
 
     finished_states = (optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED)
@@ -300,6 +301,7 @@ def search(tune: Tune, study, out: Path, progress: bool = True):
     with tqdm(total=tune.trials, initial=done, unit="trial", disable=not progress) as bar:
         try:
             while remaining or running:
+                raise_if_stopped()          # a stop whose KeyboardInterrupt was lost
                 while remaining and len(per_trial) < at_once:
                     trial = study.ask()
                     gains = {p.name: _suggest(trial, p) for p in tune.params}
