@@ -95,7 +95,7 @@ def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> di
         link.answer = clocks.wrap("controller", link.answer)
         loop.metrics.record = clocks.wrap("metrics", loop.metrics.record)
         if recorder:
-            for name in ("truth", "commands", "internals", "event"):
+            for name in ("truth", "commands", "internals", "ee_error", "status", "event"):
                 setattr(recorder, name, clocks.wrap("log", getattr(recorder, name)))
         make_failsafe = loop.make_failsafe
 
