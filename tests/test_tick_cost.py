@@ -1,42 +1,41 @@
-"""No silent regression of what a flight costs: the in-process tick of the paper task,
-measured in this test's own process in units of one Pinocchio forward-dynamics call (ABA)
-on the run's model, both in CPU time (a ratio, not a wall time: other processes on the
-machine do not count), must stay within twice the target of 60 ABA units.
+"""No silent regression of what a flight costs: the in-process tick of the paper task, in
+units of one Pinocchio forward-dynamics call (ABA) on the run's model, counted in
+instructions by valgrind's callgrind (quadarm_sitl.bench.instructions), must stay within
+BOUND_ABA.
 
-CPU time keeps other processes' time out, not their effect on this one: beside the suite's
-other worker (shared caches) the same tick read 130 units against 108-114 quiet. So the
-module runs in the README's second phase, with the machine to itself (marker `alone`)."""
+The count is the same whatever else the machine runs (it repeats to within 1e-4 here), so
+this bound can only fail for a change of the code. It was a bound on CPU time, 120 ABA
+units (twice the 60-unit target): quiet, the tick read 108-114 units, beside other work
+121-138, and CI failed on a change that cost nothing. In instructions the tick is 76.1
+units (2026-12-17, the default profile, the first 6 s of the paper task); the bound leaves
+it 18 % for work a change adds honestly, and a change that needs more raises it here and
+says why (docs/bench.md). The measure runs in the second phase (marker `alone`) only for
+its length: about 70 s under callgrind."""
 
-import numpy as np
-import pinocchio as pin
+import shutil
+
 import pytest
 
-from quadarm_sim.plant import Plant
-from quadarm_sitl.config import load_run_config
-from quadarm_sitl.flight.tick_cost import tick_cpu_in_aba_units
+from quadarm_sitl.bench.instructions import tick_instructions_in_aba_units
 
-pytestmark = pytest.mark.alone
+pytestmark = [pytest.mark.alone,
+              pytest.mark.skipif(shutil.which("valgrind") is None,
+                                 reason="valgrind (Debian's package) is not installed")]
 
-TARGET_ABA = 60.0
-BOUND_ABA = 2 * TARGET_ABA
+BOUND_ABA = 90.0
 TICKS = 1500                   # the paper task's first 6 s (the helix under way)
 
 
-def test_the_in_process_tick_costs_at_most_twice_its_target_in_aba_units():
-    r = tick_cpu_in_aba_units(load_run_config(), flights=5, ticks=TICKS)
+def test_the_in_process_tick_counts_at_most_its_bound_in_aba_units():
+    r = tick_instructions_in_aba_units(ticks=TICKS)
     assert r["tick_aba"] <= BOUND_ABA, r
 
 
-def test_the_measure_sees_a_deliberate_slowdown(monkeypatch):
-    """The same measure with BOUND_ABA more ABA calls in every plant step: over the bound
-    whatever the tick costs without them, so a slowdown of that size would fail above."""
-    step = Plant.step
-
-    def slow_step(plant, *args):
-        data, zero = plant.model.createData(), np.zeros(plant.model.nv)
-        for _ in range(int(BOUND_ABA)):
-            pin.aba(plant.model, data, plant.q, plant.v, zero)
-        step(plant, *args)
-    monkeypatch.setattr(Plant, "step", slow_step)
-    r = tick_cpu_in_aba_units(load_run_config(), flights=1, ticks=TICKS)
+def test_the_measure_sees_a_deliberate_slowdown():
+    """The same count with 30 more ABA calls in every plant step (a third of the bound):
+    over the bound from a tick that counts 76 units without them, so a slowdown of that
+    size would fail above. 250 ticks: the calls cost what they cost from the first tick."""
+    r = tick_instructions_in_aba_units(ticks=250, calls=2000, slowdown_aba=30)
     assert r["tick_aba"] > BOUND_ABA, r
+    assert r["tick_aba"] - tick_instructions_in_aba_units(ticks=250, calls=2000)["tick_aba"] \
+        >= 30, r

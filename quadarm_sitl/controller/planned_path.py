@@ -36,7 +36,6 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-from scipy.linalg import expm
 
 from .clik import Clik
 
@@ -51,6 +50,9 @@ BANDWIDTH_RAD_S = 5.0      # omega: passes the helix's <= 1 rad/s (96 %), bounds
 class PlannedVehiclePath:
     def __init__(self, clik: Clik, reference, tilt_plan: TiltPlan,
                  bandwidth_rad_s: float = BANDWIDTH_RAD_S):
+        # scipy only here: its import is half a second of a process's start, and only the
+        # profiles that plan the vehicle's path need it
+        from scipy.linalg import expm
         self.clik, self.reference, self.tilt_plan = clik, reference, tilt_plan
         self.dt = dt = clik.dt
         w = self.omega = bandwidth_rad_s
