@@ -32,16 +32,22 @@ keep the pace still fails.
 A third gate, for the two tests whose assertion is the reply window itself (the
 conformance rule `realtime`, and the paper task's EE errors in real time, which grow with
 each answer that misses its window): some machines run work that comes once a tick far
-slower than the same work back to back, whatever the load (the caches, the branch
-predictors and the TLB are cold after a sleep; on the machine of 2026-12-17 even a busy
-wait of a tick did it). `cold_step_probe` measures it on our own controller: its step in
-process, back to back and with a tick asleep before each. There the step took 0.30 ms
-back to back and 0.80-0.87 ms once a tick (2.4-2.8x), the whole answer 1.8-2.1 ms of the
-2 ms window, and 17-62 % of the answers missed it; the day before, on another machine,
-the answer's p50 was 0.6-0.8 ms. When the step once a tick is more than COLD_RATIO_MAX
-times slower than back to back, the window cannot judge the code (`cold_machine`), and
-those tests skip with the measurements. A step made slower by a change of the code is
-slower both ways: the ratio stays, and the test still fails.
+slower than the same work back to back, whatever the load (caches and predictors cold
+after a sleep; on the machine of 2026-12-17 even a busy wait of a tick did it).
+`cold_step_probe` measures it on our own controller: its step in process, back to back
+and with a tick asleep before each. There the step took 0.16-0.30 ms back to back (0.37
+on a loaded CI) and 0.73-0.87 ms once a tick, CPU time as wall time (no preemption: the
+work itself is slower). The answer then took 1.8-2.1 ms of the 2 ms window (its joint
+state read 0.30-0.42 ms, the step 0.90-1.02, the commands sent 0.13-0.14, read by the
+simulator 0.45-0.61: the rest of the path costs about what the step does), and 8-62 %
+of the answers missed it; the day before, on another machine, the answer's median was
+0.6-0.8 ms. The window cannot judge the code (`cold_machine`) when the step once a tick
+takes more than COLD_STEP_WINDOW_SHARE of the window (with the rest of the path as much
+again, the answers' tail then reaches the window's end) and more than COLD_RATIO_MIN
+times its back-to-back time (the machine, not a slow step: a step that is slow back to
+back is slow code, or a machine that is slow at everything, and the test stands). Those
+tests then skip with the measurements. What the step costs is kept by
+tests/test_tick_cost.py, in instructions, whatever the machine.
 
 `python tests/realtime_pace.py SECONDS [WORK_S [CPU]]` runs one loop (until SIGTERM, at
 most SECONDS) and prints its counts as JSON; `python tests/realtime_pace.py cold` runs
@@ -64,8 +70,9 @@ BESIDE_MISS_PCT = 0.1        # the sleeping loop beside the flight
 AFTER_S, AFTER_WORK_S = 2.0, 0.001
 AFTER_MISS_PCT = 1.0         # the loops with work after it
 MAX_PROBE_S = 1200.0
-COLD_RATIO_MAX = 2.0         # the step once a tick over back to back: the machine's own
-COLD_TICKS = 300             # ticks of each of the probe's four flights
+COLD_STEP_WINDOW_SHARE = 0.3    # the step once a tick, of the reply window (half a tick)
+COLD_RATIO_MIN = 1.5            # ... and over its time back to back
+COLD_TICKS = 300                # ticks of each of the probe's four flights
 
 
 def pacing_loop(max_s: float, work_s: float = 0.0, cpu: int | None = None,
@@ -231,20 +238,20 @@ def cold_step_probe(ticks: int = COLD_TICKS) -> dict:
     return {"hot_ms": hot_ms, "cold_ms": cold_ms, "ratio": cold_ms / hot_ms}
 
 
-def cold_machine() -> str | None:
-    """Why the reply window cannot judge the code on this machine (the measurements of
-    `cold_step_probe`, in a process of its own), or None."""
+def cold_machine(window_s: float = 0.5 * PERIOD_S) -> str | None:
+    """Why the reply window (`window_s`) cannot judge the code on this machine (the
+    measurements of `cold_step_probe`, in a process of its own), or None."""
     proc = subprocess.run([sys.executable, __file__, "cold"], capture_output=True,
                           text=True, timeout=300)
     if proc.returncode != 0:
         return None                    # no measurement: no excuse
     r = json.loads(proc.stdout)
-    if r["ratio"] <= COLD_RATIO_MAX:
+    if r["cold_ms"] <= 1e3 * COLD_STEP_WINDOW_SHARE * window_s or r["ratio"] <= COLD_RATIO_MIN:
         return None
     return (f"this machine runs work that comes once a tick {r['ratio']:.1f}x slower than "
-            f"back to back (over {COLD_RATIO_MAX:g}x): the controller's step took "
-            f"{r['cold_ms']:.2f} ms with a tick asleep before it, {r['hot_ms']:.2f} ms "
-            f"back to back")
+            f"back to back: the controller's step took {r['cold_ms']:.2f} ms with a tick "
+            f"asleep before it (over {100 * COLD_STEP_WINDOW_SHARE:.0f} % of the "
+            f"{1e3 * window_s:g} ms reply window), {r['hot_ms']:.2f} ms back to back")
 
 
 @contextlib.contextmanager
