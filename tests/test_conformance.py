@@ -7,7 +7,7 @@ import json
 
 import pytest
 from realtime_pace import (AFTER_MISS_PCT, BESIDE_MISS_PCT, PaceProbe, after_flight_probe,
-                           cold_machine, flight_cpus)
+                           cold_machine, cold_reason, flight_cpus)
 
 from conformance_run import OURS, conformance
 
@@ -41,7 +41,10 @@ def test_our_controller_passes_the_realtime_rule(tmp_path):
                         f"flight missed {beside['miss_pct']:.2f} %, one with work after it "
                         f"{after['miss_pct']:.1f} % on CPU {after['cpu']} "
                         f"({table['rules'][0]['did']})")
-        if (cold := cold_machine()) is not None:      # the third gate: the reply window
-            pytest.skip(f"{cold} ({table['rules'][0]['did']})")
+        cold, measured = cold_machine()               # the third gate: the reply window
+        if cold:
+            pytest.skip(f"{cold_reason(measured)} ({table['rules'][0]['did']})")
+        assert results == {"realtime": "PASS"}, f"(not the machine: {measured})\n" + \
+            proc.stdout + proc.stderr
     assert results == {"realtime": "PASS"}, proc.stdout + proc.stderr
     assert proc.returncode == 0
