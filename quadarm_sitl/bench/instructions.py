@@ -49,13 +49,10 @@ def _child(calls: int, ticks: int, slowdown_aba: int) -> None:
     from quadarm_sim.plant import Plant
     from quadarm_sitl.config import load_run_config
     from quadarm_sitl.flight.inproc import run_inproc
-    from quadarm_sitl.flight.inputs import flight_start
+    from quadarm_sitl.flight.tick_cost import aba_unit_args
 
     cfg = load_run_config()
-    plant = flight_start(cfg).plant
-    model, data = plant.model, plant.model.createData()
-    q, v, tau = plant.q.copy(), np.zeros(model.nv), np.zeros(model.nv)
-    tau[2] = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2
+    model, data, q, v, tau = aba_unit_args(cfg)
     pin.aba(model, data, q, v, tau)
     if slowdown_aba:
         step = Plant.step

@@ -29,10 +29,10 @@ PARTS = ("truth", "sensors", "reference", "controller", "failsafe", "metrics", "
          "log", "loop")
 
 
-def aba_cost_us(cfg, calls: int = 2000, repeats: int = 7, clock=time.perf_counter) -> float:
-    """Median over `repeats` blocks of the mean time of one `pin.aba` call (us) on the
-    run's plant model at its initial state, hovering; `clock`: wall (perf_counter) or
-    this process's CPU time (process_time)."""
+def aba_unit_args(cfg) -> tuple:
+    """The unit's call's arguments, (model, data, q, v, tau) for `pin.aba`: the run's plant
+    model at its initial state, hovering (the weight held by a vertical force on the
+    base)."""
     from quadarm_sitl.flight.inputs import flight_start
 
     plant = flight_start(cfg).plant
@@ -40,6 +40,13 @@ def aba_cost_us(cfg, calls: int = 2000, repeats: int = 7, clock=time.perf_counte
     q, v = plant.q.copy(), np.zeros(model.nv)
     tau = np.zeros(model.nv)
     tau[2] = cfg.vehicle.total_mass_kg * cfg.vehicle.gravity_m_s2
+    return model, data, q, v, tau
+
+
+def aba_cost_us(cfg, calls: int = 2000, repeats: int = 7, clock=time.perf_counter) -> float:
+    """Median over `repeats` blocks of the mean time of one unit call (`aba_unit_args`,
+    us); `clock`: wall (perf_counter) or this process's CPU time (process_time)."""
+    model, data, q, v, tau = aba_unit_args(cfg)
     blocks = []
     for _ in range(repeats):
         t0 = clock()
