@@ -193,11 +193,16 @@ def skip_if_the_machine_lags(summary: dict | None, probe: PaceProbe):
         reason = machine_lagged(summary, probe)
         if reason is None:
             raise
-        import pytest
-        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-        key = [ln for ln in lines if ln.startswith("assert ")][:1] + \
-            [ln for ln in lines if ln.startswith(("DIVERGED", "FAILSAFE"))][:1]
-        pytest.skip(f"{reason} (failed: {'; '.join(key or lines[:1])[:300]})")
+        _skip_naming_the_failure(reason, exc)
+
+
+def _skip_naming_the_failure(reason: str, exc: AssertionError) -> None:
+    """Skip the test for `reason`, with the failed assertion's key line in the reason."""
+    import pytest
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    key = [ln for ln in lines if ln.startswith("assert ")][:1] + \
+        [ln for ln in lines if ln.startswith(("DIVERGED", "FAILSAFE"))][:1]
+    pytest.skip(f"{reason} (failed: {'; '.join(key or lines[:1])[:300]})")
 
 
 def _timed_steps(gap_s: float, ticks: int) -> list[float]:
@@ -272,10 +277,7 @@ def skip_if_the_reply_window_cannot_judge(summary: dict | None, probe: PaceProbe
         cold, measured = cold_machine()
         if not cold:
             raise AssertionError(f"{exc}\n(not the machine: {measured})") from None
-        import pytest
-        lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-        key = [ln for ln in lines if ln.startswith("assert ")][:1]
-        pytest.skip(f"{cold_reason(measured)} (failed: {'; '.join(key or lines[:1])[:300]})")
+        _skip_naming_the_failure(cold_reason(measured), exc)
 
 
 if __name__ == "__main__" and sys.argv[1:] == ["cold"]:
