@@ -1,4 +1,5 @@
-"""Joint-bus codec: the DBC (`joint_bus.dbc`) through cantools, frames as python-can Messages.
+"""Joint-bus codec: the DBC (`joint_bus.dbc`), read by cantools and compiled once into
+each message's bit layout (`FrameLayout`); frames as `Frame`s.
 
 SIM -> CTRL: JointStateA/B/C (0x110-0x112) per control tick: q1..q5 (4e-7 rad/bit),
 the tick counter, the pose count and flags. CTRL -> SIM: JointTorqueA/B/C (0x120-0x122)
@@ -12,6 +13,7 @@ import functools
 import math
 from dataclasses import dataclass
 from importlib import resources
+from typing import NamedTuple
 
 import can
 import cantools
@@ -61,77 +63,142 @@ class JointTorque:
     saturated_mask: int
 
 
+class Frame(NamedTuple):
+    """A classic CAN frame as the joint bus carries it: the fields of python-can's Message
+    that the bus reads (a received `can.Message` serves in its place)."""
+    arbitration_id: int
+    data: bytes
+    is_extended_id: bool = False
+    is_remote_frame: bool = False
+    is_error_frame: bool = False
+    is_fd: bool = False
+
+    @property
+    def dlc(self) -> int:
+        return len(self.data)
+
+    def message(self) -> can.Message:
+        """The frame as python-can's Message (to send it on a python-can bus)."""
+        return can.Message(arbitration_id=self.arbitration_id, data=self.data,
+                           is_extended_id=self.is_extended_id,
+                           is_remote_frame=self.is_remote_frame,
+                           is_error_frame=self.is_error_frame, is_fd=self.is_fd)
+
+
+class FrameLayout:
+    """One DBC message compiled once from cantools' reading of it: each signal's bit field
+    (start bit, length, sign) and cantools' own conversion object, so that a frame packs
+    and unpacks by integer shifts on one int instead of through cantools' layers. The
+    bytes are cantools' `encode(..., scaling=True, padding=True, strict=False)` and the
+    values its `decode(..., scaling=True, decode_choices=False)` (tests/test_joint_bus_codec.py
+    holds both equal over the signals' full ranges). Little-endian integer signals only:
+    the joint bus's DBC has no other kind, and any other is refused by name."""
+
+    def __init__(self, msg):
+        self.name, self.frame_id, self.length = msg.name, msg.frame_id, msg.length
+        if msg.is_multiplexed() or msg.is_container:
+            raise ValueError(f"{msg.name}: multiplexed or container messages are not compiled")
+        self.names = tuple(sig.name for sig in msg.signals)
+        fields, used = [], 0
+        for sig in msg.signals:
+            if sig.byte_order != "little_endian" or sig.is_float:
+                raise ValueError(f"{msg.name}.{sig.name}: only little-endian integer signals "
+                                 "are compiled")
+            mask = (1 << sig.length) - 1
+            fields.append((sig.start, mask, (1 << (sig.length - 1)) if sig.is_signed else 0,
+                           sig.conversion))
+            used |= mask << sig.start
+        self._fields = tuple(fields)
+        all_bits = (1 << (8 * msg.length)) - 1
+        pattern = int.from_bytes(bytes([msg.unused_bit_pattern]) * msg.length, "little")
+        self._padding = all_bits & ~used & pattern
+
+    def encode(self, values) -> bytes:
+        """The frame's data from its signals' values, in the DBC's signal order."""
+        raw = self._padding
+        for (start, mask, sign_bit, conversion), value in zip(self._fields, values):
+            r = conversion.numeric_scaled_to_raw(value)
+            if not -sign_bit <= r <= (mask if not sign_bit else sign_bit - 1):
+                raise ValueError(f"{self.name}: {value!r} does not fit its signal")
+            raw |= (r & mask) << start
+        return raw.to_bytes(self.length, "little")
+
+    def decode(self, data) -> dict:
+        """{signal: value} of a frame's data of the DBC's length."""
+        raw = int.from_bytes(data, "little")
+        out = {}
+        for name, (start, mask, sign_bit, conversion) in zip(self.names, self._fields):
+            r = (raw >> start) & mask
+            if sign_bit and r & sign_bit:
+                r -= mask + 1
+            out[name] = conversion.raw_to_scaled(r, False)
+        return out
+
+
 class JointBusCodec:
     """Encode and decode joint-bus frames; values outside a signal's range are clipped."""
 
     def __init__(self):
         self.db = load_dbc()
-        self._state = [self.db.get_message_by_frame_id(i) for i in STATE_IDS]
-        self._torque = [self.db.get_message_by_frame_id(i) for i in TORQUE_IDS]
+        self._state = [FrameLayout(self.db.get_message_by_frame_id(i)) for i in STATE_IDS]
+        self._torque = [FrameLayout(self.db.get_message_by_frame_id(i)) for i in TORQUE_IDS]
         self._by_id = {m.frame_id: m for m in self._state + self._torque}
-        self._q_lim = self._limits(self._state[0].get_signal_by_name("Q1"))
-        self._tau_lim = self._limits(self._torque[0].get_signal_by_name("Tau1"))
+        self._q_lim = self._limits(self.db.get_message_by_frame_id(STATE_IDS[0]), "Q1")
+        self._tau_lim = self._limits(self.db.get_message_by_frame_id(TORQUE_IDS[0]), "Tau1")
 
     @staticmethod
-    def _limits(sig) -> tuple[float, float]:
+    def _limits(msg, name: str) -> tuple[float, float]:
+        sig = msg.get_signal_by_name(name)
         return float(sig.minimum), float(sig.maximum)
 
-    def _frames(self, messages, names, values, head, tail) -> list[can.Message]:
-        frames = []
-        it = iter(values)
-        for msg, group in zip(messages, names):
-            fields = dict(head)
-            for name in group:
-                fields[name] = next(it)
-            if msg is messages[-1]:
-                fields.update(tail)
-            data = msg.encode(fields, scaling=True, padding=True, strict=False)
-            frames.append(can.Message(arbitration_id=msg.frame_id, data=data,
-                                      is_extended_id=False))
-        return frames
+    @staticmethod
+    def _frames(layouts, values) -> list[Frame]:
+        return [Frame(layout.frame_id, layout.encode(v)) for layout, v in zip(layouts, values)]
 
-    def encode_state(self, s: JointState) -> list[can.Message]:
-        q = np.clip(np.asarray(s.q_joint_rad, float), *self._q_lim)
-        tail = {"PoseCount": s.pose_count % 256, "JointFresh": int(s.fresh),
-                "EndOfRun": int(s.end_of_run)}
-        return self._frames(self._state, _Q_NAMES, q.tolist(), {"Tick": s.tick % TICK_MODULO},
-                            tail)
+    def encode_state(self, s: JointState) -> list[Frame]:
+        lo, hi = self._q_lim
+        q1, q2, q3, q4, q5 = (min(max(float(v), lo), hi) for v in s.q_joint_rad)
+        tick = s.tick % TICK_MODULO
+        return self._frames(self._state, (
+            (tick, q1, q2), (tick, q3, q4),
+            (tick, q5, s.pose_count % 256, int(s.fresh), int(s.end_of_run))))
 
-    def encode_torque(self, t: JointTorque) -> list[can.Message]:
+    def encode_torque(self, t: JointTorque) -> list[Frame]:
         lo, hi = self._tau_lim
         mask, clipped = t.saturated_mask, []
         for i, tau in enumerate(float(v) for v in t.joint_torque_nm):
             if not lo <= tau <= hi:                  # out of range, inf or NaN
                 mask |= 1 << i                       # bit i: tau(i+1)
             clipped.append(min(max(0.0 if math.isnan(tau) else tau, lo), hi))   # NaN -> 0
-        return self._frames(self._torque, _TAU_NAMES, clipped, {"Tick": t.tick % TICK_MODULO},
-                            {"Saturated": mask})
+        tau1, tau2, tau3, tau4, tau5 = clipped
+        tick = t.tick % TICK_MODULO
+        return self._frames(self._torque, ((tick, tau1, tau2), (tick, tau3, tau4),
+                                           (tick, tau5, mask)))
 
     @staticmethod
-    def is_state(frame: can.Message) -> bool:
+    def is_state(frame) -> bool:
         return frame.arbitration_id in STATE_IDS
 
     @staticmethod
-    def is_torque(frame: can.Message) -> bool:
+    def is_torque(frame) -> bool:
         return frame.arbitration_id in TORQUE_IDS
 
-    def classify(self, frame: can.Message) -> tuple[str, tuple | None]:
+    def classify(self, frame) -> tuple[str, tuple | None]:
         """("ok", (message name, tick, signals)) for a frame of ours; otherwise
         ("foreign", None) for an id the DBC does not name (an extended id included) and
         ("malformed", None) for one of our ids in the wrong shape: CAN FD, remote, error
-        frame, a DLC other than the DBC's, or a signal that decodes to NaN / inf."""
-        msg = None if frame.is_extended_id else self._by_id.get(frame.arbitration_id)
-        if msg is None:
+        frame, a DLC other than the DBC's. (Its signals are integers: none decodes to NaN.)
+        `frame`: a Frame or a python-can Message."""
+        layout = None if frame.is_extended_id else self._by_id.get(frame.arbitration_id)
+        if layout is None:
             return "foreign", None
         if frame.is_fd or frame.is_remote_frame or frame.is_error_frame \
-                or frame.dlc != msg.length or len(frame.data) != msg.length:
+                or frame.dlc != layout.length or len(frame.data) != layout.length:
             return "malformed", None
-        signals = msg.decode(bytes(frame.data), scaling=True, decode_choices=False)
-        if any(isinstance(v, float) and not math.isfinite(v) for v in signals.values()):
-            return "malformed", None
-        return "ok", (msg.name, int(signals["Tick"]), signals)
+        signals = layout.decode(frame.data)
+        return "ok", (layout.name, signals["Tick"], signals)
 
-    def decode(self, frame: can.Message) -> tuple[str, int, dict] | None:
+    def decode(self, frame) -> tuple[str, int, dict] | None:
         """(message name, tick, signals) of a well-formed frame of ours; None otherwise."""
         return self.classify(frame)[1]
 
@@ -199,19 +266,20 @@ def new_bus_counts() -> dict:
             "out_of_window": 0}
 
 
-def drain_bus(bus: can.BusABC, codec: JointBusCodec, assembler: FrameAssembler,
-              counts: dict, in_window=None) -> list:
-    """Read every waiting frame; return the ticks the assembler completed.
+def drain_bus(bus, codec: JointBusCodec, assembler: FrameAssembler, counts: dict,
+              in_window=None) -> list:
+    """Read every waiting frame of a joint-bus node (its `recv_frames(counts)`); return the
+    ticks the assembler completed.
 
-    Frames of our own direction (seen on the shared bus) are skipped. A frame of the other
-    direction is counted under one of the accounts of `new_bus_counts()`; only a
+    Frames of our own direction (seen on the shared bus) are skipped undecoded. A frame of
+    the other direction is counted under one of the accounts of `new_bus_counts()`; only a
     well-formed frame whose Tick passes `in_window(tick16)` (when given) reaches the
     assembler and counts as received.
     """
-    own = codec.is_torque if assembler.kind == "state" else codec.is_state
+    own = TORQUE_IDS if assembler.kind == "state" else STATE_IDS
     done = []
-    for frame in read_frames(bus, counts):
-        if own(frame) and not frame.is_extended_id:
+    for frame in bus.recv_frames(counts):
+        if frame.arbitration_id in own and not frame.is_extended_id:
             continue
         kind, decoded = codec.classify(frame)
         if kind != "ok":

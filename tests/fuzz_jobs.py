@@ -162,8 +162,8 @@ class Attacker:
             self._count(f"udp_foreign_sysid_to_{side}")
 
     # -- the joint bus ---------------------------------------------------------------
-    def _send(self, category: str, frame: can.Message) -> None:
-        self.bus.send(frame)
+    def _send(self, category: str, frame) -> None:
+        self.bus.send(frame if isinstance(frame, can.Message) else frame.message())
         self._count(category)
 
     def _tick_far(self, tick: int, ahead: bool) -> int:
@@ -196,7 +196,7 @@ class Attacker:
                 frames = self._encoded(side, self._tick_far(tick, when == "future"))
                 self._send(f"can_{when}_tick_{side}", self.rng.choice(frames))
 
-    def _encoded(self, side: str, tick: int) -> list[can.Message]:
+    def _encoded(self, side: str, tick: int) -> list:
         if side == "state":
             return self.codec.encode_state(JointState(tick, np.full(5, 0.3), 0, True, False))
         return self.codec.encode_torque(JointTorque(tick, np.full(5, 0.1), 0))
@@ -205,7 +205,7 @@ class Attacker:
         """JointState A, B, C of a tick already answered (5 ticks back), EndOfRun = 1."""
         tick = (self.flight_tick - 5) % TICK_MODULO
         for frame in self.codec.encode_state(JointState(tick, np.zeros(5), 0, True, True)):
-            self.bus.send(frame)
+            self.bus.send(frame.message())
         self._count("forged_end_of_run_sets")
 
 
@@ -290,7 +290,7 @@ def job_can_edges(mode: str) -> dict:
             attacker._count("can_unreadable")
         zero = attacker.codec.encode_state(JointState(0, np.zeros(5), 0, True, True))
         for frame in zero:
-            attacker.bus.send(frame)
+            attacker.bus.send(frame.message())
         attacker._count("forged_end_of_run_tick0")
         attacker.forge_end_of_run()
     attacker.close()

@@ -174,6 +174,55 @@ def job_paused_controller_lockstep(mode: str, pause_s: str, lost_after_s: str) -
             "trace": str(trace) if trace.exists() else None}
 
 
+def job_python_can_peers(mode: str) -> dict:
+    """Our multicast joint-bus node and python-can's own udp_multicast bus on one group:
+    each hears every frame the other sends (ours as Frames, python-can's as Messages), and
+    a datagram that is no frame is counted unreadable."""
+    import socket
+
+    import can
+
+    from quadarm_iface.joint_bus import Frame, new_bus_counts
+    from quadarm_sitl.wire.links import MulticastJointBus
+
+    group, port = "239.74.163.99", 43199
+    ours = MulticastJointBus(group, port)
+    theirs = can.Bus(interface="udp_multicast", channel=group, port=port)
+    try:
+        sent_by_them = [can.Message(arbitration_id=0x120 + i, data=bytes([i] * 8),
+                                    is_extended_id=False) for i in range(3)]
+        sent_by_us = [Frame(0x110 + i, bytes([7 - i] * 8)) for i in range(3)]
+        for m in sent_by_them:
+            theirs.send(m)
+        for f in sent_by_us:
+            ours.send(f)
+        junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        junk.sendto(b"not msgpack", (group, port))
+        junk.close()
+        time.sleep(0.2)
+        counts = new_bus_counts()
+        heard = [(f.arbitration_id, bytes(f.data)) for f in ours.recv_frames(counts)]
+        heard_by_them = []
+        for _ in range(10):               # its own three and ours, and the junk
+            try:
+                m = theirs.recv(timeout=0.05)
+            except can.CanOperationError:
+                continue
+            if m is not None:
+                heard_by_them.append((m.arbitration_id, bytes(m.data)))
+    finally:
+        ours.shutdown()
+        theirs.shutdown()
+    expect_them = [(m.arbitration_id, bytes(m.data)) for m in sent_by_them]
+    expect_us = [(f.arbitration_id, f.data) for f in sent_by_us]
+    hexed = lambda frames: [[i, d.hex()] for i, d in frames]      # noqa: E731
+    return {"python_can_sent": hexed(expect_them),
+            "ours_heard": hexed(f for f in heard if f in expect_them),
+            "ours_sent": hexed(expect_us),
+            "python_can_heard": hexed(f for f in heard_by_them if f in expect_us),
+            "unreadable": counts["unreadable"]}
+
+
 if __name__ == "__main__":
     job, mode = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else "lockstep")
     result = globals()[f"job_{job}"](mode, *sys.argv[3:])

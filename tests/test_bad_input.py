@@ -19,6 +19,7 @@ from netns import free_ports
 from quadarm_iface.mavlink_wire import MavlinkCodec
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.wire.controller_node import ControllerNode
+from quadarm_sitl.wire.links import PythonCanJointBus
 from quadarm_sitl.wire.simulator import Simulator
 
 KEY = bytes(range(32))
@@ -79,10 +80,10 @@ def test_bad_can_frames_are_counted_and_dropped():
            can.Message(arbitration_id=0x555, data=b"\x00" * 8, is_extended_id=False),  # id
            can.Message(arbitration_id=0x110, data=b"\x00" * 8, is_extended_id=True),   # ext
            can.Message(arbitration_id=0x111, is_remote_frame=True, dlc=8, is_extended_id=False)]
-    for f in bad + good:
+    for f in bad + [f.message() for f in good]:
         bus_a.send(f)
     counts = new_bus_counts()
-    done = drain_bus(bus_b, codec, FrameAssembler("state"), counts)
+    done = drain_bus(PythonCanJointBus(bus_b), codec, FrameAssembler("state"), counts)
     # a project id in the wrong shape is malformed; an id not ours (extended ids too) foreign
     assert (counts["received"], counts["malformed"], counts["foreign"]) == (3, 2, 2)
     assert len(done) == 1 and done[0].tick == 3

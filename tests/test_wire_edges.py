@@ -19,6 +19,7 @@ from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, 
                                      new_bus_counts)
 from quadarm_sitl.config.faults import StreamFaults
 from quadarm_sitl.wire.faults import FaultyOutput
+from quadarm_sitl.wire.links import PythonCanJointBus
 from quadarm_sitl.flightlog import topics
 from quadarm_sitl.flightlog.reader import read_log
 
@@ -92,7 +93,7 @@ def test_fd_remote_error_and_extended_frames_are_not_decoded_as_classic_frames()
             for f in frames:
                 tx.send(f)
         counts = new_bus_counts()
-        assert drain_bus(rx, codec, FrameAssembler("state"), counts) == []
+        assert drain_bus(PythonCanJointBus(rx), codec, FrameAssembler("state"), counts) == []
         assert counts["received"] == 0
         assert counts["malformed"] == len(shapes["malformed"])
         assert counts["foreign"] == len(shapes["foreign"])

@@ -4,16 +4,21 @@
   fixed peer;
 - `GroundStationLink`: the simulator's datagram socket of its own to a ground station (UDP
   to `gcs_port`, or the socketpair end `run --gcs` relays out of the namespace);
-- `open_joint_bus`: the CAN joint bus through python-can (`socketcan` on vcanN,
-  `udp_multicast` on a group, or `virtual` in one process).
+- `open_joint_bus`: a node on the CAN joint bus (`udp_multicast` on a group, in
+  python-can's datagrams; `socketcan` on vcanN or `virtual` in one process, through
+  python-can).
 """
 
 from __future__ import annotations
 
 import os
 import socket
+import struct
 
 import can
+
+from quadarm_iface.can_datagram import pack_frame, unpack_frame
+from quadarm_iface.joint_bus import read_frames
 
 from quadarm_sim.tomlcheck import ConfigError
 
@@ -30,16 +35,94 @@ def resolve_can_interface(wire: WireConfig) -> str:
     return "socketcan" if vcan_available(wire.can_channel) else "udp_multicast"
 
 
-def open_joint_bus(wire: WireConfig, interface: str) -> can.BusABC:
-    if interface == "socketcan":
-        return can.Bus(interface="socketcan", channel=wire.can_channel)
+MAX_DATAGRAM = 4096          # python-can's receive buffer on udp_multicast
+
+
+def open_joint_bus(wire: WireConfig, interface: str):
+    """A node on the joint bus: `MulticastJointBus` on `udp_multicast`, python-can's bus
+    (`PythonCanJointBus`) on `socketcan` and `virtual`."""
     if interface == "udp_multicast":
-        return can.Bus(interface="udp_multicast", channel=wire.can_group, port=wire.can_port,
-                       receive_own_messages=False)
+        return MulticastJointBus(wire.can_group, wire.can_port)
+    if interface == "socketcan":
+        return PythonCanJointBus(can.Bus(interface="socketcan", channel=wire.can_channel))
     if interface == "virtual":
-        return can.Bus(interface="virtual", channel=wire.can_channel, receive_own_messages=False)
+        return PythonCanJointBus(can.Bus(interface="virtual", channel=wire.can_channel,
+                                         receive_own_messages=False))
     raise ConfigError(f"wire.can_interface: {interface!r} is not one of socketcan, "
                       "udp_multicast, virtual")
+
+
+class MulticastJointBus:
+    """A node on python-can's `udp_multicast` joint bus, its datagrams made and read by
+    quadarm_iface.can_datagram (python-can's bytes) on a socket set up as python-can sets
+    up its own (`GeneralPurposeUdpMulticastBus`: the group joined on every interface,
+    SO_REUSEADDR and SO_REUSEPORT so that every node binds the group's port, hop limit 1),
+    so that any python-can node on the group is a peer. Every node hears every frame on
+    the group, its own included (the multicast loop)."""
+
+    HOP_LIMIT = 1
+
+    def __init__(self, group: str, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL,
+                                 struct.pack("@I", self.HOP_LIMIT))
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
+            self.sock.bind(("", port))
+            self.sock.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                                 socket.inet_aton(group) + struct.pack("@I", socket.INADDR_ANY))
+        except OSError as exc:
+            self.sock.close()
+            raise can.CanInitializationError(
+                f"cannot join the joint bus's multicast group {group}:{port}: {exc}") from exc
+        self.sock.setblocking(False)
+        self._group = (group, port)
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def send(self, frame) -> None:
+        try:
+            self.sock.sendto(pack_frame(frame), self._group)
+        except OSError as exc:
+            raise can.CanOperationError(f"failed to send on the joint bus: {exc}") from exc
+
+    def recv_frames(self, counts: dict) -> list:
+        """Every frame waiting; a datagram that is no frame is counted in
+        counts["unreadable"] and dropped."""
+        out = []
+        while True:
+            try:
+                datagram = self.sock.recv(MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return out
+            try:
+                out.append(unpack_frame(datagram))
+            except Exception:      # noqa: BLE001 - whatever python-can's reader refuses
+                counts["unreadable"] += 1
+
+    def shutdown(self) -> None:
+        self.sock.close()
+
+
+class PythonCanJointBus:
+    """A node on the joint bus through a python-can bus (socketcan, virtual)."""
+
+    def __init__(self, bus: can.BusABC):
+        self.bus = bus
+
+    def fileno(self) -> int:
+        return self.bus.fileno()
+
+    def send(self, frame) -> None:
+        self.bus.send(frame.message())
+
+    def recv_frames(self, counts: dict) -> list:
+        return list(read_frames(self.bus, counts))
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
 
 
 class UdpLink:

@@ -20,8 +20,7 @@ import time
 
 import numpy as np
 
-from quadarm_iface.joint_bus import (FrameAssembler, JointState, drain_bus, new_bus_counts,
-                                     read_frames)
+from quadarm_iface.joint_bus import FrameAssembler, JointState, drain_bus, new_bus_counts
 from quadarm_iface.ned import NedConversion
 from quadarm_iface.parameters import parameter_values
 from quadarm_iface.status_text import FAILURE_SEVERITY, StatusTextAssembler
@@ -214,7 +213,7 @@ class Simulator(Endpoint):
         """Every frame the sniffer node saw: a frame of ours for a recent tick at that
         tick's sim time, anything else (EndOfRun, foreign, out of the window) at the sim
         time of the tick being flown."""
-        for frame in read_frames(self.sniffer, self.sniffer_counts):
+        for frame in self.sniffer.recv_frames(self.sniffer_counts):
             decoded = self.joints.decode(frame)
             k = self.tick
             if decoded is not None and not decoded[2].get("EndOfRun"):
