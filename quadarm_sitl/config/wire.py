@@ -29,8 +29,8 @@ class WireConfig:
     failsafe_hold_s: float
     peer_timeout_s: float
     realtime_reply_window: float
-    realtime_spin_s: float = 0.0005
-    lockstep_spin_s: float = 0.0002
+    realtime_spin_s: float = 0.0
+    lockstep_spin_s: float = 0.0
     discovery_timeout_s: float = 120.0
     cpu_affinity: str = "off"
     ids: MavlinkIds = MavlinkIds()
@@ -91,8 +91,8 @@ def wire_from_table(t: Table) -> WireConfig:
         failsafe_hold_s=t.number("failsafe_hold_s", 0.5, lo=0.0, hi=60.0),
         peer_timeout_s=t.number("peer_timeout_s", 2.0, lo=0.1, hi=600.0),
         realtime_reply_window=t.number("realtime_reply_window", 0.5, lo=0.0, hi=0.9),
-        realtime_spin_s=t.number("realtime_spin_s", 0.0005, lo=0.0, hi=0.01),
-        lockstep_spin_s=t.number("lockstep_spin_s", 0.0002, lo=0.0, hi=0.01),
+        realtime_spin_s=t.number("realtime_spin_s", 0.0, lo=0.0, hi=0.01),
+        lockstep_spin_s=t.number("lockstep_spin_s", 0.0, lo=0.0, hi=0.01),
         cpu_affinity=t.string("cpu_affinity", "off", choices=("pin", "off")),
         ids=MavlinkIds(
             sim_system=t.integer("sim_system_id", 1, lo=1, hi=255),

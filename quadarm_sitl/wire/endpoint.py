@@ -5,6 +5,8 @@ sends, and its accounts. The simulator (wire/simulator.py) and the controller no
 
 from __future__ import annotations
 
+import time
+
 from quadarm_iface.joint_bus import JointBusCodec, new_bus_counts
 from quadarm_iface.mavlink_wire import MavlinkCodec
 
@@ -45,6 +47,7 @@ class Endpoint:
         self.joints = JointBusCodec()
         self.can_counts = new_bus_counts()
         self.cpu = None                # the CPU this process is pinned to (or None)
+        self._cpu_clock_from = None    # process_time() when the run's accounts started
 
     def _faulty(self, stream: str, send) -> FaultyOutput:
         out = FaultyOutput(self.cfg.faults.stream(stream), send, self.cfg.seed, stream,
@@ -66,17 +69,26 @@ class Endpoint:
 
     def restart_accounts(self) -> None:
         """The accounts start at tick 0: what went out before (discovery HEARTBEATs) is
-        not counted, and the MAVLink sequence starts with the first message of the run."""
+        not counted, the MAVLink sequence starts with the first message of the run, and
+        so does the process's CPU clock."""
         self.mav.restart_sequence()
         self.udp.reset_sent()
         for out in self.outputs.values():
             out.reset_counts()
+        self.start_cpu_clock()
+
+    def start_cpu_clock(self) -> None:
+        """`cpu_time_s` counts this process's CPU time from now (its start-up and the
+        discovery are not the run's)."""
+        self._cpu_clock_from = time.process_time()
 
     def accounts(self) -> dict:
         return {"mavlink": self.mav.counters.as_dict(), "can": dict(self.can_counts),
                 "foreign_datagrams": self.udp.foreign, "datagrams_sent": self.udp.sent,
                 "datagram_send_errors": self.udp.send_errors,
                 "cpu": self.cpu,
+                "cpu_time_s": (None if self._cpu_clock_from is None
+                               else time.process_time() - self._cpu_clock_from),
                 "faults_injected": {k: o.counts for k, o in self.outputs.items()}}
 
     def close(self) -> None:

@@ -133,6 +133,8 @@ def merge(sim: dict, controller: dict | None) -> dict:
             "steps", "skipped_ticks", "rates_hz", "forged_end_of_run")}
     wire["cpus"] = {"simulator": sides.get("cpu"),                 # null: not pinned
                     "controller": (controller or {}).get("cpu")}
+    wire["cpu_time_s"] = {"simulator": sides.get("cpu_time_s"),    # from tick 0 to the report
+                          "controller": (controller or {}).get("cpu_time_s")}
     if sides.get("ground_station") is not None:
         wire["ground_station"] = sides["ground_station"]
     if sides.get("requests_answered"):       # answers to the controller's own requests

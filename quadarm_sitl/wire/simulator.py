@@ -199,6 +199,7 @@ class Simulator(Endpoint):
             select.select([self.udp], [], [], 0.1)
             self.receive()
         self.mav.counters.heartbeat = 0
+        self.start_cpu_clock()
 
     # -- the flight log ------------------------------------------------------------
     def log_traffic(self, recorder) -> None:
