@@ -267,9 +267,10 @@ def new_bus_counts() -> dict:
 
 
 def drain_bus(bus, codec: JointBusCodec, assembler: FrameAssembler, counts: dict,
-              in_window=None) -> list:
+              in_window=None, heard: list | None = None) -> list:
     """Read every waiting frame of a joint-bus node (its `recv_frames(counts)`); return the
-    ticks the assembler completed.
+    ticks the assembler completed. With `heard`, every frame read is appended to it as it
+    came (for the flight log, which decodes it later).
 
     Frames of our own direction (seen on the shared bus) are skipped undecoded. A frame of
     the other direction is counted under one of the accounts of `new_bus_counts()`; only a
@@ -278,7 +279,10 @@ def drain_bus(bus, codec: JointBusCodec, assembler: FrameAssembler, counts: dict
     """
     own = TORQUE_IDS if assembler.kind == "state" else STATE_IDS
     done = []
-    for frame in bus.recv_frames(counts):
+    frames = bus.recv_frames(counts)
+    if heard is not None:
+        heard += frames
+    for frame in frames:
         if frame.arbitration_id in own and not frame.is_extended_id:
             continue
         kind, decoded = codec.classify(frame)

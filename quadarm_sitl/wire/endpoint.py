@@ -41,7 +41,8 @@ class Endpoint:
         self.udp = UdpLink(wire.host, listen, peer_port,
                            faults=lambda send: self._faulty(f"udp.{direction}", send))
         self.bus = open_joint_bus(wire, can_interface)
-        self.can_out = self._faulty(f"can.{direction}", self.bus.send)
+        self.frames_heard: list | None = None   # every frame on the bus, when it is logged
+        self.can_out = self._faulty(f"can.{direction}", self._put_on_bus)
         self.mav = MavlinkCodec(*own, peer, accept, signing_key=wire.signing_key,
                                 link_id=1 if is_sim else 2)
         self.joints = JointBusCodec()
@@ -54,6 +55,13 @@ class Endpoint:
                            self._note_fault)
         self.outputs[stream] = out
         return out
+
+    def _put_on_bus(self, frame) -> None:
+        """A frame onto the bus (after its faults); kept as heard where the node will not
+        hear it back."""
+        self.bus.send(frame)
+        if self.frames_heard is not None and not self.bus.hears_itself:
+            self.frames_heard.append(frame)
 
     def _note_fault(self, stream: str, kind: str) -> None:
         if self.on_fault is not None:

@@ -61,6 +61,7 @@ class MulticastJointBus:
     the group, its own included (the multicast loop)."""
 
     HOP_LIMIT = 1
+    hears_itself = True
 
     def __init__(self, group: str, port: int):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -107,7 +108,10 @@ class MulticastJointBus:
 
 
 class PythonCanJointBus:
-    """A node on the joint bus through a python-can bus (socketcan, virtual)."""
+    """A node on the joint bus through a python-can bus (socketcan, virtual). It does not
+    hear its own frames (python-can's default on both)."""
+
+    hears_itself = False
 
     def __init__(self, bus: can.BusABC):
         self.bus = bus

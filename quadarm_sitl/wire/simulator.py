@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from quadarm_iface.joint_bus import FrameAssembler, JointState, drain_bus, new_bus_counts
+from quadarm_iface.joint_bus import FrameAssembler, JointState, drain_bus
 from quadarm_iface.ned import NedConversion
 from quadarm_iface.parameters import parameter_values
 from quadarm_iface.status_text import FAILURE_SEVERITY, StatusTextAssembler
@@ -35,7 +35,7 @@ from quadarm_sitl.flightlog.recorder import FlightRecorder
 from quadarm_sitl.wire.answers import AnswerStore
 from quadarm_sitl.wire.endpoint import SIM_TO_CONTROLLER, Endpoint
 from quadarm_sitl.wire.ground_station import REQUESTS, GroundStation, answers
-from quadarm_sitl.wire.links import GroundStationLink, open_joint_bus
+from quadarm_sitl.wire.links import GroundStationLink
 
 class Simulator(Endpoint):
     def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
@@ -60,9 +60,8 @@ class Simulator(Endpoint):
             self.gcs = GroundStation(link, self.own_ids, self.parameters, wire.signing_key)
         self.requests_answered = 0     # PARAM_VALUE etc. sent to the controller
         self.recorder = recorder
-        # the log's view of the joint bus: a second node on it, as a sniffer would be
-        self.sniffer = open_joint_bus(wire, can_interface) if recorder else None
-        self.sniffer_counts = new_bus_counts()    # the log's node: only `unreadable` is used
+        if recorder:                   # the log's view of the bus: every frame, in order
+            self.frames_heard = []
         self.tick = -1                 # the tick being flown (log time of what has no stamp)
         self.torques = FrameAssembler("torque")
         self.ned = NedConversion(wire.world_frame)
@@ -135,7 +134,7 @@ class Simulator(Endpoint):
                 elif kind == "DEBUG_FLOAT_ARRAY" and m.name == "CTRL":
                     self.answers.put_internals(tick, self._internals_of(m))
         for done in drain_bus(self.bus, self.joints, self.torques, self.can_counts,
-                              self._torque_in_window):
+                              self._torque_in_window, self.frames_heard):
             self.arrivals["joint_torque"].append(time.perf_counter())
             self.answers.put_torques(self.window.flown(done.tick, self.tick),
                                     done.joint_torque_nm)
@@ -203,18 +202,22 @@ class Simulator(Endpoint):
 
     # -- the flight log ------------------------------------------------------------
     def log_traffic(self, recorder) -> None:
-        """The wire's MAVLink messages since the last call, and what the sniffer saw."""
+        """The wire's MAVLink messages and joint-bus frames since the last call."""
         for record in self._mavlink_to_log:
             recorder.mavlink(*record)
         self._mavlink_to_log.clear()
-        if self.sniffer is not None:
-            self._sniff(recorder)
+        if self.frames_heard:
+            self._log_frames(recorder)
 
-    def _sniff(self, recorder) -> None:
-        """Every frame the sniffer node saw: a frame of ours for a recent tick at that
-        tick's sim time, anything else (EndOfRun, foreign, out of the window) at the sim
-        time of the tick being flown."""
-        for frame in self.sniffer.recv_frames(self.sniffer_counts):
+    def _log_frames(self, recorder) -> None:
+        """Every frame on the bus since the last call (the node's own, heard back or kept
+        when sent, and everything it read), decoded here, off the tick's path: a frame of
+        ours for a recent tick at that tick's sim time, anything else (EndOfRun, foreign,
+        out of the window) at the sim time of the tick being flown."""
+        n = len(self.frames_heard)        # (a delay line's thread may append meanwhile)
+        frames = self.frames_heard[:n]
+        del self.frames_heard[:n]
+        for frame in frames:
             decoded = self.joints.decode(frame)
             k = self.tick
             if decoded is not None and not decoded[2].get("EndOfRun"):
@@ -250,5 +253,3 @@ class Simulator(Endpoint):
         super().close()
         if self.gcs is not None:
             self.gcs.close()
-        if self.sniffer is not None:
-            self.sniffer.shutdown()
