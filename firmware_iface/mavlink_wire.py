@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from quadarm_iface import mavlink_frames
+
 @dataclass(frozen=True)
 class MavlinkIds:
     sim_system: int = 1
@@ -74,9 +76,13 @@ class MavlinkCodec:
         self.peer = peer
         self.accept = set(accept)
         self.counters = LinkCounters()
+        self._frames_by_struct = signing_key is None   # unsigned: mavlink_frames' codec
 
     def encode(self, msg) -> bytes:
         """Pack without counting it as sent (a message that may never go out)."""
+        if self._frames_by_struct:
+            return mavlink_frames.pack_frame(msg, self.mav.seq, self.mav.srcSystem,
+                                             self.mav.srcComponent)
         return msg.pack(self.mav)
 
     def restart_sequence(self) -> None:
@@ -90,7 +96,7 @@ class MavlinkCodec:
             self.counters.heartbeat_sent += 1
         else:
             self.counters.sent += 1
-        data = msg.pack(self.mav)
+        data = self.encode(msg)
         self.mav.seq = (self.mav.seq + 1) % 256     # what MAVLink.send() would do
         return data
 
@@ -101,6 +107,8 @@ class MavlinkCodec:
         if not datagram:           # an empty datagram is no frame at all
             self.counters.malformed += 1
             return out
+        if self._frames_by_struct and (messages := mavlink_frames.parse_frames(datagram)):
+            return self._accepted(messages)
         signing = self._rx.signing
         streams_before = dict(signing.stream_timestamps) if signing.secret_key else None
         try:
@@ -115,6 +123,17 @@ class MavlinkCodec:
             # forget what a datagram without one good message did to the timestamps.
             signing.stream_timestamps.clear()
             signing.stream_timestamps.update(streams_before)
+        out = self._accepted(messages)
+        # a partial frame left in the parser's buffer is a truncated datagram
+        if len(self._rx.buf) - self._rx.buf_index > 0:
+            self.counters.malformed += 1
+            self._rx.buf = bytearray()
+            self._rx.buf_index = 0
+        return out
+
+    def _accepted(self, messages: list) -> list:
+        """The messages this side accepts (and the peer's HEARTBEATs), the rest counted."""
+        out = []
         for m in messages:
             if isinstance(m, mavlink2.MAVLink_bad_data) or m.get_type() == "BAD_DATA":
                 if "signature" in str(getattr(m, "reason", "")).lower():
@@ -135,11 +154,6 @@ class MavlinkCodec:
             else:
                 self.counters.received += 1
                 out.append(m)
-        # a partial frame left in the parser's buffer is a truncated datagram
-        if len(self._rx.buf) - self._rx.buf_index > 0:
-            self.counters.malformed += 1
-            self._rx.buf = bytearray()
-            self._rx.buf_index = 0
         return out
 
     # simulator -> controller -------------------------------------------------
