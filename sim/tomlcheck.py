@@ -57,6 +57,22 @@ def load_toml(path: str | Path | Traversable) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: {exc}", str(path)) from None
 
 
+def shown(value: Any) -> str:
+    """A value as a message shows it: plain numbers, lists and strings as the file has them
+    (a numpy number or array, or a tuple, shown as the float or list it stands for)."""
+    return repr(_plain(value))
+
+
+def _plain(value: Any) -> Any:
+    if hasattr(value, "tolist"):                 # a numpy array or scalar
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
 class Table:
     def __init__(self, data: dict[str, Any], path: str):
         if not isinstance(data, dict):
@@ -108,33 +124,33 @@ class Table:
                hi: float = math.inf, lo_open: bool = False) -> float:
         value = self._get(key, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{self._name(key)}: must be a number, got {value!r}")
-        value = float(value)
-        bad_lo = value <= lo if lo_open else value < lo
-        if not math.isfinite(value) or bad_lo or value > hi:
-            raise ConfigError(f"{self._name(key)}: {value!r} out of range "
+            raise ConfigError(f"{self._name(key)}: must be a number, got {shown(value)}")
+        number = float(value)
+        bad_lo = number <= lo if lo_open else number < lo
+        if not math.isfinite(number) or bad_lo or number > hi:
+            raise ConfigError(f"{self._name(key)}: {shown(value)} out of range "
                               f"{'(' if lo_open else '['}{lo}, {hi}]")
-        return value
+        return number
 
     def integer(self, key: str, default: Any = None, *, lo: int = -(2**63),
                 hi: int = 2**63 - 1) -> int:
         value = self._get(key, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{self._name(key)}: must be an integer, got {value!r}")
+            raise ConfigError(f"{self._name(key)}: must be an integer, got {shown(value)}")
         if not lo <= value <= hi:
-            raise ConfigError(f"{self._name(key)}: {value} out of range [{lo}, {hi}]")
+            raise ConfigError(f"{self._name(key)}: {shown(value)} out of range [{lo}, {hi}]")
         return value
 
     def boolean(self, key: str, default: Any = None) -> bool:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, bool):
-            raise ConfigError(f"{self._name(key)}: must be true or false, got {value!r}")
+            raise ConfigError(f"{self._name(key)}: must be true or false, got {shown(value)}")
         return value
 
     def string(self, key: str, default: Any = None, *, choices: tuple[str, ...] = ()) -> str:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, str):
-            raise ConfigError(f"{self._name(key)}: must be a string, got {value!r}")
+            raise ConfigError(f"{self._name(key)}: must be a string, got {shown(value)}")
         if choices and value not in choices:
             raise ConfigError(f"{self._name(key)}: {value!r} is not one of {', '.join(choices)}")
         return value
@@ -143,12 +159,14 @@ class Table:
                hi: float = math.inf) -> tuple[float, ...]:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, (list, tuple)) or len(value) != n:
-            raise ConfigError(f"{self._name(key)}: must be a list of {n} numbers, got {value!r}")
+            raise ConfigError(f"{self._name(key)}: must be a list of {n} numbers, "
+                              f"got {shown(value)}")
         out = []
         for i, v in enumerate(value):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or not lo <= v <= hi:
-                raise ConfigError(f"{self._name(key)}[{i}]: {v!r} must be a number in [{lo}, {hi}]")
+                raise ConfigError(f"{self._name(key)}[{i}]: {shown(v)} must be a number in "
+                                  f"[{lo}, {hi}]")
             out.append(float(v))
         return tuple(out)
 

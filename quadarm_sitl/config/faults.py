@@ -18,7 +18,7 @@ from __future__ import annotations
 import tomllib
 from dataclasses import asdict, dataclass, field
 
-from quadarm_sim.tomlcheck import ConfigError, Table
+from quadarm_sim.tomlcheck import ConfigError, Table, shown
 
 STREAMS = ("udp.sim_to_controller", "udp.controller_to_sim",
            "can.sim_to_controller", "can.controller_to_sim")
@@ -86,7 +86,7 @@ def faults_from_table(t: Table) -> Faults:
             return None
         a, b = s.vector(key, 2, lo=0.0, hi=1e5)
         if b <= a:
-            raise ConfigError(f"{s.path}.{key}: [t0, t1] needs t1 > t0, got [{a}, {b}]")
+            raise ConfigError(f"{s.path}.{key}: [t0, t1] needs t1 > t0, got {shown(s.raw(key))}")
         return (a, b)
     pose, joint = window("pose_dropout_s"), window("joint_dropout_s")
     s.done()

@@ -10,7 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadarm_sim.tomlcheck import REQUIRED, ConfigError, Table, errors_name_source, load_toml
+from quadarm_sim.tomlcheck import (REQUIRED, ConfigError, Table, errors_name_source, load_toml,
+                                   shown)
 from quadarm_sim.vehicle import N_JOINTS
 from quadarm_sim.world_spec import WorldSpec
 
@@ -123,11 +124,13 @@ def _time_law(t: Table, kind: str) -> str:
 
 
 def _helix(t: Table, start: float, duration: float) -> Trajectory:
-    axis = unit_vector(t, "axis_world", (0.0, 0.0, 1.0))
-    direction = unit_vector(t, "start_direction_world", (1.0, 0.0, 0.0))
+    axis = unit_vector(t, "axis_world", Trajectory.axis_world)
+    direction = unit_vector(t, "start_direction_world", Trajectory.start_direction_world)
     if abs(float(np.dot(axis, direction))) > 1e-6:
-        raise ConfigError(f"{t.path}.start_direction_world: {list(direction)} must be "
-                          f"perpendicular to {t.path}.axis_world {list(axis)}")
+        given = {key: shown(t.raw(key, getattr(Trajectory, key)))
+                 for key in ("axis_world", "start_direction_world")}
+        raise ConfigError(f"{t.path}.start_direction_world: {given['start_direction_world']} "
+                          f"must be perpendicular to {t.path}.axis_world {given['axis_world']}")
     return Trajectory(
         type="helix", start_s=start, time_law=_time_law(t, "helix"),
         move_duration_s=t.number("move_duration_s", lo=0.0, lo_open=True, hi=duration - start),
@@ -156,7 +159,7 @@ def _waypoints(t: Table, start: float, duration: float) -> Trajectory:
             raise ConfigError(f"{where}: t_s {row[0]:g} is after duration_s ({duration:g})")
         if any(abs(v) > 1e3 for v in row[1:]):
             raise ConfigError(f"{where}: offsets must be within +-1000 (m, rad), got "
-                              f"{list(row[1:])}")
+                              f"{shown(rows[i][1:])}")
         _check_angle_steps(where, row[4:], previous_angles)
         previous_t, previous_angles = row[0], row[4:]
     return Trajectory(type="waypoints", start_s=start, time_law=law,

@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from quadarm_sim.contact import PUSH_TARGETS, Push, Surface
-from quadarm_sim.tomlcheck import ConfigError, Table
+from quadarm_sim.tomlcheck import ConfigError, Table, shown
 from quadarm_sim.wind import DrydenGusts, WindChange, WindParams
 from quadarm_sim.world_spec import Payload, WorldSpec
 
@@ -37,7 +37,8 @@ def world_from(root: Table, duration_s: float) -> WorldSpec:
 def _wind_vector(t: Table, key: str, default=None) -> tuple[float, float, float]:
     v = t.vector(key, 3, default, lo=-MAX_WIND_M_S, hi=MAX_WIND_M_S)
     if float(np.linalg.norm(v)) > MAX_WIND_M_S:
-        raise ConfigError(f"{t.path}.{key}: {list(v)} is faster than {MAX_WIND_M_S:g} m/s")
+        raise ConfigError(f"{t.path}.{key}: {shown(t.raw(key, default))} is faster than "
+                          f"{MAX_WIND_M_S:g} m/s")
     return v
 
 
@@ -108,7 +109,8 @@ def unit_vector(t: Table, key: str, default=None) -> tuple[float, float, float]:
     v = np.asarray(t.vector(key, 3, default, lo=-1e3, hi=1e3))
     n = float(np.linalg.norm(v))
     if n < 1e-9:
-        raise ConfigError(f"{t.path}.{key}: must be a non-zero vector, got {list(v)}")
+        raise ConfigError(f"{t.path}.{key}: must be a non-zero vector, "
+                          f"got {shown(t.raw(key, default))}")
     return tuple(float(x) for x in v / n)
 
 
