@@ -80,15 +80,20 @@ class Table:
         self._data = data
         self.path = path
         self._used: set[str] = set()
+        self._known: set[str] = set()      # the keys asked about: what a misspelt one meant
 
     def _name(self, key: str) -> str:
         return f"{self.path}.{key}" if self.path else key
 
     def has(self, key: str) -> bool:
+        """Is the optional `key` given? (A key of the format: `done()` names it for a
+        misspelt one.)"""
+        self._known.add(key)
         return key in self._data
 
     def _get(self, key: str, default: Any) -> Any:
         self._used.add(key)
+        self._known.add(key)
         if key in self._data:
             return self._data[key]
         if default is _REQUIRED:
@@ -96,13 +101,11 @@ class Table:
         return default
 
     def _misspelt(self, key: str) -> str:
-        """For a missing key: the table's keys nobody has asked for that look like it (a
-        typo'd `duraton_s` is named, not only the `duration_s` it hides)."""
-        unknown = [k for k in self._data if k not in self._used]
-        near = difflib.get_close_matches(key, unknown, n=3, cutoff=0.6)
-        if not near:
-            return ""
-        return f"; unknown field(s) {', '.join(self._name(k) for k in near)}: misspelt?"
+        """For a missing key: the key nobody has asked for yet that looks most like it (a
+        typo'd `duraton_s` is named, not only the `duration_s` it hides). Only the nearest:
+        the others may be fields still to be read."""
+        near = nearest(key, [k for k in self._data if k not in self._used])
+        return f"; the file has {self._name(near)}: misspelt?" if near else ""
 
     def raw(self, key: str, default: Any = None) -> Any:
         """The key's value as parsed (any type), for a caller that checks it itself."""
@@ -180,9 +183,8 @@ class Table:
     def done(self) -> None:
         unknown = sorted(set(self._data) - self._used)
         if unknown:
-            hints = {k: nearest(k, sorted(self._used)) for k in unknown}
-            named = ", ".join(self._name(k) + (f" (misspelt? {self._name(hints[k])})"
-                                               if hints[k] else "") for k in unknown)
+            known, prefix = sorted(self._known), self._name("")
+            named = ", ".join(self._name(k) + did_you_mean(k, known, prefix) for k in unknown)
             raise ConfigError(f"{self.path or 'config'}: unknown field(s) {named}")
 
 
@@ -190,6 +192,13 @@ def nearest(word: str, known) -> str | None:
     """The known name a misspelt `word` most looks like, or None."""
     near = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
     return near[0] if near else None
+
+
+def did_you_mean(word: str, known, prefix: str = "") -> str:
+    """" (did you mean NAME?)" for the known name a misspelt `word` most looks like, else
+    ""; NAME is named with `prefix` (a table's path and a dot, say)."""
+    near = nearest(word, known)
+    return f" (did you mean {prefix}{near}?)" if near else ""
 
 
 _REQUIRED = object()

@@ -127,7 +127,7 @@ def _check_torque_limit_fits_the_joint_bus(limit_nm: float) -> None:
 def _refuse_the_single_time_constant(r: Table) -> None:
     """The one motor time constant became two (rising, falling thrust): a file that still
     sets the old key is told which keys replace it, not that the key is unknown."""
-    if r.has("motor_time_constant_s"):
+    if "motor_time_constant_s" in r.keys():     # not a key to suggest for a typo
         raise ConfigError(
             "vehicle.rotors.motor_time_constant_s: replaced by motor_time_constant_up_s and "
             "motor_time_constant_down_s (the first-order lag while the thrust rises and while "
@@ -172,7 +172,7 @@ def vehicle_from_dict(data: dict) -> VehicleParams:
     a.done()
     s = root.table("sensors")
     for key in _RATES_OF_THE_CONDITIONS:
-        if s.has(key):
+        if key in s.keys():
             raise ConfigError(
                 f"vehicle.sensors.{key}: not a vehicle field: the sensor rates are set per "
                 f"conditions ({key} in quadarm_sitl/data/conditions.toml, or the file named by "

@@ -480,7 +480,7 @@ def test_scenario_other_fields(tmp_path):
         (good + "move_duration_s = 3.0\n", r"unknown field.*scenario\.trajectory\.move_duration_s"),
         (good.replace('name = "wp"', 'name = "wp"\nduraton_s = 3.0'), r"unknown field.*scenario\.duraton_s"),
         (good.replace("waypoints = ", "waypionts = "),
-         r"scenario\.trajectory\.waypoints: missing \(required\); unknown field\(s\) "
+         r"scenario\.trajectory\.waypoints: missing \(required\); the file has "
          r"scenario\.trajectory\.waypionts: misspelt\?"),
     ]
     for i, (text, pattern) in enumerate(cases):

@@ -58,28 +58,61 @@ def _replaced(text: str, old: str, new: str) -> str:
     return text.replace(old, new, 1)
 
 
-# (kind, the bad file's text, a fragment of its message); the message must also start with
-# the file's name (bad.toml). A vehicle or gains file is named by a run file.
+# (kind, the bad file's text, the start of its message: the file and the field). A vehicle
+# or gains file is named by a run file.
 CATALOGUE = [
     # values as the file has them
     ("scenario", HOVER + SURFACE.replace("[0.0, 0.0, 1.0]", "[0, 0, 0]"),
-     "scenario.surface.normal_world: must be a non-zero vector, got [0, 0, 0]"),
+     "bad.toml: scenario.surface.normal_world: must be a non-zero vector, got [0, 0, 0]"),
     ("scenario", hop_with("turns = 0.25", "turns = 0.25\naxis_world = [0, 0, 0]"),
-     "scenario.trajectory.axis_world: must be a non-zero vector, got [0, 0, 0]"),
+     "bad.toml: scenario.trajectory.axis_world: must be a non-zero vector, got [0, 0, 0]"),
     ("scenario", hop_with("turns = 0.25", "turns = 0.25\nstart_direction_world = [1, 0, 1]"),
-     "scenario.trajectory.start_direction_world: [1, 0, 1] must be perpendicular to "
-     "scenario.trajectory.axis_world [0.0, 0.0, 1.0]"),
+     "bad.toml: scenario.trajectory.start_direction_world: [1, 0, 1] must be perpendicular "
+     "to scenario.trajectory.axis_world [0.0, 0.0, 1.0]"),
     ("scenario", HOVER + "[wind]\nmean_world_m_s = [40, 40, 0]\n",
-     "scenario.wind.mean_world_m_s: [40, 40, 0] is faster than 50 m/s"),
+     "bad.toml: scenario.wind.mean_world_m_s: [40, 40, 0] is faster than 50 m/s"),
     ("scenario", HOVER.replace("duration_s = 2.0", "duration_s = -2"),
-     "scenario.duration_s: -2 out of range (0.0, 100000.0]"),
+     "bad.toml: scenario.duration_s: -2 out of range (0.0, 100000.0]"),
     ("vehicle", vehicle_with("mass_kg = 2.0", "mass_kg = -1"),
-     "vehicle.body.mass_kg: -1 out of range (0.0, inf]"),
+     "bad.toml: vehicle.body.mass_kg: -1 out of range (0.0, inf]"),
     ("gains", gains_with(drop="position_kp") + "position_kp = -3\n",
-     "gains.default.position_kp: -3 out of range [0.0, 10000.0]"),
-    ("run", "[wire]\nsim_port = 70000\n", "run.wire.sim_port: 70000 out of range [0, 65535]"),
+     "bad.toml: gains.default.position_kp: -3 out of range [0.0, 10000.0]"),
+    ("run", "[wire]\nsim_port = 70000\n",
+     "bad.toml: run.wire.sim_port: 70000 out of range [0, 65535]"),
     ("run", "[faults.sensor]\npose_dropout_s = [2, 1]\n",
-     "run.faults.sensor.pose_dropout_s: [t0, t1] needs t1 > t0, got [2, 1]"),
+     "bad.toml: run.faults.sensor.pose_dropout_s: [t0, t1] needs t1 > t0, got [2, 1]"),
+    # a misspelt key or table: the name it most looks like
+    ("scenario", HOVER + "[paylod]\nmass_kg = 0.2\n",
+     "bad.toml: scenario: unknown field(s) scenario.paylod (did you mean scenario.payload?)"),
+    ("scenario", HOVER + SURFACE.replace("[surface]", "[surfce]"),
+     "bad.toml: scenario: unknown field(s) scenario.surfce (did you mean scenario.surface?)"),
+    ("scenario", HOVER + "[[pushs]]\nat_s = 1.0\n",
+     "bad.toml: scenario: unknown field(s) scenario.pushs (did you mean scenario.pushes?)"),
+    ("scenario", HOVER + "[wind.gust]\nintensity_m_s = [1.0, 1.0, 1.0]\n",
+     "bad.toml: scenario.wind: unknown field(s) scenario.wind.gust "
+     "(did you mean scenario.wind.gusts?)"),
+    ("scenario", HOVER + "[payload]\nmass_kg = 0.2\nrelease = 1.0\n",
+     "bad.toml: scenario.payload: unknown field(s) scenario.payload.release "
+     "(did you mean scenario.payload.release_s?)"),
+    ("vehicle", vehicle_with("[rotors]", "[rotors]\nmotor_time_constant = 0.01"),
+     "bad.toml: vehicle.rotors: unknown field(s) vehicle.rotors.motor_time_constant "
+     "(did you mean vehicle.rotors.motor_time_constant_up_s?)"),   # not the retired key
+    ("vehicle", vehicle_with("[aero]", "[aeor]"),
+     "bad.toml: vehicle: unknown field(s) vehicle.aeor (did you mean vehicle.aero?)"),
+    ("run", 'scenario = "builtin:short_hop"\n[faults.udp]\nlos = 0.1\n',
+     "bad.toml: run.faults.udp: unknown field(s) run.faults.udp.los "
+     "(did you mean run.faults.udp.loss?)"),
+    ("run", "[divergance]\ntilt_rad = 1.0\n",
+     "bad.toml: run: unknown field(s) run.divergance (did you mean run.divergence?)"),
+    ("run", 'scenario = "builtin:shorthop"\n',
+     "bad.toml: unknown builtin 'builtin:shorthop' (did you mean builtin:short_hop?)"),
+    ("run", 'gains = "tabel2"\n',
+     "builtin:gains: gains: no profile 'tabel2' (did you mean table2?)"),
+    ("run", 'conditions = "idael"\n',
+     "builtin:conditions: conditions: no entry 'idael' (did you mean ideal?)"),
+    ("gains", gains_with("positon_kv = 1.0\n", drop="position_kv"),
+     "bad.toml: gains.default.position_kv: missing (required); the file has "
+     "gains.default.positon_kv: misspelt?"),
 ]
 
 
@@ -96,17 +129,16 @@ def _load(kind: str) -> None:
         load_run_config("run.toml")
 
 
-def assert_reads_well(message: str, fragment: str) -> None:
+def assert_reads_well(message: str, start: str) -> None:
+    assert message.startswith(start), message
     assert "\n" not in message, message
-    assert message.startswith(f"{BAD}: "), message
-    assert fragment in message, message
     assert not re.search(r"np\.|numpy|array\(|Traceback", message), message
 
 
-@pytest.mark.parametrize("kind, text, fragment", CATALOGUE,
-                         ids=[f"{kind}-{i}" for i, (kind, _t, _f) in enumerate(CATALOGUE)])
-def test_a_bad_file_is_one_line_naming_the_field(kind, text, fragment):
+@pytest.mark.parametrize("kind, text, start", CATALOGUE,
+                         ids=[f"{kind}-{i}" for i, (kind, _t, _s) in enumerate(CATALOGUE)])
+def test_a_bad_file_is_one_line_naming_the_field(kind, text, start):
     Path(BAD).write_text(text)
     with pytest.raises(ConfigError) as err:
         _load(kind)
-    assert_reads_well(str(err.value), fragment)
+    assert_reads_well(str(err.value), start)

@@ -15,17 +15,19 @@ KP = '[params]\nposition_kp = {uniform = [1.0, 8.0]}\n'
 
 @pytest.mark.parametrize("text, pattern", [
     ('[sweep]\nnmae = "x"\n[axes]\nseed = [1]\n',
-     r"^s\.toml: sweep: unknown field\(s\) sweep\.nmae \(misspelt\? sweep\.name\)$"),
+     r"^s\.toml: sweep: unknown field\(s\) sweep\.nmae \(did you mean sweep\.name\?\)$"),
     ('[base]\nvehicle = "pelicna"\n[axes]\nseed = [1]\n',
      r"^s\.toml: sweep\.base\.vehicle: 'pelicna' is not a vehicle: a name \(paper, pelican\) "
-     r"\(misspelt\? pelican\)"),
+     r"\(did you mean pelican\?\)"),
     ('[axes]\nvehicle = ["paper", "pelcan"]\n',
      r"^s\.toml: sweep\.axes\.vehicle: 'pelcan' is not a vehicle"),
     ('[base]\nscenarios = "builtin:short_hop"\n[axes]\nseed = [1]\n',
-     r"^s\.toml: sweep\.base: unknown field\(s\) sweep\.base\.scenarios \(misspelt\? scenario\)"),
-    ('[axes]\nseeds = [1]\n', r"^s\.toml: sweep\.axes\.seeds: not a swept key \(misspelt\? seed\)"),
+     r"^s\.toml: sweep\.base: unknown field\(s\) sweep\.base\.scenarios "
+     r"\(did you mean sweep\.base\.scenario\?\)"),
+    ('[axes]\nseeds = [1]\n',
+     r"^s\.toml: sweep\.axes\.seeds: not a swept key \(did you mean seed\?\)"),
     ('[axes]\n"gains.pitch_kpp" = [1.0]\n',
-     r"^s\.toml: sweep\.axes\.gains\.pitch_kpp: not a gain \(misspelt\? pitch_kp\)"),
+     r"^s\.toml: sweep\.axes\.gains\.pitch_kpp: not a gain \(did you mean pitch_kp\?\)"),
     ('[axes]\n"gains.position_kp" = [-1.0]\n',
      r"^s\.toml: sweep\.axes\.gains\.position_kp: -1\.0 out of range"),
 ])
@@ -37,15 +39,16 @@ def test_sweep_file_errors(tmp_path, text, pattern):
 
 @pytest.mark.parametrize("text, pattern", [
     ('[tune]\ntrails = 3\n' + TUNE_TAIL + KP,
-     r"^t\.toml: tune: unknown field\(s\) tune\.trails \(misspelt\? tune\.trials\)$"),
+     r"^t\.toml: tune: unknown field\(s\) tune\.trails \(did you mean tune\.trials\?\)$"),
     ('[tune]\nseeds = [1]\nfresh_seeds = [1]\n' + TUNE_TAIL + KP,
      r"^t\.toml: tune\.fresh_seeds: \[1\] are also tuning seeds"),
     ('[base]\nscenarios = "builtin:short_hop"\n' + TUNE_TAIL + KP,
-     r"^t\.toml: tune\.base: unknown field\(s\) tune\.base\.scenarios \(misspelt\? scenario\)"),
+     r"^t\.toml: tune\.base: unknown field\(s\) tune\.base\.scenarios "
+     r"\(did you mean tune\.base\.scenario\?\)"),
     ('[base]\nvehicle = "pelicn"\n' + TUNE_TAIL + KP,
      r"^t\.toml: tune\.base\.vehicle: 'pelicn' is not a vehicle"),
     (TUNE_TAIL + '[params]\nposition_kpp = {uniform = [1.0, 8.0]}\n',
-     r"^t\.toml: tune\.params\.position_kpp: not a gain \(misspelt\? position_kp\)"),
+     r"^t\.toml: tune\.params\.position_kpp: not a gain \(did you mean position_kp\?\)"),
     (TUNE_TAIL + '[params]\nposition_kp = {uniform = [-8.0, -1.0]}\n',
      r"^t\.toml: tune\.params\.position_kp: -8\.0 out of range"),
 ])

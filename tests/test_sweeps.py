@@ -56,7 +56,7 @@ def test_grid_times_draws_and_the_same_file_gives_the_same_flights(tmp_path):
 
 
 @pytest.mark.parametrize("change, pattern", [
-    (("[sweep]", "[sweep]\ntransprt = 'wire'"), r"s\.toml: sweep: unknown field.*sweep\.transprt \(misspelt\? sweep\.transport\)"),
+    (("[sweep]", "[sweep]\ntransprt = 'wire'"), r"s\.toml: sweep: unknown field.*sweep\.transprt \(did you mean sweep\.transport\?\)"),
     (("seed = {range = [1, 2]}", "seed = {range = [2, 1]}"), r"sweep\.axes\.seed\.range: must be two integers"),
     (("seed = {range = [1, 2]}", "seed = {gauss = [0, 1]}"), r"sweep\.axes\.seed: must be a list"),
     (("gains.attitude.kp", "gains.attitude.kq"), r"sweep\.axes\.gains\.attitude\.kq: not a gain"),

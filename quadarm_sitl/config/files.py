@@ -5,7 +5,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from quadarm_sim.tomlcheck import ConfigError
+from quadarm_sim.tomlcheck import ConfigError, did_you_mean
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML, PELICAN_VEHICLE_TOML
 
 DATA = resources.files("quadarm_sitl") / "data"
@@ -44,7 +44,8 @@ def resolve(ref: str, base: Path | None):
     if ref.startswith("builtin:"):
         name = ref.removeprefix("builtin:")
         if name not in BUILTIN:
-            raise ConfigError(f"unknown builtin {ref!r}; known: {', '.join(BUILTIN)}")
+            raise ConfigError(f"unknown builtin {ref!r}{did_you_mean(name, BUILTIN, 'builtin:')}; "
+                              f"known: {', '.join(BUILTIN)}")
         return BUILTIN[name]
     path = Path(ref)
     return path if path.is_absolute() or base is None else base / path

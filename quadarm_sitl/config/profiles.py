@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml
+from quadarm_sim.tomlcheck import ConfigError, Table, did_you_mean, errors_name_source, load_toml
 
 from .files import BUILTIN, source_name
 
@@ -101,7 +101,8 @@ def load_gains(profile: str, path=None) -> Gains:
     with errors_name_source(source_name(source)):
         root = Table(load_toml(source), "gains")
         if not root.has(profile):
-            raise ConfigError(f"gains: no profile {profile!r}; "
+            raise ConfigError(f"gains: no profile {profile!r}"
+                              f"{did_you_mean(profile, root.keys())}; "
                               f"profiles: {', '.join(root.keys())}")
         return gains_from_table(root.table(profile))
 
@@ -115,7 +116,8 @@ def load_conditions(name: str, path=None) -> Conditions:
 def _conditions_from_file(name: str, source) -> Conditions:
     root = Table(load_toml(source), "conditions")
     if not root.has(name):
-        raise ConfigError(f"conditions: no entry {name!r}; entries: {', '.join(root.keys())}")
+        raise ConfigError(f"conditions: no entry {name!r}{did_you_mean(name, root.keys())}; "
+                          f"entries: {', '.join(root.keys())}")
     t = root.table(name)
     rate = lambda key: t.number(key, lo=1.0, hi=10000.0)         # noqa: E731
     c = Conditions(

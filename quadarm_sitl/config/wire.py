@@ -65,7 +65,7 @@ RETIRED_KEYS = {
 
 def wire_from_table(t: Table) -> WireConfig:
     for key, why in RETIRED_KEYS.items():
-        if t.has(key):
+        if key in t.keys():           # not a key to suggest for a typo
             raise ConfigError(f"{t.path}.{key}: {why}")
     if t.has("cpu_affinity") and t.string("cpu_affinity", "off") == "auto":
         raise ConfigError(f"{t.path}.cpu_affinity: \"auto\" pinned every pair to the same "

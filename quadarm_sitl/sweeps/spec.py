@@ -37,7 +37,8 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml, nearest
+from quadarm_sim.tomlcheck import (ConfigError, Table, did_you_mean, errors_name_source,
+                                   load_toml)
 
 from quadarm_sitl.code_version import code_version
 from quadarm_sitl.config import Gains, gains_from_table, load_gains, load_scenario, resolve
@@ -186,9 +187,9 @@ def base_run(t: Table, folder: Path) -> dict:
     known = RUN_KEYS + RUN_TABLES + ("gains_file",)
     unknown = sorted(set(data) - set(known))
     if unknown:
-        raise ConfigError(f"{t.path}: unknown field(s) "
-                          f"{', '.join(f'{t.path}.{k}{misspelt(k, known)}' for k in unknown)}"
-                          f" (a run file's keys: {', '.join(known)})")
+        named = ", ".join(f"{t.path}.{k}{did_you_mean(k, known, t.path + '.')}" for k in unknown)
+        raise ConfigError(f"{t.path}: unknown field(s) {named} (a run file's keys: "
+                          f"{', '.join(known)})")
     data.setdefault("scenario", "builtin:paper_helix")
     data.setdefault("vehicle", "paper")
     data.setdefault("gains_file", "builtin:gains")
@@ -205,12 +206,6 @@ def base_run(t: Table, folder: Path) -> dict:
     return data
 
 
-def misspelt(word: str, known) -> str:
-    """" (misspelt? NAME)" for the known name nearest `word`, else ""."""
-    near = nearest(word, known)
-    return f" (misspelt? {near})" if near else ""
-
-
 def _check_vehicle_name(where: str, vehicle, folder: Path) -> None:
     """A vehicle is a name (paper, pelican), builtin:NAME or a file: a word that is none of
     them is a name misspelt, not a path that cannot be read."""
@@ -219,7 +214,7 @@ def _check_vehicle_name(where: str, vehicle, folder: Path) -> None:
     path = Path(vehicle) if Path(vehicle).is_absolute() else folder / vehicle
     if not path.exists() and "/" not in vehicle and not vehicle.endswith(".toml"):
         raise ConfigError(f"{where}: {vehicle!r} is not a vehicle: a name "
-                          f"({', '.join(VEHICLES)}){misspelt(vehicle, VEHICLES)}, "
+                          f"({', '.join(VEHICLES)}){did_you_mean(vehicle, VEHICLES)}, "
                           "builtin:NAME or a vehicle file")
 
 
@@ -356,7 +351,7 @@ def _set(run: dict, key: str, value) -> None:
     if parts[0] not in RUN_KEYS + RUN_TABLES or (parts[0] in RUN_KEYS and len(parts) > 1) \
             or (parts[0] in RUN_TABLES and len(parts) == 1):
         raise ConfigError(f"sweep.axes.{key}: not a swept key"
-                          f"{misspelt(parts[0], RUN_KEYS + RUN_TABLES)} (seed, scenario, "
+                          f"{did_you_mean(parts[0], RUN_KEYS + RUN_TABLES)} (seed, scenario, "
                           "vehicle, conditions, gains, plant_rate_hz, gains.NAME, faults.KEY, "
                           "divergence.KEY, wire.KEY)")
     node = run
@@ -380,7 +375,7 @@ def profile_with(run: dict, folder: Path, values: dict,
         for name in GAIN_GROUPS.get(key, (key,)):
             if name not in gains:
                 raise ConfigError(f"{where}{key}: not a gain"
-                                  f"{misspelt(key, [*gains, *GAIN_GROUPS])} (gains: "
+                                  f"{did_you_mean(key, [*gains, *GAIN_GROUPS])} (gains: "
                                   f"{', '.join(gains)}; groups: {', '.join(GAIN_GROUPS)})")
             gains[name] = value
     try:

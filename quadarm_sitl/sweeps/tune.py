@@ -29,7 +29,8 @@ from pathlib import Path
 
 import tomli_w
 
-from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml, nearest
+from quadarm_sim.tomlcheck import (ConfigError, Table, did_you_mean, errors_name_source,
+                                   load_toml)
 
 from .spec import GAIN_GROUPS, Sweep, base_profile, base_run, flight_for, profile_with
 
@@ -109,9 +110,8 @@ def _tune_from_file(path: Path) -> Tune:
     o = root.table("objective")
     for k in o.keys():
         if k not in OBJECTIVE_METRICS:
-            near = nearest(k, OBJECTIVE_METRICS)
             raise ConfigError(f"tune.objective.{k}: not a metric an objective can use"
-                              f"{f' (did you mean {near}?)' if near else ''}; one of "
+                              f"{did_you_mean(k, OBJECTIVE_METRICS)}; one of "
                               f"{', '.join(OBJECTIVE_METRICS)}")
     objective = {k: o.number(k, lo=0.0, lo_open=True) for k in o.keys()}
     if not objective:
