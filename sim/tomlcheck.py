@@ -15,6 +15,8 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
+from .toml_errors import decode_error_message
+
 
 class ConfigError(ValueError):
     """Bad configuration: the message names the field and what is allowed, and the source
@@ -42,7 +44,7 @@ def load_toml(path: str | Path | Traversable) -> dict[str, Any]:
         path = Path(path)
     try:
         with path.open("rb") as f:
-            return tomllib.load(f)
+            text = f.read().decode()
     except FileNotFoundError:
         raise ConfigError(f"{path}: file not found", str(path)) from None
     except IsADirectoryError:
@@ -53,8 +55,16 @@ def load_toml(path: str | Path | Traversable) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: not UTF-8 text (byte "
                           f"0x{exc.object[exc.start]:02x} at offset {exc.start})",
                           str(path)) from None
+    return parse_toml(text, str(path))
+
+
+def parse_toml(text: str, source: str) -> dict[str, Any]:
+    """The TOML `text` of the file `source` (as an error names it)."""
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}", str(path)) from None
+        raise ConfigError(f"{source}: not valid TOML: {decode_error_message(text, exc)}",
+                          source) from None
 
 
 def shown(value: Any) -> str:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import tomli_w
 
-from quadarm_sim.tomlcheck import ConfigError
+from quadarm_sim.tomlcheck import ConfigError, load_toml
 from quadarm_sim.vehicle import DEFAULT_VEHICLE_TOML
 from quadarm_sitl.config import BUILTIN, load_gains, load_run_config, load_scenario
 from quadarm_sitl.sweeps.spec import load_sweep
@@ -110,6 +110,22 @@ CATALOGUE = [
      "builtin:gains: gains: no profile 'tabel2' (did you mean table2?)"),
     ("run", 'conditions = "idael"\n',
      "builtin:conditions: conditions: no entry 'idael' (did you mean ideal?)"),
+    # a key or table given twice: named, with its line
+    ("run", "seed = 1\n[wire]\nsim_port = 14600\n# again\nsim_port = 14700\n",
+     "bad.toml: not valid TOML: line 5: wire.sim_port is given twice"),
+    ("run", "[wire]\nsim_port = 14600\n[divergence]\ntilt_rad = 1.0\n[wire]\n",
+     "bad.toml: not valid TOML: line 5: [wire] is given twice"),
+    ("scenario", HOVER + "[[pushes]]\nat_s = 1.0\nat_s = 2.0\n",
+     "bad.toml: not valid TOML: line 11: pushes.at_s is given twice"),
+    ("scenario", HOVER + "[duration_s]\nx = 1.0\n",
+     "bad.toml: not valid TOML: line 9: [duration_s]: duration_s is a value, not a table"),
+    ("vehicle", vehicle_with("mass_kg = 2.0", "mass_kg = 2.0\nmass_kg = 2.5"),
+     "bad.toml: not valid TOML: line 9: body.mass_kg is given twice"),
+    ("gains", gains_with("position_kp = 1.0\n"),
+     f"bad.toml: not valid TOML: line {gains_with().count(chr(10)) + 1}: "
+     "default.position_kp is given twice"),
+    ("sweep", '[axes]\n"gains.position_kp" = [1.0]\n"gains.position_kp" = [2.0]\n',
+     'bad.toml: not valid TOML: line 3: axes."gains.position_kp" is given twice'),
     ("gains", gains_with("positon_kv = 1.0\n", drop="position_kv"),
      "bad.toml: gains.default.position_kv: missing (required); the file has "
      "gains.default.positon_kv: misspelt?"),
@@ -142,3 +158,23 @@ def test_a_bad_file_is_one_line_naming_the_field(kind, text, start):
     with pytest.raises(ConfigError) as err:
         _load(kind)
     assert_reads_well(str(err.value), start)
+
+
+@pytest.mark.parametrize("text, message", [
+    ('x = [\n  1,\n  2]\nx = [\n  1,\n  2\n]\n', "line 7: x is given twice"),
+    ('x = 1\n[a]\nb = [\n  [1, 2],\n  [3]\n]\nb = 2\n', "line 7: a.b is given twice"),
+    ('d = """\n[x]\ny = 1\n"""\n[x]\ny = 1\ny = 2\n', "line 7: x.y is given twice"),
+    ('a.b = 1\na.b.c = 2\n', "line 2: a.b.c: a.b is a value, not a table"),
+    ('[[p]]\nx = 1\n[p]\n', "line 3: [p]: p is an array of tables ([[p]])"),
+    ('x = {a = 1, a = 2}\n', "line 1: x: its inline table gives 'a' twice"),
+    ('a = {b = 1}\na.c = 2\n',
+     "line 2: a.c: a is an inline table or array, complete where it is written"),
+    ('[a.b]\nx = 1\n[a]\nb.y = 2\n', "line 4: a.b.y: [a.b] is a table of its own"),
+    ('x = = 1\n', "Invalid value (at line 1, column 5)"),      # not a key's: tomllib's words
+])
+def test_a_toml_error_names_the_key_given_twice(text, message):
+    """Multi-line values (an array's rows, a string) are not taken for statements."""
+    Path(BAD).write_text(text)
+    with pytest.raises(ConfigError) as err:
+        load_toml(BAD)
+    assert_reads_well(str(err.value), f"{BAD}: not valid TOML: {message}")
