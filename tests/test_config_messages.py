@@ -29,6 +29,7 @@ q_joint_rad = [0.0, 0.0, 0.0, 0.0, 0.0]
 [trajectory]
 type = "hover"
 """
+HOP_SWEEP = '[base]\nscenario = "builtin:short_hop"\n[axes]\n'
 SURFACE = """[surface]
 point_world_m = [0.0, 0.0, 0.0]
 normal_world = [0.0, 0.0, 1.0]
@@ -102,6 +103,8 @@ CATALOGUE = [
     ("run", 'scenario = "builtin:short_hop"\n[faults.udp]\nlos = 0.1\n',
      "bad.toml: run.faults.udp: unknown field(s) run.faults.udp.los "
      "(did you mean run.faults.udp.loss?)"),
+    ("sweep", '[axis]\nseed = [1]\n',
+     "bad.toml: sweep: unknown field(s) sweep.axis (did you mean sweep.axes?)"),
     ("run", "[divergance]\ntilt_rad = 1.0\n",
      "bad.toml: run: unknown field(s) run.divergance (did you mean run.divergence?)"),
     ("run", 'scenario = "builtin:shorthop"\n',
@@ -126,6 +129,21 @@ CATALOGUE = [
      "default.position_kp is given twice"),
     ("sweep", '[axes]\n"gains.position_kp" = [1.0]\n"gains.position_kp" = [2.0]\n',
      'bad.toml: not valid TOML: line 3: axes."gains.position_kp" is given twice'),
+    # a sweep's error names the axis it comes from
+    ("sweep", HOP_SWEEP + '"scenario.surface.stiffness_n_m" = [1000.0]\n',
+     "bad.toml: sweep.axes.scenario.surface.stiffness_n_m = 1000.0: "
+     "scenario.surface.point_world_m: missing (required) (builtin:short_hop has no [surface]"),
+    ("sweep", HOP_SWEEP + '"scenario.duration_s" = [1.0]\n',
+     "bad.toml: sweep.axes.scenario.duration_s = 1.0: scenario.trajectory.move_duration_s: "
+     "3.0 out of range (0.0, 1.0]"),
+    ("sweep", HOP_SWEEP + '"scenario.wind.gust.speed_m_s" = [2]\n',
+     "bad.toml: sweep.axes.scenario.wind.gust.speed_m_s = 2: scenario.wind: unknown field(s) "
+     "scenario.wind.gust (did you mean scenario.wind.gusts?)"),
+    ("sweep", HOP_SWEEP + '"wire.sim_port" = [14600, 70000]\n',
+     "bad.toml: sweep.axes: the flight wire.sim_port = 70000: run.wire.sim_port: 70000 out "
+     "of range [0, 65535]"),
+    ("sweep", HOP_SWEEP + 'scenario = ["nowhere.toml"]\n',
+     "bad.toml: sweep.axes.scenario = 'nowhere.toml': cannot be read (No such file"),
     ("gains", gains_with("positon_kv = 1.0\n", drop="position_kv"),
      "bad.toml: gains.default.position_kv: missing (required); the file has "
      "gains.default.positon_kv: misspelt?"),
@@ -178,3 +196,12 @@ def test_a_toml_error_names_the_key_given_twice(text, message):
     with pytest.raises(ConfigError) as err:
         load_toml(BAD)
     assert_reads_well(str(err.value), f"{BAD}: not valid TOML: {message}")
+
+
+def test_a_flights_error_names_the_file_the_sweep_gives_not_the_flights_copy():
+    Path("v.toml").write_text("x = 1\nx = 2\n")
+    Path(BAD).write_text(HOP_SWEEP + 'vehicle = ["paper", "v.toml"]\n')
+    with pytest.raises(ConfigError) as err:
+        load_sweep(BAD)
+    assert_reads_well(str(err.value), "bad.toml: sweep.axes: the flight vehicle = 'v.toml': "
+                                      "v.toml: not valid TOML: line 2: x is given twice")

@@ -79,7 +79,8 @@ def test_a_scenario_axis_sets_the_world_keys_of_the_flights_scenario(tmp_path):
 @pytest.mark.parametrize("axes, pattern", [
     ('"scenario.wind.mean_world_m_s.3" = [1.0]', r"scenario\.wind\.mean_world_m_s\.3: '3' is "
                                                    r"not an index of a list of 3"),
-    ('"scenario.payload.mass_kg" = [-1.0]', r"sweep\.axes\.scenario: scenario\.payload\.mass_kg"),
+    ('"scenario.payload.mass_kg" = [-1.0]',
+     r"sweep\.axes\.scenario\.payload\.mass_kg = -1\.0: scenario\.payload\.mass_kg"),
     ('"scenario.wind.gust" = [1.0]', r"unknown field\(s\) scenario\.wind\.gust"),
 ])
 def test_a_bad_scenario_axis_is_named_when_the_sweep_loads(tmp_path, axes, pattern):

@@ -29,7 +29,6 @@ import itertools
 import json
 import math
 import tempfile
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,7 +37,7 @@ import numpy as np
 import tomli_w
 
 from quadarm_sim.tomlcheck import (ConfigError, Table, did_you_mean, errors_name_source,
-                                   load_toml)
+                                   load_toml, parse_toml, shown)
 
 from quadarm_sitl.code_version import code_version
 from quadarm_sitl.config import Gains, gains_from_table, load_gains, load_scenario, resolve
@@ -287,6 +286,7 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
             _set(run, key, value)
     files = {}
     folder = Path(sweep.base["folder"])
+    scenario_ref = run["scenario"]
     for key, name in (("scenario", "scenario.toml"), ("vehicle", "vehicle.toml")):
         ref = run[key]
         if not ref.startswith("builtin:"):
@@ -294,10 +294,12 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
             try:
                 files[name] = path.read_text()
             except OSError as exc:
-                raise ConfigError(f"sweep: {key} {ref!r}: cannot be read ({exc.strerror})") from None
+                where = "sweep.axes" if key in unpaired(values) else "sweep.base"
+                raise ConfigError(f"{where}.{key} = {shown(ref)}: cannot be read "
+                                  f"({exc.strerror})") from None
             run[key] = name
     if scenario_values:
-        files["scenario.toml"] = scenario_with(run["scenario"], files.get("scenario.toml"),
+        files["scenario.toml"] = scenario_with(scenario_ref, files.get("scenario.toml"),
                                                scenario_values)
         run["scenario"] = "scenario.toml"
     gains = profile_with(run, folder, gain_values, sweep.gains_where)
@@ -313,14 +315,18 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
 def scenario_with(ref: str, text: str | None, values: dict) -> str:
     """The scenario (`ref`, builtin:NAME, or the file's `text`) with `values` set: dotted
     keys of its TOML ("wind.mean_world_m_s", "payload.mass_kg"), a number indexing a list
-    ("wind.mean_world_m_s.0": one component). Checked as a scenario file is."""
-    data = tomllib.loads(BUILTIN[ref.removeprefix("builtin:")].read_text() if text is None
-                         else text)
+    ("wind.mean_world_m_s.0": one component). Checked as a scenario file is; an error
+    names the axes it comes from."""
+    data = parse_toml(BUILTIN[ref.removeprefix("builtin:")].read_text() if text is None
+                      else text, ref)
+    made = []                     # the tables the axes make: the base scenario has none
     for key, value in values.items():
         where = f"sweep.axes.scenario.{key}"
         *parents, last = key.split(".")
         node = data
-        for part in parents:
+        for i, part in enumerate(parents):
+            if isinstance(node, dict) and part not in node:
+                made.append(".".join(parents[:i + 1]))
             node = _child(node, part, where)
         if isinstance(node, list):
             _child(node, last, where)           # the index must exist
@@ -334,8 +340,22 @@ def scenario_with(ref: str, text: str | None, values: dict) -> str:
         try:
             load_scenario(path)
         except ConfigError as exc:
-            raise ConfigError(f"sweep.axes.scenario: {exc.args[0].split(': ', 1)[1]}") from None
+            raise ConfigError(_naming_the_axes(str(exc).removeprefix(f"{path}: "), ref,
+                                               values, made)) from None
     return out
+
+
+def _naming_the_axes(error: str, ref: str, values: dict, made: list[str]) -> str:
+    """A scenario error ("scenario.surface.point_world_m: missing (required)") led by the
+    axes it comes from: those that set a key of the failing field's table, else all, and
+    why when the table is one the axes made."""
+    field = error.split(":")[0].removeprefix("scenario.")
+    axes = [k for k in values if k.split(".")[0] == field.split(".")[0]] or list(values)
+    named = ", ".join(f"sweep.axes.scenario.{k} = {shown(values[k])}" for k in axes)
+    tables = [t for t in made if field.startswith(f"{t}.") and field not in values]
+    why = (f" ({ref} has no [{max(tables, key=len)}]: the sweep makes one of the swept keys "
+           "alone; give the table in the base scenario)" if tables else "")
+    return f"{named}: {error}{why}"
 
 
 def _child(node, part: str, where: str):
@@ -399,7 +419,22 @@ def _check_flights(sweep: Sweep) -> None:
             try:
                 load_run_config(folder / "run.toml")
             except ConfigError as exc:
-                raise ConfigError(f"sweep.axes: the flight {flight.values}: {exc}") from None
+                values = ", ".join(f"{k} = {shown(v)}" for k, v in flight.values.items())
+                raise ConfigError(f"sweep.axes: the flight {values}: "
+                                  f"{_as_the_sweep_names_it(exc, folder, sweep, flight)}") from None
+
+
+def _as_the_sweep_names_it(exc: ConfigError, folder: Path, sweep: Sweep, flight: Flight) -> str:
+    """A flight's error with the file it names as the sweep gives it: a file of the
+    flight's folder (a passing copy) by the vehicle or scenario it copies, the run file
+    (the base and the axes) by no file at all."""
+    if exc.source is None or Path(exc.source).parent != folder:
+        return str(exc)
+    given = {**sweep.base, **unpaired(flight.values)}
+    copied = {"vehicle.toml": given["vehicle"], "scenario.toml": given["scenario"]}
+    error = str(exc).removeprefix(f"{exc.source}: ")
+    name = Path(exc.source).name
+    return f"{copied[name]}: {error}" if name in copied else error
 
 
 def write_flight_files(flight: Flight, folder: Path) -> Path:
