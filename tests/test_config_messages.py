@@ -198,10 +198,16 @@ def test_a_toml_error_names_the_key_given_twice(text, message):
     assert_reads_well(str(err.value), f"{BAD}: not valid TOML: {message}")
 
 
-def test_a_flights_error_names_the_file_the_sweep_gives_not_the_flights_copy():
+@pytest.mark.parametrize("sweep, start", [
+    (HOP_SWEEP + 'vehicle = ["paper", "v.toml"]\n',
+     "bad.toml: sweep.axes: the flight vehicle = 'v.toml': v.toml: not valid TOML: line 2: "
+     "x is given twice"),
+    ('[base]\nscenario = "v.toml"\n[axes]\n"scenario.duration_s" = [2.0]\n',
+     "v.toml: not valid TOML: line 2: x is given twice"),
+])
+def test_a_flights_error_names_the_file_the_sweep_gives_not_the_flights_copy(sweep, start):
     Path("v.toml").write_text("x = 1\nx = 2\n")
-    Path(BAD).write_text(HOP_SWEEP + 'vehicle = ["paper", "v.toml"]\n')
+    Path(BAD).write_text(sweep)
     with pytest.raises(ConfigError) as err:
         load_sweep(BAD)
-    assert_reads_well(str(err.value), "bad.toml: sweep.axes: the flight vehicle = 'v.toml': "
-                                      "v.toml: not valid TOML: line 2: x is given twice")
+    assert_reads_well(str(err.value), start)
