@@ -59,8 +59,8 @@ def _replaced(text: str, old: str, new: str) -> str:
     return text.replace(old, new, 1)
 
 
-# (kind, the bad file's text, the start of its message: the file and the field). A vehicle
-# or gains file is named by a run file.
+# (kind, the bad file's text, the start of its message: the file and the field). A vehicle,
+# gains or conditions file is named by a run file.
 CATALOGUE = [
     # values as the file has them
     ("scenario", HOVER + SURFACE.replace("[0.0, 0.0, 1.0]", "[0, 0, 0]"),
@@ -76,7 +76,7 @@ CATALOGUE = [
      "bad.toml: scenario.duration_s: -2 out of range (0.0, 100000.0]"),
     ("vehicle", vehicle_with("mass_kg = 2.0", "mass_kg = -1"),
      "bad.toml: vehicle.body.mass_kg: -1 out of range (0.0, inf]"),
-    ("gains", gains_with(drop="position_kp") + "position_kp = -3\n",
+    ("gains", gains_with("position_kp = -3\n", drop="position_kp"),
      "bad.toml: gains.default.position_kp: -3 out of range [0.0, 10000.0]"),
     ("run", "[wire]\nsim_port = 70000\n",
      "bad.toml: run.wire.sim_port: 70000 out of range [0, 65535]"),
@@ -113,6 +113,9 @@ CATALOGUE = [
      "builtin:gains: gains: no profile 'tabel2' (did you mean table2?)"),
     ("run", 'conditions = "idael"\n',
      "builtin:conditions: conditions: no entry 'idael' (did you mean ideal?)"),
+    ("gains", gains_with("positon_kv = 1.0\n", drop="position_kv"),
+     "bad.toml: gains.default.position_kv: missing (required); the file has "
+     "gains.default.positon_kv: misspelt?"),
     # a key or table given twice: named, with its line
     ("run", "seed = 1\n[wire]\nsim_port = 14600\n# again\nsim_port = 14700\n",
      "bad.toml: not valid TOML: line 5: wire.sim_port is given twice"),
@@ -144,23 +147,62 @@ CATALOGUE = [
      "of range [0, 65535]"),
     ("sweep", HOP_SWEEP + 'scenario = ["nowhere.toml"]\n',
      "bad.toml: sweep.axes.scenario = 'nowhere.toml': cannot be read (No such file"),
-    ("gains", gains_with("positon_kv = 1.0\n", drop="position_kv"),
-     "bad.toml: gains.default.position_kv: missing (required); the file has "
-     "gains.default.positon_kv: misspelt?"),
+    # types, choices and rules, one of each kind of file
+    ("run", 'seed = "one"\n', "bad.toml: run.seed: must be an integer, got 'one'"),
+    ("run", "[wire]\ntelemetry = 1\n",
+     "bad.toml: run.wire.telemetry: must be true or false, got 1"),
+    ("run", '[wire]\nworld_frame = "ned"\n',
+     "bad.toml: run.wire.world_frame: 'ned' is not one of enu, nwu"),
+    ("run", "plant_rate_hz = 300.0\n",
+     "bad.toml: run.plant_rate_hz: 300.0 must be a whole multiple of the control rate"),
+    ("scenario", HOVER.replace('type = "hover"', 'type = "helics"'),
+     "bad.toml: scenario.trajectory.type: 'helics' is not one of hover, helix, waypoints"),
+    ("scenario", HOVER.replace("q_joint_rad = [0.0, 0.0, 0.0, 0.0, 0.0]", "q_joint_rad = [0, 0]"),
+     "bad.toml: scenario.initial.q_joint_rad: must be a list of 5 numbers, got [0, 0]"),
+    ("scenario", HOVER.replace('type = "hover"', 'type = "waypoints"\nwaypoints = '
+                               '[[1.0, 0, 0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0, 0, 0]]'),
+     "bad.toml: scenario.trajectory.waypoints.1: t_s 0.5 is not after the row before's 1"),
+    ("vehicle", vehicle_with("[0.018, 0.0, 0.0,    0.0],", "[0.018, 0.0, 0.0],"),
+     "bad.toml: vehicle.arm.dh.4: must be a list of 4 numbers, got [0.018, 0.0, 0.0]"),
+    ("vehicle", vehicle_with("joint_torque_limit_nm = 0.15", "joint_torque_limit_nm = 1"),
+     "bad.toml: vehicle.arm.joint_torque_limit_nm: 1.0 N m is beyond what the joint bus "
+     "carries"),
+    ("gains", gains_with(drop="clik_gain"),
+     "bad.toml: gains.default.clik_gain: missing (required)"),
+    ("gains", gains_with("clik_sigma_rate = 1\n", drop="clik_sigma_rate"),
+     "bad.toml: gains.default.clik_sigma_rate: must be true or false, got 1"),
+    ("conditions", "[paper]\ncontrol_rate_hz = 250.0\npose_rate_hz = 30.0\njoint_rate_hz = 250.0\n"
+     "sensor_noise = true\ninertia_scale = 0.9\n",
+     "bad.toml: conditions.paper.pose_rate_hz: must divide control_rate_hz (250.0 Hz) a whole "
+     "number of times"),
+    ("sweep", '[axes]\n"gains.position_kp" = {uniform = [2, 1]}\n',
+     "bad.toml: sweep.axes.gains.position_kp.uniform: must be two numbers [lo, hi], lo <= hi, "
+     "got [2, 1]"),
+    ("sweep", "[axes]\nseed = []\n", "bad.toml: sweep.axes.seed: an empty list flies nothing"),
+    ("sweep", '[sweep]\ntransport = "udp"\n[axes]\nseed = [1]\n',
+     "bad.toml: sweep.transport: 'udp' is not one of inproc, wire"),
 ]
+
+
+NAMED_BY_A_RUN_FILE = {"vehicle": "vehicle", "gains": "gains_file",
+                       "conditions": "conditions_file"}
+
+
+def write_files(kind: str, text: str) -> None:
+    """bad.toml, and for a file a run file names, run.toml: the short hop with it."""
+    Path(BAD).write_text(text)
+    if kind in NAMED_BY_A_RUN_FILE:
+        Path("run.toml").write_text(f'scenario = "builtin:short_hop"\n'
+                                    f'{NAMED_BY_A_RUN_FILE[kind]} = "{BAD}"\n')
 
 
 def _load(kind: str) -> None:
     if kind == "scenario":
         load_scenario(BAD)
-    elif kind == "run":
-        load_run_config(BAD)
     elif kind == "sweep":
         load_sweep(BAD)
-    else:                                   # named by a run file, with the short hop
-        key = {"vehicle": "vehicle", "gains": "gains_file"}[kind]
-        Path("run.toml").write_text(f'scenario = "builtin:short_hop"\n{key} = "{BAD}"\n')
-        load_run_config("run.toml")
+    else:
+        load_run_config("run.toml" if kind in NAMED_BY_A_RUN_FILE else BAD)
 
 
 def assert_reads_well(message: str, start: str) -> None:
@@ -172,10 +214,41 @@ def assert_reads_well(message: str, start: str) -> None:
 @pytest.mark.parametrize("kind, text, start", CATALOGUE,
                          ids=[f"{kind}-{i}" for i, (kind, _t, _s) in enumerate(CATALOGUE)])
 def test_a_bad_file_is_one_line_naming_the_field(kind, text, start):
-    Path(BAD).write_text(text)
+    write_files(kind, text)
     with pytest.raises(ConfigError) as err:
         _load(kind)
     assert_reads_well(str(err.value), start)
+
+
+CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
+RUN = ["run", "--transport", "inproc", "--quiet", "--no-log"]
+# (the command line, the start of the message of the catalogue's case it loads)
+CLI_CASES = [
+    ([*RUN, "--config", BAD], "bad.toml: not valid TOML: line 5: wire.sim_port"),
+    ([*RUN, "--scenario", BAD], "bad.toml: scenario: unknown field(s) scenario.paylod"),
+    ([*RUN, "--scenario", BAD], "bad.toml: scenario.surface.normal_world"),
+    ([*RUN, "--config", "run.toml"], "bad.toml: vehicle.body.mass_kg"),
+    (["sweep", BAD, "--out", "out", "--quiet"],
+     "bad.toml: sweep.axes.scenario.surface.stiffness_n_m"),
+]
+
+
+def _catalogued(start: str) -> tuple[str, str, str]:
+    """The one catalogue case whose message starts with `start`."""
+    (case,) = [c for c in CATALOGUE if c[2].startswith(start)]
+    return case
+
+
+@pytest.mark.parametrize("argv, start", CLI_CASES, ids=[s for _a, s in CLI_CASES])
+def test_the_cli_prints_a_bad_files_message_on_one_line_and_exits_2(argv, start):
+    kind, text, message = _catalogued(start)
+    write_files(kind, text)
+    proc = subprocess.run([*CLI, *argv], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr                 # no traceback, no second line
+    assert lines[0].startswith("quadarm-sitl: configuration error: "), lines[0]
+    assert_reads_well(lines[0].removeprefix("quadarm-sitl: configuration error: "), message)
 
 
 @pytest.mark.parametrize("text, message", [
