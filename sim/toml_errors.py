@@ -11,7 +11,7 @@ from typing import Any
 
 _WHERE = re.compile(r"^(?P<what>.*) \(at line (?P<line>\d+), column \d+\)$")
 _TUPLE_KEY = re.compile(r"\((?:'[^']*'(?:, )?)+,?\)")          # ('wire', 'sim_port')
-_HEADER = re.compile(r"^\s*(?P<open>\[\[?)(?P<key>[^\[\]]+)\]\]?\s*(?:#.*)?$")
+_HEADER = re.compile(r"^\s*\[\[?(?P<key>[^\[\]]+)\]\]?\s*(?:#.*)?$")
 _KEY_VALUE = re.compile(r"^\s*(?P<key>[^=#\[\]]+?)\s*=")
 # tomllib's errors about a key the file gives where it already has one
 _GIVEN_AGAIN = ("Cannot overwrite a value", "Cannot declare", "Cannot redefine namespace",

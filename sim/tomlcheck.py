@@ -193,7 +193,7 @@ class Table:
     def done(self) -> None:
         unknown = sorted(set(self._data) - self._used)
         if unknown:
-            known, prefix = sorted(self._known), self._name("")
+            known, prefix = sorted(self._known), f"{self.path}." if self.path else ""
             named = ", ".join(self._name(k) + did_you_mean(k, known, prefix) for k in unknown)
             raise ConfigError(f"{self.path or 'config'}: unknown field(s) {named}")
 

@@ -425,9 +425,9 @@ def _check_flights(sweep: Sweep) -> None:
 
 
 def _as_the_sweep_names_it(exc: ConfigError, folder: Path, sweep: Sweep, flight: Flight) -> str:
-    """A flight's error with the file it names as the sweep gives it: a file of the
-    flight's folder (a passing copy) by the vehicle or scenario it copies, the run file
-    (the base and the axes) by no file at all."""
+    """A flight's error naming its file as the sweep gives it: a copy in the flight's
+    folder by the vehicle or scenario file it copies, the flight's run file (the base
+    with the axes) by no file at all."""
     if exc.source is None or Path(exc.source).parent != folder:
         return str(exc)
     given = {**sweep.base, **unpaired(flight.values)}
