@@ -15,6 +15,8 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
+from .toml_errors import decode_error_message
+
 
 class ConfigError(ValueError):
     """Bad configuration: the message names the field and what is allowed, and the source
@@ -42,7 +44,7 @@ def load_toml(path: str | Path | Traversable) -> dict[str, Any]:
         path = Path(path)
     try:
         with path.open("rb") as f:
-            return tomllib.load(f)
+            text = f.read().decode()
     except FileNotFoundError:
         raise ConfigError(f"{path}: file not found", str(path)) from None
     except IsADirectoryError:
@@ -53,8 +55,32 @@ def load_toml(path: str | Path | Traversable) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid TOML: not UTF-8 text (byte "
                           f"0x{exc.object[exc.start]:02x} at offset {exc.start})",
                           str(path)) from None
+    return parse_toml(text, str(path))
+
+
+def parse_toml(text: str, source: str) -> dict[str, Any]:
+    """The TOML `text` of the file `source` (as an error names it)."""
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}", str(path)) from None
+        raise ConfigError(f"{source}: not valid TOML: {decode_error_message(text, exc)}",
+                          source) from None
+
+
+def shown(value: Any) -> str:
+    """A value as a message shows it: plain numbers, lists and strings as the file has them
+    (a numpy number or array, or a tuple, shown as the float or list it stands for)."""
+    return repr(_plain(value))
+
+
+def _plain(value: Any) -> Any:
+    if hasattr(value, "tolist"):                 # a numpy array or scalar
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
 
 
 class Table:
@@ -64,15 +90,20 @@ class Table:
         self._data = data
         self.path = path
         self._used: set[str] = set()
+        self._known: set[str] = set()      # the keys asked about: what a misspelt one meant
 
     def _name(self, key: str) -> str:
         return f"{self.path}.{key}" if self.path else key
 
     def has(self, key: str) -> bool:
+        """Is the optional `key` given? (A key of the format: `done()` names it for a
+        misspelt one.)"""
+        self._known.add(key)
         return key in self._data
 
     def _get(self, key: str, default: Any) -> Any:
         self._used.add(key)
+        self._known.add(key)
         if key in self._data:
             return self._data[key]
         if default is _REQUIRED:
@@ -80,13 +111,11 @@ class Table:
         return default
 
     def _misspelt(self, key: str) -> str:
-        """For a missing key: the table's keys nobody has asked for that look like it (a
-        typo'd `duraton_s` is named, not only the `duration_s` it hides)."""
-        unknown = [k for k in self._data if k not in self._used]
-        near = difflib.get_close_matches(key, unknown, n=3, cutoff=0.6)
-        if not near:
-            return ""
-        return f"; unknown field(s) {', '.join(self._name(k) for k in near)}: misspelt?"
+        """For a missing key: the key nobody has asked for yet that looks most like it (a
+        typo'd `duraton_s` is named, not only the `duration_s` it hides). Only the nearest:
+        the others may be fields still to be read."""
+        near = nearest(key, [k for k in self._data if k not in self._used])
+        return f"; the file has {self._name(near)}: misspelt?" if near else ""
 
     def raw(self, key: str, default: Any = None) -> Any:
         """The key's value as parsed (any type), for a caller that checks it itself."""
@@ -108,33 +137,33 @@ class Table:
                hi: float = math.inf, lo_open: bool = False) -> float:
         value = self._get(key, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{self._name(key)}: must be a number, got {value!r}")
-        value = float(value)
-        bad_lo = value <= lo if lo_open else value < lo
-        if not math.isfinite(value) or bad_lo or value > hi:
-            raise ConfigError(f"{self._name(key)}: {value!r} out of range "
+            raise ConfigError(f"{self._name(key)}: must be a number, got {shown(value)}")
+        number = float(value)
+        bad_lo = number <= lo if lo_open else number < lo
+        if not math.isfinite(number) or bad_lo or number > hi:
+            raise ConfigError(f"{self._name(key)}: {shown(value)} out of range "
                               f"{'(' if lo_open else '['}{lo}, {hi}]")
-        return value
+        return number
 
     def integer(self, key: str, default: Any = None, *, lo: int = -(2**63),
                 hi: int = 2**63 - 1) -> int:
         value = self._get(key, _REQUIRED if default is None else default)
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{self._name(key)}: must be an integer, got {value!r}")
+            raise ConfigError(f"{self._name(key)}: must be an integer, got {shown(value)}")
         if not lo <= value <= hi:
-            raise ConfigError(f"{self._name(key)}: {value} out of range [{lo}, {hi}]")
+            raise ConfigError(f"{self._name(key)}: {shown(value)} out of range [{lo}, {hi}]")
         return value
 
     def boolean(self, key: str, default: Any = None) -> bool:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, bool):
-            raise ConfigError(f"{self._name(key)}: must be true or false, got {value!r}")
+            raise ConfigError(f"{self._name(key)}: must be true or false, got {shown(value)}")
         return value
 
     def string(self, key: str, default: Any = None, *, choices: tuple[str, ...] = ()) -> str:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, str):
-            raise ConfigError(f"{self._name(key)}: must be a string, got {value!r}")
+            raise ConfigError(f"{self._name(key)}: must be a string, got {shown(value)}")
         if choices and value not in choices:
             raise ConfigError(f"{self._name(key)}: {value!r} is not one of {', '.join(choices)}")
         return value
@@ -143,12 +172,14 @@ class Table:
                hi: float = math.inf) -> tuple[float, ...]:
         value = self._get(key, _REQUIRED if default is None else default)
         if not isinstance(value, (list, tuple)) or len(value) != n:
-            raise ConfigError(f"{self._name(key)}: must be a list of {n} numbers, got {value!r}")
+            raise ConfigError(f"{self._name(key)}: must be a list of {n} numbers, "
+                              f"got {shown(value)}")
         out = []
         for i, v in enumerate(value):
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
                     or not lo <= v <= hi:
-                raise ConfigError(f"{self._name(key)}[{i}]: {v!r} must be a number in [{lo}, {hi}]")
+                raise ConfigError(f"{self._name(key)}[{i}]: {shown(v)} must be a number in "
+                                  f"[{lo}, {hi}]")
             out.append(float(v))
         return tuple(out)
 
@@ -162,9 +193,8 @@ class Table:
     def done(self) -> None:
         unknown = sorted(set(self._data) - self._used)
         if unknown:
-            hints = {k: nearest(k, sorted(self._used)) for k in unknown}
-            named = ", ".join(self._name(k) + (f" (misspelt? {self._name(hints[k])})"
-                                               if hints[k] else "") for k in unknown)
+            known, prefix = sorted(self._known), f"{self.path}." if self.path else ""
+            named = ", ".join(self._name(k) + did_you_mean(k, known, prefix) for k in unknown)
             raise ConfigError(f"{self.path or 'config'}: unknown field(s) {named}")
 
 
@@ -172,6 +202,13 @@ def nearest(word: str, known) -> str | None:
     """The known name a misspelt `word` most looks like, or None."""
     near = difflib.get_close_matches(word, list(known), n=1, cutoff=0.6)
     return near[0] if near else None
+
+
+def did_you_mean(word: str, known, prefix: str = "") -> str:
+    """" (did you mean NAME?)" for the known name a misspelt `word` most looks like, else
+    ""; NAME is named with `prefix` (a table's path and a dot, say)."""
+    near = nearest(word, known)
+    return f" (did you mean {prefix}{near}?)" if near else ""
 
 
 _REQUIRED = object()

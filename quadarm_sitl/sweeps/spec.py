@@ -29,7 +29,6 @@ import itertools
 import json
 import math
 import tempfile
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +36,8 @@ from typing import Any
 import numpy as np
 import tomli_w
 
-from quadarm_sim.tomlcheck import ConfigError, Table, errors_name_source, load_toml, nearest
+from quadarm_sim.tomlcheck import (ConfigError, Table, did_you_mean, errors_name_source,
+                                   load_toml, parse_toml, shown)
 
 from quadarm_sitl.code_version import code_version
 from quadarm_sitl.config import Gains, gains_from_table, load_gains, load_scenario, resolve
@@ -186,9 +186,9 @@ def base_run(t: Table, folder: Path) -> dict:
     known = RUN_KEYS + RUN_TABLES + ("gains_file",)
     unknown = sorted(set(data) - set(known))
     if unknown:
-        raise ConfigError(f"{t.path}: unknown field(s) "
-                          f"{', '.join(f'{t.path}.{k}{misspelt(k, known)}' for k in unknown)}"
-                          f" (a run file's keys: {', '.join(known)})")
+        named = ", ".join(f"{t.path}.{k}{did_you_mean(k, known, t.path + '.')}" for k in unknown)
+        raise ConfigError(f"{t.path}: unknown field(s) {named} (a run file's keys: "
+                          f"{', '.join(known)})")
     data.setdefault("scenario", "builtin:paper_helix")
     data.setdefault("vehicle", "paper")
     data.setdefault("gains_file", "builtin:gains")
@@ -205,12 +205,6 @@ def base_run(t: Table, folder: Path) -> dict:
     return data
 
 
-def misspelt(word: str, known) -> str:
-    """" (misspelt? NAME)" for the known name nearest `word`, else ""."""
-    near = nearest(word, known)
-    return f" (misspelt? {near})" if near else ""
-
-
 def _check_vehicle_name(where: str, vehicle, folder: Path) -> None:
     """A vehicle is a name (paper, pelican), builtin:NAME or a file: a word that is none of
     them is a name misspelt, not a path that cannot be read."""
@@ -219,7 +213,7 @@ def _check_vehicle_name(where: str, vehicle, folder: Path) -> None:
     path = Path(vehicle) if Path(vehicle).is_absolute() else folder / vehicle
     if not path.exists() and "/" not in vehicle and not vehicle.endswith(".toml"):
         raise ConfigError(f"{where}: {vehicle!r} is not a vehicle: a name "
-                          f"({', '.join(VEHICLES)}){misspelt(vehicle, VEHICLES)}, "
+                          f"({', '.join(VEHICLES)}){did_you_mean(vehicle, VEHICLES)}, "
                           "builtin:NAME or a vehicle file")
 
 
@@ -292,6 +286,7 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
             _set(run, key, value)
     files = {}
     folder = Path(sweep.base["folder"])
+    scenario_ref = run["scenario"]
     for key, name in (("scenario", "scenario.toml"), ("vehicle", "vehicle.toml")):
         ref = run[key]
         if not ref.startswith("builtin:"):
@@ -299,10 +294,12 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
             try:
                 files[name] = path.read_text()
             except OSError as exc:
-                raise ConfigError(f"sweep: {key} {ref!r}: cannot be read ({exc.strerror})") from None
+                where = "sweep.axes" if key in unpaired(values) else "sweep.base"
+                raise ConfigError(f"{where}.{key} = {shown(ref)}: cannot be read "
+                                  f"({exc.strerror})") from None
             run[key] = name
     if scenario_values:
-        files["scenario.toml"] = scenario_with(run["scenario"], files.get("scenario.toml"),
+        files["scenario.toml"] = scenario_with(scenario_ref, files.get("scenario.toml"),
                                                scenario_values)
         run["scenario"] = "scenario.toml"
     gains = profile_with(run, folder, gain_values, sweep.gains_where)
@@ -318,14 +315,18 @@ def flight_for(sweep: Sweep, values: dict) -> Flight:
 def scenario_with(ref: str, text: str | None, values: dict) -> str:
     """The scenario (`ref`, builtin:NAME, or the file's `text`) with `values` set: dotted
     keys of its TOML ("wind.mean_world_m_s", "payload.mass_kg"), a number indexing a list
-    ("wind.mean_world_m_s.0": one component). Checked as a scenario file is."""
-    data = tomllib.loads(BUILTIN[ref.removeprefix("builtin:")].read_text() if text is None
-                         else text)
+    ("wind.mean_world_m_s.0": one component). Checked as a scenario file is; an error
+    names the axes it comes from."""
+    data = parse_toml(BUILTIN[ref.removeprefix("builtin:")].read_text() if text is None
+                      else text, ref)
+    made = []                     # the tables the axes make: the base scenario has none
     for key, value in values.items():
         where = f"sweep.axes.scenario.{key}"
         *parents, last = key.split(".")
         node = data
-        for part in parents:
+        for i, part in enumerate(parents):
+            if isinstance(node, dict) and part not in node:
+                made.append(".".join(parents[:i + 1]))
             node = _child(node, part, where)
         if isinstance(node, list):
             _child(node, last, where)           # the index must exist
@@ -339,8 +340,22 @@ def scenario_with(ref: str, text: str | None, values: dict) -> str:
         try:
             load_scenario(path)
         except ConfigError as exc:
-            raise ConfigError(f"sweep.axes.scenario: {exc.args[0].split(': ', 1)[1]}") from None
+            raise ConfigError(_naming_the_axes(str(exc).removeprefix(f"{path}: "), ref,
+                                               values, made)) from None
     return out
+
+
+def _naming_the_axes(error: str, ref: str, values: dict, made: list[str]) -> str:
+    """A scenario error ("scenario.surface.point_world_m: missing (required)") led by the
+    axes it comes from: those that set a key of the failing field's table, else all, and
+    why when the table is one the axes made."""
+    field = error.split(":")[0].removeprefix("scenario.")
+    axes = [k for k in values if k.split(".")[0] == field.split(".")[0]] or list(values)
+    named = ", ".join(f"sweep.axes.scenario.{k} = {shown(values[k])}" for k in axes)
+    tables = [t for t in made if field.startswith(f"{t}.") and field not in values]
+    why = (f" ({ref} has no [{max(tables, key=len)}]: the sweep makes one of the swept keys "
+           "alone; give the table in the base scenario)" if tables else "")
+    return f"{named}: {error}{why}"
 
 
 def _child(node, part: str, where: str):
@@ -356,7 +371,7 @@ def _set(run: dict, key: str, value) -> None:
     if parts[0] not in RUN_KEYS + RUN_TABLES or (parts[0] in RUN_KEYS and len(parts) > 1) \
             or (parts[0] in RUN_TABLES and len(parts) == 1):
         raise ConfigError(f"sweep.axes.{key}: not a swept key"
-                          f"{misspelt(parts[0], RUN_KEYS + RUN_TABLES)} (seed, scenario, "
+                          f"{did_you_mean(parts[0], RUN_KEYS + RUN_TABLES)} (seed, scenario, "
                           "vehicle, conditions, gains, plant_rate_hz, gains.NAME, faults.KEY, "
                           "divergence.KEY, wire.KEY)")
     node = run
@@ -380,7 +395,7 @@ def profile_with(run: dict, folder: Path, values: dict,
         for name in GAIN_GROUPS.get(key, (key,)):
             if name not in gains:
                 raise ConfigError(f"{where}{key}: not a gain"
-                                  f"{misspelt(key, [*gains, *GAIN_GROUPS])} (gains: "
+                                  f"{did_you_mean(key, [*gains, *GAIN_GROUPS])} (gains: "
                                   f"{', '.join(gains)}; groups: {', '.join(GAIN_GROUPS)})")
             gains[name] = value
     try:
@@ -404,7 +419,22 @@ def _check_flights(sweep: Sweep) -> None:
             try:
                 load_run_config(folder / "run.toml")
             except ConfigError as exc:
-                raise ConfigError(f"sweep.axes: the flight {flight.values}: {exc}") from None
+                values = ", ".join(f"{k} = {shown(v)}" for k, v in flight.values.items())
+                raise ConfigError(f"sweep.axes: the flight {values}: "
+                                  f"{_as_the_sweep_names_it(exc, folder, sweep, flight)}") from None
+
+
+def _as_the_sweep_names_it(exc: ConfigError, folder: Path, sweep: Sweep, flight: Flight) -> str:
+    """A flight's error naming its file as the sweep gives it: a copy in the flight's
+    folder by the vehicle or scenario file it copies, the flight's run file (the base
+    with the axes) by no file at all."""
+    if exc.source is None or Path(exc.source).parent != folder:
+        return str(exc)
+    given = {**sweep.base, **unpaired(flight.values)}
+    copied = {"vehicle.toml": given["vehicle"], "scenario.toml": given["scenario"]}
+    error = str(exc).removeprefix(f"{exc.source}: ")
+    name = Path(exc.source).name
+    return f"{copied[name]}: {error}" if name in copied else error
 
 
 def write_flight_files(flight: Flight, folder: Path) -> Path:
