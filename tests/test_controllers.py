@@ -5,6 +5,7 @@ fresh file outside the repository) flies a hover and the paper task in process a
 lockstep over the wire, and the two flights agree as the paper controller's do; the
 example controller flies over the wire in lockstep and in real time."""
 
+import hashlib
 import json
 import re
 import subprocess
@@ -19,6 +20,7 @@ from quadarm_iface.controller import Controller, Rates
 from quadarm_iface.telemetry import INTERNALS_LAYOUT
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.flight.controllers import build_controller, rates_of
+from quadarm_sitl.flightlog.reader import read_log
 from realtime_pace import PaceProbe, skip_if_the_machine_lags
 
 REPO = Path(__file__).resolve().parents[1]
@@ -95,6 +97,58 @@ def test_the_example_controller_flies_over_the_wire(tmp_path, mode):
         assert summary["stable"] and summary["failsafe"] is None
         assert summary["ee_pos_err_max_m"] < 0.25
         assert summary["wire"]["controller"]["steps"] > 900
+
+
+def controller_in_two_files(folder: Path) -> Path:
+    """myctrl.py:HoldHover, the docs' MyHover imported from my_hover.py beside it; its
+    step imports trim.py, beside them too, as it flies."""
+    controller_from_the_docs(folder)
+    (folder / "trim.py").write_text("THRUST_SCALE = 1.0\n")
+    path = folder / "myctrl.py"
+    path.write_text(
+        "from my_hover import MyHover\n"
+        "from quadarm_iface.types import Commands\n\n\n"
+        "class HoldHover(MyHover):\n"
+        "    def step(self, t_s, meas):\n"
+        "        from trim import THRUST_SCALE\n"
+        "        cmd = super().step(t_s, meas)\n"
+        "        return Commands(cmd.rotor_thrust_n * THRUST_SCALE, cmd.joint_torque_nm)\n")
+    return path
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.parametrize("transport", ["inproc", pytest.param("wire", marks=needs_netns)])
+def test_a_controller_in_two_files_flies_from_another_folder_and_both_are_recorded(
+        tmp_path, transport):
+    """Its folder is on the import path as it loads and as it flies (in process, and in
+    the controller process of a lockstep run); the summary and the log record the hashes
+    of the modules it imports from there beside its own."""
+    folder, elsewhere = tmp_path / "ctl", tmp_path / "elsewhere"
+    folder.mkdir()
+    elsewhere.mkdir()
+    controller = controller_in_two_files(folder)
+    (tmp_path / "hover.toml").write_text(HOVER)
+    summary_path, log = tmp_path / "summary.json", tmp_path / "flight.mcap"
+    proc = subprocess.run([*CLI, "run", "--transport", transport, "--quiet",
+                           "--controller", f"{controller}:HoldHover",
+                           "--scenario", str(tmp_path / "hover.toml"),
+                           "--summary", str(summary_path), "--log", str(log)],
+                          capture_output=True, text=True, timeout=600, cwd=elsewhere)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    summary = json.loads(summary_path.read_text())
+    assert summary["controller_failed"] is None and summary["stable"]
+    ref = summary["config"]["controller"]
+    assert (ref["file"], ref["sha256"]) == (str(controller), _sha256(controller))
+    beside = folder.resolve()
+    assert ref["modules"] == [
+        {"name": name, "file": str(beside / f"{name}.py"), "sha256": _sha256(beside / f"{name}.py")}
+        for name in ("my_hover", "trim")]
+    assert read_log(log).config["controller"] == ref
+    if transport == "wire":
+        assert summary["wire"]["controller"]["steps"] == summary["wire"]["lockstep"]["ticks"]
 
 
 @pytest.mark.parametrize("spec, message", [

@@ -109,7 +109,7 @@ def test_the_controller_that_flew_is_recorded(tmp_path):
     sha = hashlib.sha256(CONTROLLERS.read_bytes()).hexdigest()
     spec = f"{CONTROLLERS}:NanTorque"
     assert summary["config"]["controller"] == {"spec": spec, "file": str(CONTROLLERS),
-                                               "sha256": sha}
+                                               "sha256": sha, "modules": []}
     assert read_log(log).config["controller"] == summary["config"]["controller"]
     assert f"short_hop, controller {spec} (sha256 {sha[:12]}), conditions paper" in proc.stdout
     out = tmp_path / "analysis"

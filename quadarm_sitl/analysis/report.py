@@ -249,8 +249,11 @@ def _controller_fact(cfg: dict) -> str:
     if paper_flew(cfg):
         return f"the paper's, gains {cfg.get('gains_name', 'n/a')}"
     ref = cfg["controller"]
+    modules = "".join(f"; module `{m['name']}`, file `{m['file']}` sha256 `{m['sha256']}`"
+                      for m in ref.get("modules") or ())
     return (f"`{ref['spec']}`" + (f", file `{ref['file']}` sha256 `{ref['sha256']}`"
-                                  if ref.get("sha256") else " (its file was not found)"))
+                                  if ref.get("sha256") else " (its file was not found)")
+            + modules)
 
 
 def _paper_table(log: FlightLog, summary: dict) -> list[str]:

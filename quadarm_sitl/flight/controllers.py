@@ -31,6 +31,16 @@ def rates_of(cfg: RunConfig) -> Rates:
     return Rates(control_hz=c.control_rate_hz, pose_hz=c.pose_rate_hz, joint_hz=c.joint_rate_hz)
 
 
+def _first_on_import_path(folder: Path) -> None:
+    """A controller file's folder first on the import path, as `python file.py` has its
+    own, so that the modules beside it import, as it loads and as it flies: for the
+    process's life (config.controller.folder_modules records them)."""
+    entry = str(folder)
+    if entry in sys.path:
+        sys.path.remove(entry)
+    sys.path.insert(0, entry)
+
+
 def load_controller_class(spec: str):
     """The class `spec` names ("MODULE:CLASS" or "path/to/file.py:CLASS"); ConfigError
     (naming --controller) when it cannot be found or is not a controller."""
@@ -42,6 +52,7 @@ def load_controller_class(spec: str):
             path = Path(where)
             if not path.is_file():
                 raise ConfigError(f"--controller {spec!r}: {where}: no such file")
+            _first_on_import_path(path.resolve().parent)
             module_name = f"quadarm_user_controller_{path.stem}"
             loader_spec = importlib.util.spec_from_file_location(module_name, path)
             module = importlib.util.module_from_spec(loader_spec)
