@@ -8,6 +8,10 @@ rule of SPEC.md broken:
 - `counts_resent_poses`: counts every pose sample it receives, a re-sent or duplicated
   one (same time_boot_ms) included, so after a re-send it waits for a PoseCount that never
   comes;
+- `recounts_before_answer`: takes a pose datagram for new when its time_boot_ms is past
+  the tick it answered last, not past the last sample's, so a re-sent or duplicated pose
+  sample of the tick it waits for counts again: its count goes one ahead of PoseCount,
+  and it answers only when the re-sends have brought it round (PoseCount is 8 bit);
 - `late_tick`: answers tick k with the time_usec and Tick of tick k - 1 (tick 0 with its
   own);
 - `no_heartbeat`: never sends HEARTBEAT.
@@ -42,6 +46,22 @@ class CountsResentPoses(ControllerNode):
         self.poses = CountingPosePairing(self.ned)
 
 
+class RecountingPosePairing(PosePairing):
+    def __init__(self, ned, node):
+        super().__init__(ned)
+        self.node = node
+
+    def add(self, m) -> None:
+        self.last_stamp_ms = round(self.node.last_tick * self.node.dt * 1e3)  # the bug
+        super().add(m)
+
+
+class RecountsBeforeAnswer(ControllerNode):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.poses = RecountingPosePairing(self.ned, self)
+
+
 class LateTick(ControllerNode):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
@@ -68,7 +88,8 @@ class NoHeartbeat(ControllerNode):
         self.udp.send = lambda d, *a, **kw: None if _is_heartbeat(d) else send(d, *a, **kw)
 
 
-KINDS = {"counts_resent_poses": CountsResentPoses, "late_tick": LateTick,
+KINDS = {"counts_resent_poses": CountsResentPoses,
+         "recounts_before_answer": RecountsBeforeAnswer, "late_tick": LateTick,
          "no_heartbeat": NoHeartbeat}
 
 

@@ -163,7 +163,7 @@ MODULE_MARKS = {
 # go first, so that `--dist loadfile` hands them out while the short ones fill the gaps at
 # the end (longest-processing-time-first); modules not named here come after, in order.
 MODULE_SECONDS = {
-    "test_vcan_vm": 140, "test_conformance_broken": 130, "test_lockstep_load": 80,
+    "test_vcan_vm": 140, "test_conformance_broken": 175, "test_lockstep_load": 80,
     "test_wire": 75, "test_bench": 65, "test_faults": 65, "test_sweeps": 90,
     "test_ground_station": 65, "test_conformance": 55, "test_flight_log": 55,
     "test_sweeps_cluster": 120, "test_one_summary": 45, "test_flight_inproc": 45,

@@ -6,7 +6,7 @@ accounts under `wire.simulator`) and from the exit times of both processes. A ru
 needs another one (`needs`) is not judged when that one failed: its case would fail for
 the same reason, so the table names the first rule broken, not its echoes.
 
-Just over 250 lines because it is the list of the protocol's rules: one case and one judge
+Over 300 lines because it is the list of the protocol's rules: one case and one judge
 a rule, side by side so that each verdict reads beside what it judges.
 """
 
@@ -23,21 +23,33 @@ END_OF_RUN_BOUND_S = 2.0       # exit within this after the simulator ended the 
 KILL_AT_S = 2.0                # sim time of the simulator's death in the lost-peer case
 LATE_START_S = 3.0
 REPLY_WINDOW = 0.5             # [wire] realtime_reply_window: half a tick
+RESEND_TIMEOUT_S = 0.01        # the resend and loss cases' re-send time-out
+# A firmware that counts a re-sent pose sample again is one ahead of PoseCount (8 bit) and
+# answers only when further re-sends of the pose tick bring its count round: 255 re-sends
+# later (fewer when it counts a copy more than once). The resend case gives a silent
+# command up after 200 re-sends at most, and a tick answered only after
+# RESEND_STALL_BOUND re-sends (1 s of them) fails the rule: our controller's longest
+# stall there is 2, lost JointState frames explain a few.
+RESEND_LOST_AFTER_S = 200 * RESEND_TIMEOUT_S
+RESEND_STALL_BOUND = 100
 REALTIME_MAX_MISSED = 0.05     # real time: at most this share of ticks without a new answer
 
 CASES = {
     "plain": Case("plain", "the scenario in lockstep, no faults (re-send time-out 250 ms: "
                   "no re-sends expected)", wire={"lockstep_timeout_s": 0.25}),
     "resend": Case("resend", "re-sends: 3 % of JointState frames lost and 10 % of MAVLink "
-                   "datagrams duplicated (sim to controller); re-send time-out 10 ms, so "
+                   "datagrams duplicated (sim to controller); re-send time-out "
+                   f"{RESEND_TIMEOUT_S * 1e3:g} ms, so "
                    "ticks already answered come again too; a re-sent pose tick repeats the "
-                   "pose sample with its time_boot_ms",
-                   wire={"lockstep_timeout_s": 0.01},
+                   f"pose sample with its time_boot_ms; a command silent for "
+                   f"{RESEND_LOST_AFTER_S:g} s is given up",
+                   wire={"lockstep_timeout_s": RESEND_TIMEOUT_S,
+                         "lockstep_lost_after_s": RESEND_LOST_AFTER_S},
                    faults=["can.sim_to_controller.loss=0.03",
                            "udp.sim_to_controller.duplicate=0.1"]),
     "loss": Case("loss", "3 % UDP loss and 3 % CAN loss (sim to controller: the simulator "
-                 "injects on what it sends); re-send time-out 10 ms",
-                 wire={"lockstep_timeout_s": 0.01},
+                 f"injects on what it sends); re-send time-out {RESEND_TIMEOUT_S * 1e3:g} ms",
+                 wire={"lockstep_timeout_s": RESEND_TIMEOUT_S},
                  faults=["udp.sim_to_controller.loss=0.03", "can.sim_to_controller.loss=0.03"]),
     "late_start": Case("late_start", f"the command started {LATE_START_S:g} s after the "
                        "simulator (which waits for its first HEARTBEAT); re-send time-out "
@@ -187,14 +199,29 @@ def judge_end_of_run(o: Outcome) -> tuple[bool, str]:
     return after <= END_OF_RUN_BOUND_S and not o.cmd_stopped, did
 
 
+def _stalled_tick(o: Outcome, stall: dict) -> str:
+    """The stall in words: "tick K (a pose tick) was re-sent N times"."""
+    cond = (o.summary.get("config") or {}).get("conditions") or {}
+    ticks_per_pose = round(_control_rate_hz(o.summary) / float(cond.get("pose_rate_hz", 25.0)))
+    kind = "a pose tick" if stall["tick"] % ticks_per_pose == 0 else "no pose tick"
+    return f"tick {stall['tick']} ({kind}) was re-sent {stall['resends']} times"
+
+
 def judge_resend(o: Outcome) -> tuple[bool, str]:
     ok, did = _flown_clean(o)
-    if not ok and _lock(o).get("missed", 0) > 0:
-        return False, (did + ": after a re-send the command stopped answering, and the "
-                       "simulator gave it up after lockstep_lost_after_s of silence (e.g. "
-                       "it counted a repeated pose sample and waits for a PoseCount that "
-                       "never comes)")
-    if ok and _lock(o).get("resends", 0) == 0:
+    lk = _lock(o)
+    stall = lk.get("longest_stall")
+    if not ok and lk.get("missed", 0) > 0 and stall:
+        return False, (f"{did}: {_stalled_tick(o, stall)} without an answer before the "
+                       "simulator gave the command up: it waits for a PoseCount that does "
+                       "not come, as a command does that counted a re-sent or duplicated "
+                       "pose sample (the same time_boot_ms) as a new one: its count is ahead")
+    if ok and stall and stall["resends"] >= RESEND_STALL_BOUND:
+        return False, (f"{did}: {_stalled_tick(o, stall)} before it was answered, as "
+                       "when a command counts a re-sent or duplicated pose sample (the same "
+                       "time_boot_ms) as a new one: its count, ahead of PoseCount, comes "
+                       "round to it again only after up to 255 re-sends (PoseCount is 8 bit)")
+    if ok and lk.get("resends", 0) == 0:
         return False, did + ": no re-send happened (the case was not exercised)"
     return ok, did
 

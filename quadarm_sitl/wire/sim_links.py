@@ -33,7 +33,15 @@ class ExchangeStats:
     ticks: int = 0
     stalls: int = 0              # ticks that needed at least one re-send
     resends: int = 0
+    longest_stall: dict | None = None   # the tick re-sent most: {"tick", "resends"}
     latency_s: list = field(default_factory=list)   # tick data sent -> its answer in
+
+    def resent(self, k: int, times: int) -> None:
+        """Tick k's data went out again, the `times`-th time."""
+        self.resends += 1
+        self.stalls += times == 1
+        if self.longest_stall is None or times > self.longest_stall["resends"]:
+            self.longest_stall = {"tick": k, "resends": times}
 
 
 class _WireLink:
@@ -102,7 +110,8 @@ class _WireLink:
                                          saturated_commands=failsafe.saturated_commands)},
                 "max_command_age_s": failsafe.max_command_age_s,
                 "lockstep": {"ticks": s.ticks, "stalls": s.stalls, "resends": s.resends,
-                             "missed": failsafe.missed, "failsafe_ticks": failsafe.failsafe_ticks,
+                             "longest_stall": s.longest_stall, "missed": failsafe.missed,
+                             "failsafe_ticks": failsafe.failsafe_ticks,
                              "reply_latency_ms": percentiles(np.asarray(s.latency_s) * 1e3)}}
 
 
@@ -164,8 +173,7 @@ class LockstepLink(_WireLink):
                 if self.lost is not None:
                     return Answer(lost=self.lost)
                 resends += 1
-                self.stats.resends += 1
-                self.stats.stalls += resends == 1
+                self.stats.resent(k, resends)
                 self._resend(k)
                 deadline = now + w.lockstep_timeout_s
             ready = wait_readable_spin_first(fds, deadline,
