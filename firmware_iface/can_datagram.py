@@ -23,8 +23,6 @@ _FIELDS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame",
            "is_error_frame", "channel", "dlc", "data", "is_fd", "bitrate_switch",
            "error_state_indicator")
 _KEYS = frozenset(_FIELDS)
-_FLAGS = ("is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
-          "error_state_indicator")
 MAX_STANDARD_ID = 0x7FF
 RECEIVED = {"timestamp": 0.0}  # python-can's receiver puts the arrival time in its place
 
@@ -49,6 +47,9 @@ def unpack_frame(datagram: bytes):
         frame_id, data = fields["arbitration_id"], fields["data"]
         if (type(frame_id) is int and 0 <= frame_id <= MAX_STANDARD_ID
                 and type(data) is bytes and len(data) <= 8 and fields["dlc"] == len(data)
-                and type(fields["dlc"]) is int and not any(fields[f] for f in _FLAGS)):
+                and type(fields["dlc"]) is int and not (
+                    fields["is_extended_id"] or fields["is_remote_frame"]
+                    or fields["is_error_frame"] or fields["is_fd"]
+                    or fields["bitrate_switch"] or fields["error_state_indicator"])):
             return Frame(frame_id, data)
     return unpack_message(datagram, replace=RECEIVED, check=True)

@@ -121,10 +121,13 @@ INTERNALS_LAYOUT = (("x_e_d", 6), ("zeta_r", 9), ("zeta_r_dot", 9), ("clik_error
                     ("M_norm", 1), ("M0_norm", 1), ("sigma_b_clik", 2))
 
 
+_LAYOUT_NAMES = frozenset(name for name, _n in INTERNALS_LAYOUT)
+
+
 def in_layout(values: Internals | None) -> Internals | None:
     """`values` when it holds every name of INTERNALS_LAYOUT (the telemetry and the log
     carry that layout), else None."""
-    if values is None or any(name not in values for name, _n in INTERNALS_LAYOUT):
+    if values is None or not values.keys() >= _LAYOUT_NAMES:
         return None
     return values
 

@@ -61,6 +61,7 @@ class MulticastJointBus:
     the group, its own included (the multicast loop)."""
 
     HOP_LIMIT = 1
+    SENT_KEPT = 64           # own datagrams remembered until they are heard back
     hears_itself = True
 
     def __init__(self, group: str, port: int):
@@ -79,15 +80,20 @@ class MulticastJointBus:
                 f"cannot join the joint bus's multicast group {group}:{port}: {exc}") from exc
         self.sock.setblocking(False)
         self._group = (group, port)
+        self._sent: dict[bytes, object] = {}   # our datagrams on their way back: their frames
 
     def fileno(self) -> int:
         return self.sock.fileno()
 
     def send(self, frame) -> None:
+        datagram = pack_frame(frame)
         try:
-            self.sock.sendto(pack_frame(frame), self._group)
+            self.sock.sendto(datagram, self._group)
         except OSError as exc:
             raise can.CanOperationError(f"failed to send on the joint bus: {exc}") from exc
+        if len(self._sent) >= self.SENT_KEPT:      # some never came back (a full buffer)
+            self._sent.clear()
+        self._sent[datagram] = frame
 
     def recv_frames(self, counts: dict) -> list:
         """Every frame waiting; a datagram that is no frame is counted in
@@ -98,6 +104,10 @@ class MulticastJointBus:
                 datagram = self.sock.recv(MAX_DATAGRAM)
             except (BlockingIOError, InterruptedError):
                 return out
+            own = self._sent.pop(datagram, None)
+            if own is not None:    # our own frame heard back: known, not read again
+                out.append(own)
+                continue
             try:
                 out.append(unpack_frame(datagram))
             except Exception:      # noqa: BLE001 - whatever python-can's reader refuses
