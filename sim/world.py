@@ -7,10 +7,13 @@ world, at each of its RK4 stages, for the generalized forces it adds to the roto
 the joints' (`generalized_force`); `state` is what it does over the step (logged).
 
 Once per plant step, `begin_step` advances the wind's gusts (their own random stream from
-the run's seed), takes which pushes act, and puts on or takes off the payload, whose point
-mass (and inertia) is added to the last link's inertia in the plant's model at the grasp
-and taken off at the release (Pinocchio's ABA then carries it). Deterministic: the same
-seed gives the same world, bit for bit.
+the run's seed), takes which pushes act, and puts on or takes off the payload. The payload
+sits at its place until its grasp time; at the first step from then the grasp is tried,
+once, against the EE point at the step's start: within the payload's tolerance it takes,
+and the payload's point mass (and inertia) is added to the last link's inertia in the
+plant's model until the release (Pinocchio's ABA then carries it); out of it the grasp is
+missed and the plant flies on without the payload. Deterministic: the same seed gives the
+same world, bit for bit.
 """
 
 from __future__ import annotations
@@ -24,7 +27,8 @@ from .aero import Drag
 from .contact import contact_force, penetration
 from .vehicle import VehicleParams
 from .wind import Wind
-from .world_spec import Payload, WorldSpec
+from .world_spec import (GRASP_MISSED, GRASP_PENDING, GRASPED, NO_PAYLOAD, Payload,
+                         WorldSpec)
 
 WIND_STREAM = 2       # the run's seed's third random stream (the sensors have the first two)
 
@@ -42,6 +46,8 @@ class WorldState(NamedTuple):
     push_ee_world: np.ndarray          # [force; torque] acting on the EE now
     payload_held: bool
     payload_mass_kg: float             # held now (0 when not)
+    payload_grasp: str                 # none, pending, grasped, missed (world_spec)
+    payload_grasp_distance_m: float    # the EE point's from the payload at the grasp (0 before)
 
 
 def payload_inertia(payload: Payload, ee_placement: pin.SE3) -> pin.Inertia:
@@ -69,8 +75,17 @@ class World:
         frame = model.frames[ee_frame_id]
         self._ee_joint = frame.parentJoint
         self._bare_inertia = model.inertias[self._ee_joint].copy()
-        self._payload_inertia = (None if spec.payload is None
-                                 else payload_inertia(spec.payload, frame.placement))
+        payload = spec.payload
+        self._payload_inertia = (None if payload is None
+                                 else payload_inertia(payload, frame.placement))
+        # where the payload sits (world z-up): given, or placed at the reference's
+        # (`place_payload`) once the reference is known
+        self._payload_place_world_m = (
+            None if payload is None or isinstance(payload.position_world_m, str)
+            else np.asarray(payload.position_world_m, float))
+        self._grasp = NO_PAYLOAD if payload is None else GRASP_PENDING
+        self._grasp_distance_m = 0.0
+        self._payload_held = False
         self._held_tau = np.zeros(model.nv)       # drag and pushes, over the step
         self._state: WorldState | None = None
 
@@ -81,18 +96,38 @@ class World:
         p = pin.updateFramePlacement(self.model, self.data, self.ee_frame_id).translation
         return p, J[:3] @ v, J
 
-    def _set_payload(self, t_s: float) -> bool:
+    def place_payload(self, p_world_m: np.ndarray) -> None:
+        """Where the payload sits (world z-up), for one placed at the EE reference."""
+        self._payload_place_world_m = np.array(p_world_m, float)
+
+    def _try_grasp(self, q: np.ndarray) -> None:
+        """The grasp, once: it takes with the EE point (at q) within the payload's tolerance
+        of the payload, else it is missed."""
+        if self._payload_place_world_m is None:
+            raise RuntimeError("the payload was never placed (World.place_payload)")
+        pin.forwardKinematics(self.model, self.data, q)
+        p_ee = pin.updateFramePlacement(self.model, self.data, self.ee_frame_id).translation
+        self._grasp_distance_m = float(np.linalg.norm(p_ee - self._payload_place_world_m))
+        took = self._grasp_distance_m <= self.spec.payload.grasp_tolerance_m
+        self._grasp = GRASPED if took else GRASP_MISSED
+
+    def _set_payload(self, t_s: float, q: np.ndarray) -> bool:
         p = self.spec.payload
-        held = p is not None and p.held(t_s)
-        if p is not None and (self._state is None or held != self._state.payload_held):
+        if p is None:
+            return False
+        if self._grasp == GRASP_PENDING and t_s >= p.grasp_s:
+            self._try_grasp(q)
+        held = self._grasp == GRASPED and t_s < p.release_s
+        if held != self._payload_held:
             self.model.inertias[self._ee_joint] = (
                 self._bare_inertia + self._payload_inertia if held else self._bare_inertia)
+            self._payload_held = held
         return held
 
     def begin_step(self, t_s: float, q: np.ndarray, v: np.ndarray, thrust_n: np.ndarray) -> None:
         """What holds over the plant step from t_s, at its start state (q, v, thrust_n)."""
         wind = np.zeros(3) if self.wind is None else self.wind.step(t_s)
-        held = self._set_payload(t_s)
+        held = self._set_payload(t_s, q)
         push_vehicle = sum((p.wrench_world for p in self.spec.pushes
                             if p.on == "vehicle" and p.active(t_s)), np.zeros(6))
         push_ee = sum((p.wrench_world for p in self.spec.pushes
@@ -114,7 +149,8 @@ class World:
                 d = max(0.0, penetration(surface, p_ee))
         self._held_tau = tau
         self._state = WorldState(t_s, wind, drag, f_contact, d, v_ee.copy(), push_vehicle,
-                                 push_ee, held, self.spec.payload.mass_kg if held else 0.0)
+                                 push_ee, held, self.spec.payload.mass_kg if held else 0.0,
+                                 self._grasp, self._grasp_distance_m)
 
     def generalized_force(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The world's generalized force on the plant at an RK4 stage (q, v) (Pinocchio's

@@ -19,7 +19,7 @@ from quadarm_sim.tomlcheck import ConfigError
 from quadarm_sim.vehicle import load_vehicle
 from quadarm_sim.wind import (NOISE_INTENSITY, DrydenGusts, Wind, WindChange, WindParams,
                               discrete_gust_filter, mean_wind)
-from quadarm_sim.world_spec import Payload, WorldSpec
+from quadarm_sim.world_spec import GRASP_TOLERANCE_M, Payload, WorldSpec
 
 from quadarm_sitl.config import load_run_config, load_scenario
 from quadarm_sitl.config.files import BUILTIN
@@ -168,8 +168,13 @@ def test_a_push_on_the_vehicle_is_its_wrench_in_the_body_frame():
 
 
 # -- payload -------------------------------------------------------------------------------
+def _ee_start(q_joint=Q0) -> np.ndarray:
+    return _plant_in(WorldSpec(), q_joint).truth().ee_p_world_m
+
+
 def test_the_payload_is_in_the_plants_inertia_while_held():
-    payload = Payload(mass_kg=0.2, grasp_s=0.008, release_s=0.02, com_ee_m=(0.0, 0.0, 0.01))
+    payload = Payload(mass_kg=0.2, position_world_m=tuple(_ee_start()), grasp_s=0.008,
+                      release_s=0.02, com_ee_m=(0.0, 0.0, 0.01))
     plant = _plant_in(WorldSpec(payload=payload))
     bare = pin.computeTotalMass(plant.model)
     masses = []
@@ -191,6 +196,55 @@ def test_the_payload_is_in_the_plants_inertia_while_held():
     oMf = pin.updateFramePlacement(plant.model, data, plant.ee_frame_id)
     p_payload = oMf.act(np.array([0.0, 0.0, 0.01]))
     np.testing.assert_allclose(com * (bare + 0.2), com_bare * bare + 0.2 * p_payload, atol=1e-12)
+
+
+def _grasp_over_steps(payload: Payload, steps: int = 6):
+    """The world's state and the plant's total mass at each of `steps` plant steps, and the
+    EE point at each step's start."""
+    plant = _plant_in(WorldSpec(payload=payload))
+    out = []
+    for _ in range(steps):
+        ee = plant.truth().ee_p_world_m
+        state = plant.world_state()
+        out.append((state, pin.computeTotalMass(plant.model), ee))
+        plant.step(np.full(4, 5.15), np.zeros(5), 0.004)
+    return out
+
+
+@pytest.mark.parametrize("offset_m, tolerance_m, grasped", [
+    ((0.0, 0.0, 0.02), GRASP_TOLERANCE_M, True),     # in reach
+    ((0.5, 0.0, 0.0), GRASP_TOLERANCE_M, False),     # half a metre away: missed
+    ((0.0, 0.05, 0.0), GRASP_TOLERANCE_M, False),    # 5 cm: out of the default's reach
+    ((0.0, 0.05, 0.0), 0.1, True),                   # ... in a wider gripper's
+])
+def test_a_grasp_takes_only_with_the_ee_within_the_tolerance_of_the_payload(
+        offset_m, tolerance_m, grasped):
+    """The grasp is tried once, at the first plant step from grasp_s, against the EE point
+    then: in reach the payload's mass is on the plant from then on, out of reach never; the
+    state says which, with the distance, from the attempt on."""
+    place = _ee_start() + np.asarray(offset_m)
+    bare = pin.computeTotalMass(Plant(load_vehicle(), 250.0).model)
+    payload = Payload(mass_kg=0.2, position_world_m=tuple(place), grasp_s=0.008,
+                      grasp_tolerance_m=tolerance_m)
+    for state, total, ee in _grasp_over_steps(payload):
+        if state.t_s < 0.008 - 1e-9:
+            assert state.payload_grasp == "pending" and state.payload_grasp_distance_m == 0.0
+            attempt_ee = None
+        else:
+            attempt_ee = ee if attempt_ee is None else attempt_ee
+            assert state.payload_grasp == ("grasped" if grasped else "missed")
+            assert state.payload_grasp_distance_m == pytest.approx(
+                float(np.linalg.norm(attempt_ee - place)), abs=1e-12)
+        held = grasped and state.t_s >= 0.008 - 1e-9
+        assert state.payload_held == held
+        assert state.payload_mass_kg == (0.2 if held else 0.0)
+        assert total == pytest.approx(bare + (0.2 if held else 0.0), abs=1e-12)
+
+
+def test_a_world_without_a_payload_says_so():
+    plant = _plant_in(WorldSpec(wind=WindParams((1.0, 0.0, 0.0), (), None, True)))
+    state = plant.world_state()
+    assert state.payload_grasp == "none" and not state.payload_held
 
 
 # -- determinism and the flights' summaries -----------------------------------------------
@@ -222,6 +276,7 @@ def test_a_still_air_summary_has_no_world():
 
 # -- the scenario keys: each bad value named -------------------------------------------------
 BASE = BUILTIN["hover"].read_text().replace("duration_s = 20.0", "duration_s = 10.0")
+PAYLOAD = "[payload]\nmass_kg = 0.2\nposition_world_m = [0.0, 0.0, -0.32]\n"
 
 
 @pytest.mark.parametrize("tables, pattern", [
@@ -248,13 +303,22 @@ BASE = BUILTIN["hover"].read_text().replace("duration_s = 20.0", "duration_s = 1
     ("[[wind.changes]]\nat_s = 2.0\nto_world_m_s = [1.0, \"x\", 0.0]",
      r"wind\.changes\.0\.to_world_m_s\[1\]"),
     ("[payload]\nmass_kg = 0.0", r"payload\.mass_kg: 0\.0 out of range"),
-    ("[payload]\nmass_kg = 0.2\ngrasp_s = 5.0\nrelease_s = 4.0",
+    (PAYLOAD + "grasp_s = 5.0\nrelease_s = 4.0",
      r"payload\.release_s: 4 must be after scenario\.payload\.grasp_s"),
-    ("[payload]\nmass_kg = 0.2\ngrasp_s = 11.0", r"payload\.grasp_s: 11\.0 out of range"),
-    ("[payload]\nmass_kg = 0.2\ninertia_diag_kg_m2 = [-1.0, 0.0, 0.0]",
+    (PAYLOAD + "grasp_s = 11.0", r"payload\.grasp_s: 11\.0 out of range"),
+    (PAYLOAD + "inertia_diag_kg_m2 = [-1.0, 0.0, 0.0]",
      r"payload\.inertia_diag_kg_m2\[0\]"),
-    ("[payload]\nmass_kg = 0.2\ncom_ee_m = [2.0, 0.0, 0.0]", r"payload\.com_ee_m\[0\]: 2\.0"),
-    ("[payload]\nmass_kg = 0.2\ntold = \"yes\"", r"payload\.told: must be true or false"),
+    (PAYLOAD + "com_ee_m = [2.0, 0.0, 0.0]", r"payload\.com_ee_m\[0\]: 2\.0"),
+    (PAYLOAD + "told = \"yes\"", r"payload\.told: must be true or false"),
+    ("[payload]\nmass_kg = 0.2\ngrasp_s = 4.0", r"payload\.position_world_m: missing \(required\)"),
+    ("[payload]\nmass_kg = 0.2\nposition_world_m = \"here\"",
+     r"payload\.position_world_m: must be 3 numbers \(m, world z-up\) or \"ee_reference_at_grasp\""),
+    ("[payload]\nmass_kg = 0.2\nposition_world_m = [1.0, 2.0]",
+     r"payload\.position_world_m: must be 3 numbers"),
+    ("[payload]\nmass_kg = 0.2\nposition_world_m = [0.0, 2e4, 0.0]",
+     r"payload\.position_world_m\[1\]: 20000\.0"),
+    (PAYLOAD + "grasp_tolerance_m = 0.0", r"payload\.grasp_tolerance_m: 0\.0 out of range"),
+    (PAYLOAD + "grasp_tolerance_m = 2.0", r"payload\.grasp_tolerance_m: 2\.0 out of range"),
     ("[surface]\npoint_world_m = [0.2, 0.0, 0.0]\nnormal_world = [0.0, 0.0, 0.0]\n"
      "stiffness_n_m = 100.0", r"surface\.normal_world: must be a non-zero vector"),
     ("[surface]\npoint_world_m = [0.2, 0.0, 0.0]\nnormal_world = [1.0, 0.0, 0.0]\n"

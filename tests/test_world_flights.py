@@ -5,14 +5,20 @@ penetration (plus its damping); `analyze` draws the world beside the errors."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from quadarm_sitl.analysis.plots import write_plots
+from quadarm_sitl.analysis.recompute import recompute_summary
 from quadarm_sitl.config import config_record, load_run_config
 from quadarm_sitl.config.files import BUILTIN
 from quadarm_sitl.flight.inproc import run_inproc
+from quadarm_sitl.flight.summary import format_summary
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import read_log
 from quadarm_sitl.flightlog.recorder import FlightRecorder
@@ -70,6 +76,9 @@ def test_a_grasp_shows_in_the_truth_and_in_the_error_from_the_grasp_on(tmp_path)
     world = [(d["t_s"], d["payload_mass_kg"]) for _t, d in log.topic(T.WORLD)]
     assert all(m == (0.2 if 4.0 <= t < 11.0 else 0.0) for t, m in world)   # the plant's clock
     assert s_with["world"]["payload_held_s"] == pytest.approx(7.0, abs=0.005)
+    assert s_with["world"]["payload_grasp"] == "grasped"
+    assert 0.0 < s_with["world"]["payload_grasp_distance_m"] <= 0.03
+    assert recompute_summary(log)["world"] == s_with["world"]
     written = {p.name for p in write_plots(log, tmp_path / "plots")}
     assert "world.png" in written
     assert "world.png" not in {p.name for p in write_plots(_log, tmp_path / "bare_plots")}
@@ -97,3 +106,108 @@ def test_the_logged_contact_force_is_stiffness_times_penetration(tmp_path):
     assert scenes and all(len(sc.entities[0].cubes) == 1 for _t, sc in scenes)
     arrows = [len(sc.entities[0].arrows) for t, sc in scenes if round(t * 1e-9, 3) in touching]
     assert arrows and all(n == 1 for n in arrows)
+
+
+def _pick_and_place(tmp_path, label: str, *changes: tuple[str, str]) -> str:
+    """The built-in pick_and_place with `changes` (old, new) made to its text."""
+    text = BUILTIN["pick_and_place"].read_text()
+    for old, new in changes:
+        assert old in text
+        text = text.replace(old, new, 1)
+    path = tmp_path / f"{label}.toml"
+    path.write_text(text)
+    return str(path)
+
+
+def test_a_grasp_ordered_far_from_the_payload_is_missed_and_the_flight_goes_on(tmp_path):
+    """pick_and_place's grasp ordered at 2 s, a second before the EE is down at the payload
+    (the controller not told): the grasp is missed, in the log from 2 s on and in the
+    summary (with the EE's distance from the payload then, in analyze's recomputation too,
+    and in the printed lines); the flight goes on to its end without the payload: the
+    plant never carries its mass, and the EE flies the path of the file without a
+    [payload], bit for bit."""
+    early = _pick_and_place(tmp_path, "early", ("grasp_s = 4.0", "grasp_s = 2.0"),
+                            ("told = true", "told = false"))
+    text = BUILTIN["pick_and_place"].read_text()
+    bare = tmp_path / "no_payload.toml"
+    bare.write_text(text[:text.index("[payload]")])
+    summary, log, ee = _logged(tmp_path, early, "early")
+    _s, _log, ee_bare = _logged(tmp_path, str(bare), "bare")
+    assert summary["stable"] and summary["sim_time_s"] == pytest.approx(18.0)
+    assert np.array_equal(ee, ee_bare)
+    at_2s = ee[np.searchsorted(ee[:, 0], 2.0 - 1e-9), 1:4]
+    distance = float(np.linalg.norm(at_2s - np.array([0.0, 0.0, -0.62])))
+    assert distance > 0.1
+    world = summary["world"]
+    assert world["payload_grasp"] == "missed" and world["payload_held_s"] == 0.0
+    assert world["payload_grasp_distance_m"] == pytest.approx(distance, abs=1e-9)
+    records = [d for _t, d in log.topic(T.WORLD)]
+    assert all(d["payload_mass_kg"] == 0.0 and not d["payload_held"] for d in records)
+    assert all(d["payload_grasp"] == ("missed" if d["t_s"] >= 2.0 - 1e-9 else "pending")
+               for d in records)
+    assert recompute_summary(log)["world"] == world
+    assert "payload grasp MISSED" in format_summary(summary)
+
+
+def test_a_payload_at_the_ee_reference_is_grasped_in_lockstep_as_in_process(tmp_path):
+    """pick_and_place with its payload placed where the EE reference is at the grasp time
+    (no coordinates): grasped, over the wire in lockstep as in process (the simulator
+    process places it from its own reference)."""
+    from test_wire import assert_lockstep_flies_the_in_process_flight
+    path = _pick_and_place(tmp_path, "at_reference",
+                           ("position_world_m = [0.0, 0.0, -0.62]",
+                            'position_world_m = "ee_reference_at_grasp"'))
+    assert_lockstep_flies_the_in_process_flight(tmp_path, "--scenario", path, "--seed", "2")
+    for transport in ("wire", "inproc"):
+        world = json.loads((tmp_path / f"{transport}.json").read_text())["world"]
+        assert world["payload_grasp"] == "grasped", transport
+        assert world["payload_held_s"] == pytest.approx(7.0, abs=0.005)
+
+
+def _without_grasp_fields(src, dst) -> None:
+    """A copy of the log `src` whose /world/state records lack the grasp's two fields, as
+    the logs written before them."""
+    with open(src, "rb") as f_in, open(dst, "wb") as f_out:
+        reader = make_reader(f_in)
+        writer = Writer(f_out)
+        writer.start()
+        schemas, channels = {}, {}
+        for schema, channel, message in reader.iter_messages():
+            if schema.id not in schemas:
+                schemas[schema.id] = writer.register_schema(schema.name, schema.encoding,
+                                                            schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schemas[schema.id],
+                    channel.metadata)
+            data = message.data
+            if channel.topic == T.WORLD:
+                record = json.loads(data)
+                del record["payload_grasp"], record["payload_grasp_distance_m"]
+                data = json.dumps(record).encode()
+            writer.add_message(channels[channel.id], message.log_time, data,
+                               message.publish_time, message.sequence)
+        for metadata in reader.iter_metadata():
+            if metadata.name == "summary":
+                summary = json.loads(metadata.metadata["json"])
+                for key in ("payload_grasp", "payload_grasp_distance_m"):
+                    del summary["world"][key]
+                metadata.metadata["json"] = json.dumps(summary)
+            writer.add_metadata(metadata.name, metadata.metadata)
+        writer.finish()
+
+
+def test_analyze_recomputes_the_world_of_a_log_of_before_the_grasp(tmp_path):
+    """A world log whose records have no grasp fields (written before them): `analyze`
+    recomputes its run's `world`, without them."""
+    scenario = tmp_path / "hover.toml"
+    scenario.write_text(BUILTIN["hover"].read_text().replace("duration_s = 20.0", "duration_s = 5.0")
+                        + '[payload]\nmass_kg = 0.01\nposition_world_m = "ee_reference_at_grasp"\n'
+                          "grasp_s = 4.0\n")
+    summary, _log, _ee = _logged(tmp_path, str(scenario), "new")
+    old = tmp_path / "old.mcap"
+    _without_grasp_fields(tmp_path / "new.mcap", old)
+    world = recompute_summary(read_log(old))["world"]
+    assert world == {k: v for k, v in summary["world"].items()
+                     if k not in ("payload_grasp", "payload_grasp_distance_m")}
+    assert world["payload_held_s"] == pytest.approx(1.0, abs=0.005)

@@ -34,6 +34,7 @@ import numpy as np
 
 from quadarm_sim.rotors import saturated_between as saturated  # numpy only, no Pinocchio
 from quadarm_sim.vehicle import NO_LIMIT_N
+from quadarm_sim.world_spec import NO_PAYLOAD
 from quadarm_sitl.config import Divergence, SettledBand
 from quadarm_sitl.flight.metrics import FlightMetrics
 from quadarm_sitl.flight.world_metrics import WorldMetrics
@@ -46,6 +47,9 @@ METRIC_KEYS = ("stable", "settled", "sim_time_s", "ee_pos_err_max_m", "ee_rot_er
                "rotor_limits_n", "rotor_saturated_s",
                "joint_torque_max_nm", "diverged_at_s", "divergence_reason", "divergence_kind")
 SATURATION_KEYS = ("rotor_limits_n", "rotor_saturated_s")   # not in logs of before them
+# the grasp's fields of a `/world/state` record and of `world`, not in logs of before them:
+# their records read as of a world without a payload's grasp
+GRASP_FIELDS = {"payload_grasp": NO_PAYLOAD, "payload_grasp_distance_m": 0.0}
 RECOMPUTED = (*METRIC_KEYS, "failsafe", "controller_failed", "world")
 FROM_RUN_METADATA = ("config", "mode", "code")
 CARRIED = ("wall_time_s", "rtf", "wire", "faults", "interrupted")
@@ -127,14 +131,18 @@ def recompute_metrics(log: FlightLog) -> tuple[FlightMetrics, dict]:
 
 def recompute_world(log: FlightLog) -> dict | None:
     """The summary's `world` from the `/world/state` records (None: a still-air log), one
-    record a tick as the run counted them."""
+    record a tick as the run counted them. Records of before the grasp's fields give a
+    `world` without them, as their run's."""
     records = log.topic(T.WORLD)
     if not records:
         return None
     world = WorldMetrics(tick_s=1.0 / log.config["conditions"]["control_rate_hz"])
     for _t, d in records:
-        world.record(SimpleNamespace(**d))
-    return world.summary()
+        world.record(SimpleNamespace(**{**GRASP_FIELDS, **d}))
+    summary = world.summary()
+    if "payload_grasp" not in records[0][1]:
+        return {k: v for k, v in summary.items() if k not in GRASP_FIELDS}
+    return summary
 
 
 def recompute_summary(log: FlightLog) -> dict:

@@ -15,7 +15,7 @@ from quadarm_sim.vehicle import N_JOINTS
 from quadarm_sim.world_spec import WorldSpec
 
 from .files import BUILTIN, source_name
-from .world import unit_vector, world_from, world_to_dict
+from .world import MAX_POSITION_M, unit_vector, world_from, world_to_dict
 
 TRAJECTORY_TYPES = ("hover", "helix", "waypoints")
 # The time laws each type takes, its default first.
@@ -98,7 +98,7 @@ def _scenario_from_file(source) -> Scenario:
     duration = root.number("duration_s", lo=0.0, lo_open=True, hi=1e5)
     ini = root.table("initial")
     initial = Initial(
-        p_world_m=ini.vector("p_world_m", 3, lo=-1e4, hi=1e4),
+        p_world_m=ini.vector("p_world_m", 3, lo=-MAX_POSITION_M, hi=MAX_POSITION_M),
         euler_zyx_rad=ini.vector("euler_zyx_rad", 3, lo=-math.pi, hi=math.pi),
         q_joint_rad=ini.vector("q_joint_rad", N_JOINTS, lo=-2 * math.pi, hi=2 * math.pi))
     ini.done()

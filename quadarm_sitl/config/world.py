@@ -11,13 +11,15 @@ import numpy as np
 from quadarm_sim.contact import PUSH_TARGETS, Push, Surface
 from quadarm_sim.tomlcheck import ConfigError, Table
 from quadarm_sim.wind import DrydenGusts, WindChange, WindParams
-from quadarm_sim.world_spec import Payload, WorldSpec
+from quadarm_sim.world_spec import EE_REFERENCE_AT_GRASP, GRASP_TOLERANCE_M, Payload, WorldSpec
 
 MAX_WIND_M_S = 50.0
 MAX_GUST_INTENSITY_M_S = 20.0
 MAX_LENGTH_SCALE_M = 1.0e4
 MIN_GUST_SPEED_M_S = 1.0        # the default V of the Dryden filters is at least this
 MAX_PAYLOAD_KG = 100.0
+MAX_GRASP_TOLERANCE_M = 1.0
+MAX_POSITION_M = 1.0e4          # a place in the world, each coordinate
 MAX_FORCE_N = 1.0e3
 MAX_TORQUE_NM = 1.0e2
 MAX_STIFFNESS_N_M = 1.0e6
@@ -94,13 +96,31 @@ def _payload(t: Table, duration_s: float) -> Payload:
         raise ConfigError(f"{t.path}.release_s: {release:g} must be after "
                           f"{t.path}.grasp_s ({grasp:g})")
     p = Payload(mass_kg=t.number("mass_kg", lo=0.0, lo_open=True, hi=MAX_PAYLOAD_KG),
+                position_world_m=_payload_position(t),
                 grasp_s=grasp, release_s=release,
+                grasp_tolerance_m=t.number("grasp_tolerance_m", GRASP_TOLERANCE_M, lo=0.0,
+                                           lo_open=True, hi=MAX_GRASP_TOLERANCE_M),
                 inertia_diag_kg_m2=t.vector("inertia_diag_kg_m2", 3, (0.0, 0.0, 0.0),
                                             lo=0.0, hi=10.0),
                 com_ee_m=t.vector("com_ee_m", 3, (0.0, 0.0, 0.0), lo=-1.0, hi=1.0),
                 told=t.boolean("told", False))
     t.done()
     return p
+
+
+def _payload_position(t: Table) -> tuple[float, float, float] | str:
+    """Where the payload sits: 3 numbers (world z-up), or where the EE reference is at
+    the grasp time."""
+    key = "position_world_m"
+    value = t.raw(key, None)
+    if value is None:
+        return t.vector(key, 3)                          # names it missing
+    if value == EE_REFERENCE_AT_GRASP:
+        return EE_REFERENCE_AT_GRASP
+    if not isinstance(value, list) or len(value) != 3:
+        raise ConfigError(f"{t.path}.{key}: must be 3 numbers (m, world z-up) or "
+                          f'"{EE_REFERENCE_AT_GRASP}", got {value!r}')
+    return t.vector(key, 3, lo=-MAX_POSITION_M, hi=MAX_POSITION_M)
 
 
 def unit_vector(t: Table, key: str, default=None) -> tuple[float, float, float]:
@@ -113,7 +133,8 @@ def unit_vector(t: Table, key: str, default=None) -> tuple[float, float, float]:
 
 
 def _surface(t: Table) -> Surface:
-    s = Surface(point_world_m=t.vector("point_world_m", 3, lo=-1e4, hi=1e4),
+    s = Surface(point_world_m=t.vector("point_world_m", 3, lo=-MAX_POSITION_M,
+                                       hi=MAX_POSITION_M),
                 normal_world=unit_vector(t, "normal_world"),
                 stiffness_n_m=t.number("stiffness_n_m", lo=0.0, lo_open=True,
                                        hi=MAX_STIFFNESS_N_M),
@@ -151,8 +172,13 @@ def world_to_dict(w: WorldSpec) -> dict:
         out["wind"] = d
     if w.payload is not None:
         p = w.payload
-        out["payload"] = {"mass_kg": p.mass_kg, "grasp_s": p.grasp_s,
+        position = p.position_world_m
+        out["payload"] = {"mass_kg": p.mass_kg,
+                          "position_world_m": (position if isinstance(position, str)
+                                               else list(position)),
+                          "grasp_s": p.grasp_s,
                           "release_s": None if math.isinf(p.release_s) else p.release_s,
+                          "grasp_tolerance_m": p.grasp_tolerance_m,
                           "inertia_diag_kg_m2": list(p.inertia_diag_kg_m2),
                           "com_ee_m": list(p.com_ee_m), "told": p.told}
     if w.surface is not None:

@@ -82,7 +82,8 @@ class PaperController:
                  gains: Gains, inertia_scale: float = 1.0, scale_gravity: bool = False,
                  told_payload: Payload | None = None):
         """`told_payload`: a payload the scenario tells the controller of (`told = true`):
-        the nominal model carries it while the scenario holds it."""
+        the nominal model carries it over the scenario's plan (grasp_s to release_s): the
+        controller is told the plan, not whether the grasp took."""
         self.gains = gains
         self.told_payload = told_payload
         self._carrying = False
@@ -259,7 +260,7 @@ class PaperController:
 
     def step(self, t_s: float, meas: Measurements) -> Commands:
         g = self.gains
-        if self.told_payload is not None and self.told_payload.held(t_s) != self._carrying:
+        if self.told_payload is not None and self.told_payload.planned(t_s) != self._carrying:
             self._carrying = not self._carrying
             self.model.carry(self.told_payload if self._carrying else None)
         xi, xi_dot = self._estimate_rates(t_s, meas)

@@ -7,6 +7,8 @@ import math
 import os
 from pathlib import Path
 
+from quadarm_sim.world_spec import GRASP_MISSED, GRASP_PENDING
+
 from quadarm_sitl.config.controller import PAPER
 
 
@@ -121,14 +123,31 @@ def format_summary(s: dict) -> str:
 
 
 def _world_lines(s: dict) -> list[str]:
-    """The world's line (scenarios with wind, a payload, a surface or pushes)."""
+    """The world's line (scenarios with wind, a payload, a surface or pushes), and the
+    payload's grasp's when it has one."""
     w = s.get("world")
     if not w:
         return []
     return [f"  world                wind max {w['wind_speed_max_m_s']:.2f} m/s; contact "
             f"force max {w['contact_force_max_n']:.2f} N, mean {w['contact_force_mean_n']:.2f} N, "
             f"in contact {w['contact_time_s']:.2f} s; payload held {w['payload_held_s']:.2f} s; "
-            f"push max {w['push_force_max_n']:.1f} N"]
+            f"push max {w['push_force_max_n']:.1f} N"] + _grasp_lines(s)
+
+
+def _grasp_lines(s: dict) -> list[str]:
+    grasp = s["world"].get("payload_grasp")
+    if grasp is None:
+        return []
+    payload = s.get("config", {}).get("scenario", {}).get("payload", {})
+    grasp_s, tolerance = payload.get("grasp_s"), payload.get("grasp_tolerance_m")
+    when = "" if grasp_s is None else f" at {grasp_s:.2f} s"
+    if grasp == GRASP_PENDING:
+        return [f"  payload grasp        not tried: the flight ended before it{when}"]
+    distance = f"the EE {s['world']['payload_grasp_distance_m'] * 1e3:.1f} mm from it"
+    reach = "" if tolerance is None else f" (tolerance {tolerance * 1e3:.1f} mm)"
+    if grasp == GRASP_MISSED:
+        return [f"  payload grasp MISSED{when}: {distance}{reach}; flew on without it"]
+    return [f"  payload grasped{when}: {distance}{reach}"]
 
 
 def _rotor_line(s: dict) -> str:

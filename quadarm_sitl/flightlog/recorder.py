@@ -29,6 +29,7 @@ from quadarm_iface.frames import rotation_from_zyx
 from quadarm_iface.types import Commands
 from quadarm_sim.plant import PlantTruth
 from quadarm_sim.world import WorldState
+from quadarm_sim.world_spec import GRASP_OUTCOMES
 
 from quadarm_sitl.code_version import code_version
 from quadarm_sitl.flightlog import topics as T
@@ -87,7 +88,9 @@ JSON_CHANNELS = {
         "t_s": {"type": "number"}, "wind_world_m_s": _vec(3), "drag_body": _vec(6),
         "contact_force_world_n": _vec(3), "penetration_m": {"type": "number"},
         "ee_v_world_m_s": _vec(3), "push_vehicle_world": _vec(6), "push_ee_world": _vec(6),
-        "payload_held": {"type": "boolean"}, "payload_mass_kg": {"type": "number"}})),
+        "payload_held": {"type": "boolean"}, "payload_mass_kg": {"type": "number"},
+        "payload_grasp": {"type": "string", "enum": list(GRASP_OUTCOMES)},
+        "payload_grasp_distance_m": {"type": "number"}})),
     T.MAVLINK_SIM_TO_CONTROLLER: ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
     T.MAVLINK_CONTROLLER_TO_SIM: ("quadarm.MavlinkMessage", MAVLINK_SCHEMA),
     T.CAN_JOINT_BUS: ("quadarm.CanFrame", _object({
