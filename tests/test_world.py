@@ -24,6 +24,7 @@ from quadarm_sim.world_spec import GRASP_TOLERANCE_M, Payload, WorldSpec
 from quadarm_sitl.config import load_run_config, load_scenario
 from quadarm_sitl.config.files import BUILTIN
 from quadarm_sitl.flight.inproc import run_inproc
+from quadarm_sitl.flight.summary import format_summary
 
 Q0 = [-math.pi / 2, -math.pi / 2, math.pi / 2, 0.0, 0.0]
 
@@ -267,6 +268,24 @@ def test_a_gust_flight_is_the_same_for_its_seed_and_another_for_another(tmp_path
     assert runs["a"]["world"] == runs["b"]["world"]
     assert not np.array_equal(trace["a"], trace["c"])
     assert runs["a"]["world"]["wind_speed_max_m_s"] != runs["c"]["world"]["wind_speed_max_m_s"]
+
+
+def test_a_flight_that_ends_before_the_grasp_time_never_tries_it(tmp_path):
+    """The summary says so (no distance), echoes the place and the default tolerance, and
+    the printed lines say the grasp was not tried."""
+    path = tmp_path / "late.toml"
+    path.write_text(BUILTIN["hover"].read_text().replace("duration_s = 20.0", "duration_s = 1.0")
+                    + '[payload]\nmass_kg = 0.01\nposition_world_m = "ee_reference_at_grasp"\n'
+                      "grasp_s = 1.0\n")
+    summary = run_inproc(load_run_config(overrides={"scenario": str(path), "seed": 1}))
+    assert summary["world"]["payload_grasp"] == "pending"
+    assert summary["world"]["payload_grasp_distance_m"] is None
+    assert summary["world"]["payload_held_s"] == 0.0
+    payload = summary["config"]["scenario"]["payload"]
+    assert payload["position_world_m"] == "ee_reference_at_grasp"
+    assert payload["grasp_tolerance_m"] == GRASP_TOLERANCE_M
+    assert "payload grasp        not tried: the flight ended before it at 1.00 s" in \
+        format_summary(summary)
 
 
 def test_a_still_air_summary_has_no_world():

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 
+import jsonschema
 import numpy as np
 import pytest
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
@@ -21,7 +22,7 @@ from quadarm_sitl.flight.inproc import run_inproc
 from quadarm_sitl.flight.summary import format_summary
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import read_log
-from quadarm_sitl.flightlog.recorder import FlightRecorder
+from quadarm_sitl.flightlog.recorder import FlightRecorder, channel_spec
 
 WORLD_BUILTINS = ("hover_in_gusts", "helix_in_wind", "pick_and_place", "push_wall")
 
@@ -142,6 +143,9 @@ def test_a_grasp_ordered_far_from_the_payload_is_missed_and_the_flight_goes_on(t
     assert world["payload_grasp"] == "missed" and world["payload_held_s"] == 0.0
     assert world["payload_grasp_distance_m"] == pytest.approx(distance, abs=1e-9)
     records = [d for _t, d in log.topic(T.WORLD)]
+    schema = jsonschema.Draft202012Validator(json.loads(channel_spec(T.WORLD).schema_data))
+    for d in records[:: len(records) // 20] + records[-1:]:
+        schema.validate(d)
     assert all(d["payload_mass_kg"] == 0.0 and not d["payload_held"] for d in records)
     assert all(d["payload_grasp"] == ("missed" if d["t_s"] >= 2.0 - 1e-9 else "pending")
                for d in records)
