@@ -78,8 +78,8 @@ class World:
         payload = spec.payload
         self._payload_inertia = (None if payload is None
                                  else payload_inertia(payload, frame.placement))
-        # where the payload sits (world z-up): given, or placed at the reference's
-        # (`place_payload`) once the reference is known
+        # where the payload sits (world z-up): the file's, or `place_payload`'s once the
+        # EE reference is known
         self._payload_place_world_m = (
             None if payload is None or isinstance(payload.position_world_m, str)
             else np.asarray(payload.position_world_m, float))

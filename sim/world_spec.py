@@ -12,7 +12,7 @@ from .wind import WindParams
 
 
 GRASP_TOLERANCE_M = 0.03     # the default reach of a grasp: EE point to payload, metres
-EE_REFERENCE_AT_GRASP = "ee_reference_at_grasp"   # a place: the EE reference's at grasp_s
+EE_REFERENCE_AT_GRASP = "ee_reference_at_grasp"   # a place: where the EE reference is at grasp_s
 
 # What became of a payload's grasp (the world's state, the log, the summary)
 NO_PAYLOAD, GRASP_PENDING, GRASPED, GRASP_MISSED = "none", "pending", "grasped", "missed"

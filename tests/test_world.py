@@ -284,7 +284,7 @@ def test_a_flight_that_ends_before_the_grasp_time_never_tries_it(tmp_path):
     payload = summary["config"]["scenario"]["payload"]
     assert payload["position_world_m"] == "ee_reference_at_grasp"
     assert payload["grasp_tolerance_m"] == GRASP_TOLERANCE_M
-    assert "payload grasp        not tried: the flight ended before it at 1.00 s" in \
+    assert "payload grasp        not tried at 1.00 s: the flight ended before" in \
         format_summary(summary)
 
 

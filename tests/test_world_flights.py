@@ -150,7 +150,8 @@ def test_a_grasp_ordered_far_from_the_payload_is_missed_and_the_flight_goes_on(t
     assert all(d["payload_grasp"] == ("missed" if d["t_s"] >= 2.0 - 1e-9 else "pending")
                for d in records)
     assert recompute_summary(log)["world"] == world
-    assert "payload grasp MISSED" in format_summary(summary)
+    assert (f"payload grasp        MISSED at 2.00 s: the EE {distance * 1e3:.1f} mm from it "
+            "(tolerance 30.0 mm); flew on without it") in format_summary(summary)
 
 
 def test_a_payload_at_the_ee_reference_is_grasped_in_lockstep_as_in_process(tmp_path):

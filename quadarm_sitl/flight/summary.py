@@ -135,19 +135,19 @@ def _world_lines(s: dict) -> list[str]:
 
 
 def _grasp_lines(s: dict) -> list[str]:
-    grasp = s["world"].get("payload_grasp")
+    w = s["world"]
+    grasp = w.get("payload_grasp")
     if grasp is None:
         return []
     payload = s.get("config", {}).get("scenario", {}).get("payload", {})
     grasp_s, tolerance = payload.get("grasp_s"), payload.get("grasp_tolerance_m")
     when = "" if grasp_s is None else f" at {grasp_s:.2f} s"
     if grasp == GRASP_PENDING:
-        return [f"  payload grasp        not tried: the flight ended before it{when}"]
-    distance = f"the EE {s['world']['payload_grasp_distance_m'] * 1e3:.1f} mm from it"
+        return [f"  payload grasp        not tried{when}: the flight ended before"]
     reach = "" if tolerance is None else f" (tolerance {tolerance * 1e3:.1f} mm)"
-    if grasp == GRASP_MISSED:
-        return [f"  payload grasp MISSED{when}: {distance}{reach}; flew on without it"]
-    return [f"  payload grasped{when}: {distance}{reach}"]
+    line = (f"  payload grasp        {'MISSED' if grasp == GRASP_MISSED else grasp}{when}: "
+            f"the EE {w['payload_grasp_distance_m'] * 1e3:.1f} mm from it{reach}")
+    return [line + ("; flew on without it" if grasp == GRASP_MISSED else "")]
 
 
 def _rotor_line(s: dict) -> str:
