@@ -1,7 +1,8 @@
 """The world around the plant (docs/scenarios.md, "The world"): the Dryden gusts' statistics,
 the drag model, the contact force and its generalized force against Pinocchio's own
-external-force dynamics, the payload in the plant's inertia, the determinism of a gust
-flight, and every new scenario key's bad-value error."""
+external-force dynamics, the payload in the plant's inertia (only after a grasp within
+reach of it), the determinism of a gust flight, and every new scenario key's bad-value
+error."""
 
 from __future__ import annotations
 

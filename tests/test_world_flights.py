@@ -1,6 +1,7 @@
 """The world's built-ins flown (docs/scenarios.md, "The world"): over the wire in lockstep
 they fly the in-process flight; a payload's grasp is in the truth and in the EE error, from
-the grasp on only; a contact force is logged as the surface's stiffness times the
+the grasp on only, and a grasp out of the EE's reach is missed, said so, and flown on
+without the payload; a contact force is logged as the surface's stiffness times the
 penetration (plus its damping); `analyze` draws the world beside the errors."""
 
 from __future__ import annotations
