@@ -40,3 +40,25 @@ def test_quick_bench_writes_json_and_table(tmp_path):
     assert result["contention_identical"] and result["contention_ratio"]["median"] > 0
     assert "| in-process tick (log on) |" in (tmp_path / "bench.md").read_text()
     assert "| sweep of 8 in-process flights" in (tmp_path / "bench.md").read_text()
+    # each lockstep process's CPU a tick, from its own clock, beside the in-process tick's
+    cpu = result["lockstep_cpu_aba"]
+    assert min(cpu["simulator"]["median"], cpu["controller"]["median"]) > 0
+    assert cpu["both"]["median"] == pytest.approx(
+        cpu["simulator"]["median"] + cpu["controller"]["median"])
+    assert "| lockstep CPU a tick, both processes and the log |" in \
+        (tmp_path / "bench.md").read_text()
+
+
+def test_the_process_cpu_figures_are_each_process_over_its_ticks_in_aba_units():
+    from quadarm_sitl.bench.suite import _process_cpu
+    flight = {"wire": {"cpu_time_s": {"simulator": 0.9, "controller": 0.6},
+                       "lockstep": {"ticks": 1000}}}
+    baselines = {"cpu": [{"aba_cpu_us": 3.0, "tick_cpu_us": 600.0}],
+                 "parts": [{"parts_aba": {"controller": 80.0}}]}
+    out = _process_cpu([flight], baselines)
+    assert out["lockstep_cpu_aba"]["simulator"]["median"] == pytest.approx(300.0)   # 900 us
+    assert out["lockstep_cpu_aba"]["controller"]["median"] == pytest.approx(200.0)
+    assert out["lockstep_cpu_aba"]["both"]["median"] == pytest.approx(500.0)
+    assert out["inproc_cpu_aba"]["median"] == pytest.approx(200.0)
+    assert out["inproc_cpu_aba_less_controller"]["median"] == pytest.approx(120.0)
+    assert out["controller_wire_aba"]["median"] == pytest.approx(120.0)

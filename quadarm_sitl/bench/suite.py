@@ -12,7 +12,7 @@ from quadarm_sitl.bench.baselines import pacing_loop, udp_ping_pong_ms
 from quadarm_sitl.bench.flights import CONTENDING_PAIRS, contention, run_flight
 from quadarm_sitl.bench.markdown import markdown
 from quadarm_sitl.bench.sweep import SWEEP_FLIGHTS, sweep_speedup
-from quadarm_sitl.bench.ticks import inproc_tick_parts, tick_breakdown_us
+from quadarm_sitl.bench.ticks import inproc_tick_cpu, inproc_tick_parts, tick_breakdown_us
 
 
 def stats(values) -> dict:
@@ -35,7 +35,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
     tmp = Path(tempfile.mkdtemp(prefix="quadarm-bench-"))
     runs = {"lockstep_log_on": [], "lockstep_live": [], "lockstep_log_off": [], "inproc": [],
             "realtime": []}
-    baselines = {"udp": [], "pacing": [], "breakdown": [], "parts": []}
+    baselines = {"udp": [], "pacing": [], "breakdown": [], "parts": [], "cpu": []}
     sweeps, contended = [], []
     for i in range(repeats):
         runs["lockstep_log_on"].append(run_flight([*scenario, "--log", str(tmp / f"l{i}.mcap")], tmp, f"on{i}"))
@@ -50,6 +50,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         baselines["breakdown"].append(tick_breakdown_us(100 if quick else 500, controller,
                                                         vehicle))
         baselines["parts"].append(inproc_tick_parts(quick, controller, vehicle))
+        baselines["cpu"].append(inproc_tick_cpu(quick, controller, vehicle))
         contended.append(contention(tmp, ["--scenario", "builtin:short_hop", *who]))
         sweeps.append(sweep_speedup(tmp / f"sweep{i}", quick, vehicle))
     rtf = lambda key: stats([s["rtf"] for s in runs[key]])                      # noqa: E731
@@ -83,6 +84,7 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
                             for k in baselines["parts"][0]["parts_us"]},
         "inproc_parts_aba": {k: stats([p["parts_aba"][k] for p in baselines["parts"]])
                              for k in baselines["parts"][0]["parts_aba"]},
+        **_process_cpu(runs["lockstep_log_on"], baselines),
         "contention_ratio": stats([c["ratio"] for c in contended]),
         "contention_identical": all(c["identical"] for c in contended),
         "contending_pairs": CONTENDING_PAIRS,
@@ -99,8 +101,15 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
         "inproc_rtf / floor_rtf": med(result["inproc_rtf"]) / med(result["baseline_floor_rtf"]),
         "realtime_miss_pct - pacing_miss_pct": med(result["realtime_deadline_miss_pct"]) - med(result["baseline_pacing_miss_pct"]),
         "latency_p50 / udp_rtt_p50": med(result["latency_p50_ms"]) / med(result["baseline_udp_rtt_ms"]["p50"]),
+        "lockstep_cpu / inproc_cpu": med(result["lockstep_cpu_aba"]["both"]) / med(result["inproc_cpu_aba"]),
+        "simulator_cpu / inproc_cpu_less_controller": med(result["lockstep_cpu_aba"]["simulator"]) / med(result["inproc_cpu_aba_less_controller"]),
     }
     result["targets"] = {
+        "lockstep CPU <= 1.5x in-process": result["ratios"]["lockstep_cpu / inproc_cpu"] <= 1.5,
+        "simulator CPU <= 1.3x in-process less the controller": result["ratios"]["simulator_cpu / inproc_cpu_less_controller"] <= 1.3,
+        "controller's wire work <= 25 ABA": med(result["controller_wire_aba"]) <= 25,
+        "lockstep RTF >= 0.6x the floor's": result["ratios"]["lockstep_rtf_log_on / floor_rtf"] >= 0.6,
+        "latency_p99 <= 1.0 ms": med(result["latency_p99_ms"]) <= 1.0,
         "lockstep_rtf_log_on >= 12": med(result["lockstep_rtf_log_on"]) >= 12,
         "inproc_rtf >= 30": med(result["inproc_rtf"]) >= 30,
         "--live, no client: >= 0.95 of log on": result["ratios"]["lockstep_rtf_live / lockstep_rtf_log_on"] >= 0.95,
@@ -114,3 +123,25 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
     (out_dir / "bench.json").write_text(json.dumps(result, indent=2) + "\n")
     (out_dir / "bench.md").write_text(markdown(result))
     return result
+
+
+def _process_cpu(lockstep: list[dict], baselines: dict) -> dict:
+    """Each lockstep process's CPU time a tick (the summary's `wire.cpu_time_s`, from tick
+    0 to its report), in ABA units of CPU time, beside the in-process tick's (log on); the
+    controller's wire work is its process's CPU less the in-process controller's part
+    (the step and its internals), the simulator's compared with the in-process tick less
+    that part."""
+    aba = statistics.median(c["aba_cpu_us"] for c in baselines["cpu"])
+    inproc = [c["tick_cpu_us"] / aba for c in baselines["cpu"]]
+    controller_part = [p["parts_aba"]["controller"] for p in baselines["parts"]]
+    per_tick = {side: [s["wire"]["cpu_time_s"][side] / s["wire"]["lockstep"]["ticks"] * 1e6
+                       / aba for s in lockstep] for side in ("simulator", "controller")}
+    both = [a + b for a, b in zip(per_tick["simulator"], per_tick["controller"])]
+    part = statistics.median(controller_part)
+    return {"inproc_cpu_aba": stats(inproc),
+            "inproc_cpu_aba_less_controller": stats([v - part for v in inproc]),
+            "lockstep_cpu_aba": {"simulator": stats(per_tick["simulator"]),
+                                 "controller": stats(per_tick["controller"]),
+                                 "both": stats(both)},
+            "controller_wire_aba": stats([v - part for v in per_tick["controller"]]),
+            "aba_cpu_us": stats([c["aba_cpu_us"] for c in baselines["cpu"]])}

@@ -101,15 +101,30 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
     return out
 
 
-def inproc_tick_parts(quick: bool, controller: str | None = None,
-                      vehicle: str | None = None) -> dict:
-    """The in-process tick of the run (short_hop when `quick`), log on, part by part in us
-    and in ABA units (quadarm_sitl.flight.tick_cost.tick_in_aba_units)."""
+def _bench_config(quick: bool, vehicle: str | None):
     from quadarm_sitl.commands.common import vehicle_overrides
     from quadarm_sitl.config import load_run_config
-    from quadarm_sitl.flight.tick_cost import tick_in_aba_units
 
     overrides = vehicle_overrides(vehicle, None)
     if quick:
         overrides["scenario"] = "builtin:short_hop"
-    return tick_in_aba_units(load_run_config(overrides=overrides), controller, log=True)
+    return load_run_config(overrides=overrides)
+
+
+def inproc_tick_parts(quick: bool, controller: str | None = None,
+                      vehicle: str | None = None) -> dict:
+    """The in-process tick of the run (short_hop when `quick`), log on, part by part in us
+    and in ABA units (quadarm_sitl.flight.tick_cost.tick_in_aba_units)."""
+    from quadarm_sitl.flight.tick_cost import tick_in_aba_units
+
+    return tick_in_aba_units(_bench_config(quick, vehicle), controller, log=True)
+
+
+def inproc_tick_cpu(quick: bool, controller: str | None = None,
+                    vehicle: str | None = None) -> dict:
+    """The in-process tick of the run, log on, in CPU time (us and ABA units of CPU time),
+    the measure the wire's processes are held to."""
+    from quadarm_sitl.flight.tick_cost import tick_cpu_in_aba_units
+
+    return tick_cpu_in_aba_units(_bench_config(quick, vehicle), flights=1, log=True,
+                                 controller_spec=controller)
