@@ -46,7 +46,7 @@ def _load(args):
         cfg = load_run_config(args.config, overrides={
             **vehicle_overrides(getattr(args, "vehicle", None), args.gains),
             "conditions": args.conditions, "seed": args.seed,
-            "scenario": args.scenario, "faults": parse_fault_options(args.fault),
+            "scenario": _absolute(args.scenario), "faults": parse_fault_options(args.fault),
             "gains_file": _absolute(getattr(args, "gains_file", None)),
             "controller": _absolute_controller(getattr(args, "controller", None))})
         check_instance(cfg.wire, args.instance or 0)
