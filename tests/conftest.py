@@ -151,6 +151,7 @@ MODULE_MARKS = {
     "test_spec_recipes": ("slow", "netns"),
     "test_sweeps": ("slow", "netns", "ray"),
     "test_sweeps_cluster": ("slow", "netns", "ray"),
+    "test_sweeps_report": ("ray",),
     "test_user_internals": ("slow", "netns"),
     "test_vcan_vm": ("slow", "vm"),
     "test_wire": ("slow", "netns"),
@@ -184,6 +185,35 @@ def pytest_collection_modifyitems(config, items):
         for name in MODULE_MARKS.get(_module(item), ()):
             item.add_marker(name)
     items.sort(key=lambda item: -MODULE_SECONDS.get(_module(item), 0))   # a stable sort
+
+
+# Ray keeps its token in HOME (~/.ray/auth_token): a local instance makes one there when
+# there is none, and every `ray start` and driver reads it. A Ray test gets a HOME of its
+# own, empty at its start (no token, whatever ran before it or on this machine), outside
+# its tmp_path (a test may hide that folder from a node); a Ray module's module-scoped
+# fixtures (a sweep flown once for its tests) get one of the module's.
+def _empty_home(tmp_path_factory) -> str:
+    return str(tmp_path_factory.mktemp("home"))
+
+
+def _starts_ray(module) -> bool:
+    return "ray" in MODULE_MARKS.get(module.__name__.rpartition(".")[2], ())
+
+
+@pytest.fixture(scope="module", autouse=True)
+def ray_module_home(request, tmp_path_factory):
+    if not _starts_ray(request.module):
+        yield
+        return
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("HOME", _empty_home(tmp_path_factory))
+        yield
+
+
+@pytest.fixture(autouse=True)
+def ray_test_home(request, tmp_path_factory, monkeypatch):
+    if request.node.get_closest_marker("ray") is not None:
+        monkeypatch.setenv("HOME", _empty_home(tmp_path_factory))
 
 
 @pytest.fixture(autouse=True)

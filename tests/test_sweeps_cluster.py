@@ -17,6 +17,7 @@ namespace of its own, as `quadarm-sitl run` always does).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import os
 import re
@@ -38,11 +39,13 @@ from quadarm_sitl.sweeps.results import flatten
 from quadarm_sitl.sweeps.spec import load_sweep
 from quadarm_sitl.wire.pair import NETNS_ENV, NETNS_SETUP
 
-RAY = shutil.which("ray") or str(Path(sys.executable).with_name("ray"))
+# the `ray` command (its console script's entry point) of this Python: the nodes import
+# the code the driver imports, whichever `ray` is first on PATH
+RAY = [sys.executable, "-m", "ray.scripts.scripts"]
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
 
 pytestmark = [
-    pytest.mark.skipif(not Path(RAY).exists(), reason="the `ray` command is not installed"),
+    pytest.mark.skipif(importlib.util.find_spec("ray") is None, reason="Ray is not installed"),
     pytest.mark.skipif(shutil.which("nsenter") is None, reason="nsenter (util-linux) is missing"),
     pytest.mark.skipif(not have_netns(), reason="cannot make a private network namespace "
                                                 "here (unshare -rn, ip)"),
@@ -207,6 +210,16 @@ def _alive_nodes(cluster: Cluster) -> tuple[int, list[str], str]:
     return len(ips), ips, ""
 
 
+def make_token(env: dict) -> str:
+    """The cluster's token, made in env's HOME (docs/sweeps.md, "The cluster's token"):
+    every node and driver of the test shares that HOME, as each machine of a cluster
+    holds a copy of it."""
+    proc = subprocess.run([*RAY, "get-auth-token", "--generate"], capture_output=True,
+                          text=True, timeout=60, env=env)
+    assert proc.returncode == 0 and proc.stdout, proc.stderr
+    return proc.stdout
+
+
 def start_cluster(temp_dir: Path, node2_cpus: int = 1, node2_prefix: tuple[str, ...] = ()
                   ) -> Cluster:
     """The head, then the second node (`node2_prefix`: what it is started under inside the
@@ -214,7 +227,8 @@ def start_cluster(temp_dir: Path, node2_cpus: int = 1, node2_prefix: tuple[str, 
     gcs_port, client_port = _free_tcp_ports(2)
     env = _env()
     logs = {name: temp_dir / f"{name}.log" for name in ("head", "node2")}
-    head_cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, RAY, "start", "--head",
+    make_token(env)
+    head_cmd = ["unshare", "-rn", "sh", "-c", NETNS_SETUP, *RAY, "start", "--head",
                 "--port", str(gcs_port), "--include-dashboard", "false",
                 "--ray-client-server-port", str(client_port),
                 *_node_args(temp_dir, (20000, 20031))]
@@ -231,7 +245,7 @@ def start_cluster(temp_dir: Path, node2_cpus: int = 1, node2_prefix: tuple[str, 
         if head.poll() is not None or time.monotonic() > deadline:
             raise RuntimeError(f"the head did not start:\n{cluster.log_tails()}")
         time.sleep(0.05)
-    node2_cmd = [*nsenter, *node2_prefix, RAY, "start", "--address", cluster.address,
+    node2_cmd = [*nsenter, *node2_prefix, *RAY, "start", "--address", cluster.address,
                  *_node_args(temp_dir, (20100, 20131), node2_cpus)]
     with logs["node2"].open("w") as log:
         cluster.nodes["node2"] = subprocess.Popen(
@@ -636,4 +650,3 @@ def test_a_driver_on_a_machine_without_a_node_flies_through_ray_client(cluster, 
     assert driver.returncode == 0, stdout + stderr[-3000:] + client_logs
     assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in stdout, stdout
     assert watch.nodes_flying, "no flight ran on the cluster's nodes"
-
