@@ -12,6 +12,10 @@ is `ray start --head --block` in that namespace, the second node `ray start --ad
 the teardown ends those and checks that nothing of them is left. The sweep's driver runs
 in the namespace too; the flights flown alone run outside it (a wire flight makes a
 namespace of its own, as `quadarm-sitl run` always does).
+
+The cluster's token: docs/sweeps.md's recipe typed as written (`ray start` without
+`--block`) by machines that are each a HOME of their own, in one private network and
+process namespace that ends with the test, Ray's processes with it.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import importlib.util
 import json
 import os
 import re
+import shlex
 import shutil
 import signal
 import socket
@@ -650,3 +655,123 @@ def test_a_driver_on_a_machine_without_a_node_flies_through_ray_client(cluster, 
     assert driver.returncode == 0, stdout + stderr[-3000:] + client_logs
     assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in stdout, stdout
     assert watch.nodes_flying, "no flight ran on the cluster's nodes"
+
+
+# -- the cluster's token: the recipe of docs/sweeps.md, each machine a HOME of its own -----
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "sweeps.md"
+# what docs/sweeps.md's cluster recipe has each machine type, in its order
+RECIPE = {
+    "make the token (head)": "ray get-auth-token --generate",
+    "put its copy in place (each other machine)":
+        "mkdir -m 700 -p ~/.ray && install -m 600 auth_token ~/.ray/auth_token",
+    "start the head": "ray start --head --port 6379 --num-cpus N",
+    "join (a node)": "ray start --address HEAD_IP:6379 --num-cpus N",
+    "check": "ray status --address HEAD_IP:6379",
+    "fly": "quadarm-sitl sweep SWEEP.toml --out DIR --address HEAD_IP:6379",
+}
+# `ray start` here: in a namespace whose one interface is loopback, Ray cannot find the
+# machine's address itself
+ON_LOOPBACK = " --node-ip-address 127.0.0.1"
+
+
+def cluster_recipe() -> list[str]:
+    """RECIPE's commands, each checked to stand as a command line of the doc's cluster
+    section, in RECIPE's order."""
+    text = DOCS.read_text()
+    section = text[text.index("\n## A Ray cluster of two"):]
+    section = section[:section.index("\n## ", 1)]
+    lines = [line.strip() for line in section.splitlines() if line.startswith("    ")]
+    where = []
+    for step, command in RECIPE.items():
+        assert command in lines, f"docs/sweeps.md's cluster recipe: no `{command}` ({step})"
+        where.append(lines.index(command))
+    assert where == sorted(where), f"docs/sweeps.md: the recipe's steps out of order: {where}"
+    return list(RECIPE.values())
+
+
+def typed(command: str, **words: str) -> str:
+    """A command of the doc as this test types it: `ray` and `quadarm-sitl` of this
+    Python, `ray start` on loopback, and the doc's placeholders replaced by `words`."""
+    for name, ours in (("ray", RAY), ("quadarm-sitl", CLI)):
+        if command.startswith(name + " "):
+            command = shlex.join(ours) + command[len(name):]
+    if " start " in command:
+        command += ON_LOOPBACK
+    for word, value in words.items():
+        command = command.replace(word, value)
+    return command
+
+
+@dataclass
+class Machines:
+    """Machines of a cluster on loopback: one private network and process namespace,
+    each machine a HOME of its own (its ~/.ray/auth_token)."""
+    nsenter: list[str]
+    env: dict
+
+    def type(self, command: str, home: Path, timeout: float = 300
+             ) -> subprocess.CompletedProcess:
+        home.mkdir(mode=0o700, exist_ok=True)
+        return subprocess.run([*self.nsenter, f"--wd={home}", "sh", "-c", command],
+                              capture_output=True, text=True, timeout=timeout,
+                              env=dict(self.env, HOME=str(home)))
+
+
+@contextlib.contextmanager
+def machines_on_loopback():
+    """Machines (above); at the end `ray stop` inside (it sees the namespace's processes
+    only), then the namespace's first process killed, which ends any left."""
+    ray_tmp = Path(tempfile.mkdtemp(prefix="rq", dir="/tmp"))   # Ray's socket paths: short
+    holder = subprocess.Popen(["unshare", "-rnpf", "--mount-proc", "sh", "-c", NETNS_SETUP,
+                               "sleep", "infinity"], stdin=subprocess.DEVNULL,
+                              start_new_session=True)
+    try:
+        deadline = time.monotonic() + 10
+        while not (first := Path(f"/proc/{holder.pid}/task/{holder.pid}/children")
+                   .read_text().split()):
+            assert holder.poll() is None and time.monotonic() < deadline, \
+                "no private network and process namespace here (unshare -rnpf)"
+            time.sleep(0.05)
+        nsenter = ["nsenter", "--target", first[0], "--user", "--net", "--pid", "--mount",
+                   "--preserve-credentials"]
+        machines = Machines(nsenter, dict(_env(), RAY_TMPDIR=str(ray_tmp)))
+        try:
+            yield machines
+        finally:
+            machines.type(shlex.join([*RAY, "stop"]), ray_tmp / "stop", timeout=120)
+            os.kill(int(first[0]), signal.SIGKILL)
+    finally:
+        holder.wait(GONE_WITHIN_S)
+        shutil.rmtree(ray_tmp, ignore_errors=True)
+
+
+def _typed_ok(machines: Machines, command: str, home: Path) -> subprocess.CompletedProcess:
+    proc = machines.type(command, home)
+    assert proc.returncode == 0, f"`{command}`: exit {proc.returncode}\n{proc.stdout}\n" \
+                                 f"{proc.stderr[-3000:]}"
+    return proc
+
+
+def test_the_documented_token_steps_fly_a_sweep_from_fresh_machines(tmp_path):
+    """docs/sweeps.md's cluster recipe as written, on two machines whose HOMEs start
+    empty: the head makes the token, the other machine gets its copy (the test carries
+    the file), the head starts, the other joins as a node, checks and flies a sweep."""
+    make, place, start_head, join, check, fly = cluster_recipe()
+    sweep_file = tmp_path / "hop.toml"
+    sweep_file.write_text(SHORT_HOP.format(name="recipe", transport="inproc"))
+    words = {"HEAD_IP": "127.0.0.1", "--num-cpus N": "--num-cpus 1",
+             "SWEEP.toml": shlex.quote(str(sweep_file)), "DIR": shlex.quote(str(tmp_path / "out"))}
+    head, node = tmp_path / "head", tmp_path / "node"
+    with machines_on_loopback() as machines:
+        token = _typed_ok(machines, typed(make), head).stdout
+        node.mkdir(mode=0o700)
+        (node / "auth_token").write_text(token)               # carried to the other machine
+        _typed_ok(machines, typed(place), node)
+        assert (node / ".ray" / "auth_token").read_text() == \
+            (head / ".ray" / "auth_token").read_text() == token
+        _typed_ok(machines, typed(start_head, **words), head)
+        _typed_ok(machines, typed(join, **words), node)
+        status = _typed_ok(machines, typed(check, **words), node).stdout
+        proc = _typed_ok(machines, typed(fly, **words), node)
+    assert len(re.findall(r"^ 1 node_[0-9a-f]+$", status, re.M)) == 2, status
+    assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in proc.stdout, proc.stdout
