@@ -752,6 +752,20 @@ def _typed_ok(machines: Machines, command: str, home: Path) -> subprocess.Comple
     return proc
 
 
+ACTIVE_NODE = r"^ 1 node_[0-9a-f]+$"         # a line of `ray status`'s "Active:" list
+
+
+def checked_until_both_nodes_are_there(machines: Machines, check: str, home: Path) -> str:
+    """`ray status`, again until it lists two active nodes or CLUSTER_START_S have gone by:
+    it shows what Ray's autoscaler last saw, which may lag a node that has just joined."""
+    deadline = time.monotonic() + CLUSTER_START_S
+    while True:
+        status = _typed_ok(machines, check, home).stdout
+        if len(re.findall(ACTIVE_NODE, status, re.M)) >= 2 or time.monotonic() > deadline:
+            return status
+        time.sleep(2.0)
+
+
 def test_the_documented_token_steps_fly_a_sweep_from_fresh_machines(tmp_path):
     """docs/sweeps.md's cluster recipe as written, on two machines whose HOMEs start
     empty: the head makes the token, the other machine gets its copy (the test carries
@@ -771,7 +785,7 @@ def test_the_documented_token_steps_fly_a_sweep_from_fresh_machines(tmp_path):
             (head / ".ray" / "auth_token").read_text() == token
         _typed_ok(machines, typed(start_head, **words), head)
         _typed_ok(machines, typed(join, **words), node)
-        status = _typed_ok(machines, typed(check, **words), node).stdout
+        status = checked_until_both_nodes_are_there(machines, typed(check, **words), node)
         proc = _typed_ok(machines, typed(fly, **words), node)
-    assert len(re.findall(r"^ 1 node_[0-9a-f]+$", status, re.M)) == 2, status
+    assert len(re.findall(ACTIVE_NODE, status, re.M)) == 2, status
     assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in proc.stdout, proc.stdout
