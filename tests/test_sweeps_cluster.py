@@ -669,9 +669,11 @@ RECIPE = {
     "check": "ray status --address HEAD_IP:6379",
     "fly": "quadarm-sitl sweep SWEEP.toml --out DIR --address HEAD_IP:6379",
 }
+HEAD = "127.0.0.1:6379"
 # `ray start` here: in a namespace whose one interface is loopback, Ray cannot find the
 # machine's address itself
 ON_LOOPBACK = " --node-ip-address 127.0.0.1"
+TOKEN_FIX = re.escape("copy the head's token (`ray get-auth-token` there) to ~/.ray/auth_token")
 
 
 def cluster_recipe() -> list[str]:
@@ -789,3 +791,48 @@ def test_the_documented_token_steps_fly_a_sweep_from_fresh_machines(tmp_path):
         proc = _typed_ok(machines, typed(fly, **words), node)
     assert len(re.findall(ACTIVE_NODE, status, re.M)) == 2, status
     assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in proc.stdout, proc.stdout
+
+
+TUNE_ONE_TRIAL = HOP_TUNE.replace("trials = 3", "trials = 1")
+
+
+def test_a_driver_without_the_clusters_token_stops_with_one_line_naming_the_fix(tmp_path):
+    """A head with its token; drivers with none, with another machine's token, with
+    RAY_AUTH_TOKEN_PATH naming no file, and with RAY_AUTH_MODE=disabled: `sweep` and
+    `tune` exit 2 with one line naming the fix, and fly nothing."""
+    sweep_file, tune_file = tmp_path / "hop.toml", tmp_path / "tune.toml"
+    sweep_file.write_text(SHORT_HOP.format(name="refused", transport="inproc"))
+    tune_file.write_text(TUNE_ONE_TRIAL)
+    make, _place, start_head, *_ = cluster_recipe()
+    head, other = tmp_path / "head", tmp_path / "other"
+    refused = r"refused this machine's token \(from ~/\.ray/auth_token\): "
+    cases = [   # (the driver's HOME, its environment, the command, what its line says)
+        (tmp_path / "empty", "", "sweep", "no Ray token on this machine .*: " + TOKEN_FIX),
+        (tmp_path / "empty", "", "tune", "no Ray token on this machine .*: " + TOKEN_FIX),
+        (other, "", "sweep", refused + TOKEN_FIX),
+        (other, "", "tune", refused + TOKEN_FIX),
+        (other, "RAY_AUTH_TOKEN_PATH=/nonexistent/token ", "sweep",
+         "RAY_AUTH_TOKEN_PATH=/nonexistent/token: no Ray token there: copy the head's token "
+         r"\(`ray get-auth-token` there\) into that file"),
+        (tmp_path / "empty", "RAY_AUTH_MODE=disabled ", "sweep",
+         "runs with RAY_AUTH_MODE=disabled: unset RAY_AUTH_MODE and " + TOKEN_FIX),
+    ]
+    problems = []
+    with machines_on_loopback() as machines:
+        _typed_ok(machines, typed(make), head)
+        _typed_ok(machines, typed(make), other)                # a token, not the head's
+        _typed_ok(machines, typed(start_head, **{"--num-cpus N": "--num-cpus 1"}), head)
+        for n, (home, env, kind, says) in enumerate(cases):
+            path = sweep_file if kind == "sweep" else tune_file
+            out = tmp_path / f"out{n}"
+            proc = machines.type(f"{env}{shlex.join(CLI)} {kind} {path} --out {out} "
+                                 f"--address {HEAD} --quiet", home)
+            errors = [line for line in proc.stderr.splitlines()
+                      if line.startswith("quadarm-sitl: configuration error: ")]
+            line = errors[0] if errors else ""
+            if (proc.returncode != 2 or len(errors) != 1 or "Traceback" in proc.stderr
+                    or not re.search(says, line)
+                    or list(out.glob("flights/*"))):
+                problems.append(f"{env}{kind} from {home.name}: exit {proc.returncode}, "
+                                f"{line or proc.stderr[-1500:]}")
+    assert not problems, "\n".join(problems)

@@ -77,7 +77,7 @@ def _out(path: str) -> Path | None:
 
 
 def cmd_sweep(args) -> int:
-    from quadarm_sitl.sweeps.engine import CodeMismatch, finished, run_flights
+    from quadarm_sitl.sweeps.engine import ClusterRefused, finished, run_flights
     from quadarm_sitl.sweeps.report import write_report
     from quadarm_sitl.sweeps.results import rows, write_tables
     from quadarm_sitl.sweeps.spec import load_sweep
@@ -95,7 +95,7 @@ def cmd_sweep(args) -> int:
     interrupted = False
     try:
         summaries = run_flights(flights, out, args.address, progress=not args.quiet)
-    except CodeMismatch as exc:
+    except ClusterRefused as exc:
         _config_error(exc)
         return EXIT_CONFIG
     except KeyboardInterrupt:
@@ -117,7 +117,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_tune(args) -> int:
-    from quadarm_sitl.sweeps.engine import CodeMismatch
+    from quadarm_sitl.sweeps.engine import ClusterRefused
     from quadarm_sitl.sweeps.tune import load_tune, tune_and_report
     tune = _load(load_tune, args.tune)
     if tune is None:
@@ -132,7 +132,7 @@ def cmd_tune(args) -> int:
     try:
         result = tune_and_report(tune, out, args.address, progress=not args.quiet)
         raise_if_stopped()           # a stop that came as it ended, its raise lost
-    except (ConfigError, CodeMismatch) as exc:
+    except (ConfigError, ClusterRefused) as exc:
         _config_error(exc)
         return EXIT_CONFIG
     except KeyboardInterrupt:

@@ -28,6 +28,7 @@ from typing import Callable, Iterable
 from quadarm_sitl.code_version import code_version
 from quadarm_sitl.flight.summary import write_summary
 
+from .ray_token import refusal
 from .spec import Flight, write_flight_files
 
 log = logging.getLogger(__name__)
@@ -119,20 +120,48 @@ MAX_RETRIES = 3
 IN_FLIGHT_PER_CPU = 2       # flights submitted ahead of the results: twice the CPUs
 
 
-class CodeMismatch(RuntimeError):
+class ClusterRefused(RuntimeError):
+    """The cluster cannot fly this driver's flights, and nothing flew: a configuration
+    error, its message one line naming the fix."""
+
+
+class CodeMismatch(ClusterRefused):
     """A node of the cluster runs other code than the driver (quadarm_sitl.code_version)."""
+
+
+class TokenRefused(ClusterRefused):
+    """Ray refused this driver's token, or its lack of one (quadarm_sitl.sweeps.ray_token)."""
 
 
 def start_ray(address: str | None) -> Callable[[], None]:
     """Connect to the cluster at `address`, or start a local Ray instance (Ray counts the
     CPUs this process may use, container and cpuset limits included) on 127.0.0.1; then
-    check that every node runs the driver's code. Returns what ends it (ray.shutdown: for
-    a local instance, stops the processes it started; for a cluster, disconnects).
-    ray.init installs a SIGTERM handler of its own: the caller's is put back."""
+    check that every node runs the driver's code (TokenRefused, CodeMismatch: nothing
+    flew). Returns what ends it (ray.shutdown: for a local instance, stops the processes
+    it started; for a cluster, disconnects). ray.init installs a SIGTERM handler of its
+    own: the caller's is put back."""
     import ray
     if _stopping is not None:
         _stopping.join()                      # the last session first ends
     sigterm = signal.getsignal(signal.SIGTERM)
+    try:
+        _init(address)
+    except ray.exceptions.AuthenticationError as exc:
+        ray.shutdown()                        # what the refused connection left, if any
+        raise TokenRefused(refusal(address)) from exc
+    finally:
+        if sigterm is not None:
+            signal.signal(signal.SIGTERM, sigterm)
+    try:
+        check_nodes_code()
+    except BaseException:
+        ray.shutdown()
+        raise
+    return ray.shutdown
+
+
+def _init(address: str | None) -> None:
+    import ray
     if address and address.startswith("ray://"):
         _connect_client(address)
     elif address:
@@ -140,14 +169,6 @@ def start_ray(address: str | None) -> Callable[[], None]:
     else:
         ray.init(address="local", include_dashboard=False, _node_ip_address="127.0.0.1",
                  log_to_driver=False)
-    if sigterm is not None:
-        signal.signal(signal.SIGTERM, sigterm)
-    try:
-        check_nodes_code()
-    except BaseException:
-        ray.shutdown()
-        raise
-    return ray.shutdown
 
 
 CLIENT_CONNECT_ATTEMPTS = 5
