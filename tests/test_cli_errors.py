@@ -185,6 +185,28 @@ def test_an_instance_past_the_last_port_or_group_is_refused(command, instance, w
     assert_one_line_error(cli(command, "--instance", instance, timeout=60), *words)
 
 
+SWEEP_OF_ONE = '[base]\nscenario = "builtin:short_hop"\n[axes]\nseed = [1]\n'
+TUNE_OF_ONE = ('[tune]\ntrials = 1\nseeds = [1]\nfresh_seeds = [2]\n[base]\n'
+               'scenario = "builtin:short_hop"\n[objective]\nee_pos_err_max_m = 0.04\n'
+               '[params]\nposition_kp = {uniform = [2.5, 3.5]}\n')
+
+
+@pytest.mark.parametrize("command, text", [("sweep", SWEEP_OF_ONE), ("tune", TUNE_OF_ONE)])
+def test_a_ray_auth_mode_ray_does_not_take_is_a_one_line_error(command, text):
+    """Refused before Ray starts (no traceback from inside it): the line after the
+    command's banner names RAY_AUTH_MODE and the values Ray takes."""
+    with open(f"{command}.toml", "w") as f:
+        f.write(text)
+    proc = cli(command, f"{command}.toml", "--out", "out", "--address", "127.0.0.1:9",
+               env=dict(os.environ, RAY_AUTH_MODE="off"))
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
+    banner, line = proc.stderr.strip().splitlines()
+    assert banner.startswith(f"quadarm-sitl {command} {command}: "), banner
+    assert line.startswith("quadarm-sitl: configuration error: RAY_AUTH_MODE='off': Ray "
+                           "takes 'token' (the default, when it is unset) or 'disabled'"), line
+
+
 # --------------------------------------------------------------------------------------
 # Item 12: a cut log, recovered into a complete, indexed MCAP
 

@@ -28,7 +28,7 @@ from typing import Callable, Iterable
 from quadarm_sitl.code_version import code_version
 from quadarm_sitl.flight.summary import write_summary
 
-from .ray_token import refusal
+from .ray_token import auth_mode_problem, refusal
 from .spec import Flight, write_flight_files
 
 log = logging.getLogger(__name__)
@@ -121,8 +121,8 @@ IN_FLIGHT_PER_CPU = 2       # flights submitted ahead of the results: twice the 
 
 
 class ClusterRefused(RuntimeError):
-    """The cluster cannot fly this driver's flights, and nothing flew: a configuration
-    error, its message one line naming the fix."""
+    """Ray cannot fly this driver's flights, and nothing flew: a configuration error, its
+    message one line naming the fix."""
 
 
 class CodeMismatch(ClusterRefused):
@@ -130,7 +130,8 @@ class CodeMismatch(ClusterRefused):
 
 
 class TokenRefused(ClusterRefused):
-    """Ray refused this driver's token, or its lack of one (quadarm_sitl.sweeps.ray_token)."""
+    """Ray refused this driver's token, or its lack of one, or its RAY_AUTH_MODE
+    (quadarm_sitl.sweeps.ray_token)."""
 
 
 def start_ray(address: str | None) -> Callable[[], None]:
@@ -141,6 +142,8 @@ def start_ray(address: str | None) -> Callable[[], None]:
     it started; for a cluster, disconnects). ray.init installs a SIGTERM handler of its
     own: the caller's is put back."""
     import ray
+    if (problem := auth_mode_problem()) is not None:
+        raise TokenRefused(problem)
     if _stopping is not None:
         _stopping.join()                      # the last session first ends
     sigterm = signal.getsignal(signal.SIGTERM)

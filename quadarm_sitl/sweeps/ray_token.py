@@ -2,7 +2,8 @@
 cluster's token"): why the cluster refused this driver, and the fix, in one line.
 
 Ray (2.61) asks every process of a cluster, each node and each driver, for the cluster's
-token, unless RAY_AUTH_MODE is "disabled" on all of them. A process takes its token from
+token, unless RAY_AUTH_MODE is "disabled" on all of them (it takes "token", the default
+when unset, or "disabled", in any case, and refuses anything else). A process takes its token from
 RAY_AUTH_TOKEN, else from the file RAY_AUTH_TOKEN_PATH names, else from ~/.ray/auth_token,
 in that order: the first that is set, even when it holds no token (then Ray refuses
 rather than look further).
@@ -17,6 +18,20 @@ DOCS = "docs/sweeps.md, \"The cluster's token\""
 HEAD_TOKEN = "the head's token (`ray get-auth-token` there)"
 TOKEN_FILE = Path(".ray") / "auth_token"     # in HOME, where Ray keeps a token
 IN_HOME = f"~/{TOKEN_FILE}"
+AUTH_MODES = ("token", "disabled")           # RAY_AUTH_MODE's values, in any case
+
+
+def auth_mode_problem() -> str | None:
+    """What Ray would refuse in RAY_AUTH_MODE (one line naming the fix), None if nothing."""
+    mode = os.environ.get("RAY_AUTH_MODE")
+    if mode is None or mode.lower() in AUTH_MODES:
+        return None
+    return (f"RAY_AUTH_MODE={mode!r}: Ray takes 'token' (the default, when it is unset) "
+            f"or 'disabled' ({DOCS})")
+
+
+def _auth_disabled() -> bool:
+    return os.environ.get("RAY_AUTH_MODE", "").lower() == "disabled"
 
 
 def _holds_a_token(path: Path) -> bool:
@@ -53,7 +68,7 @@ def refusal(address: str | None) -> str:
     source, found = token_source()
     if not found and source != IN_HOME:
         return f"{source}: no Ray token there: {_fix(source)} ({DOCS})"
-    if os.environ.get("RAY_AUTH_MODE", "").strip().lower() == "disabled":
+    if _auth_disabled():
         return (f"{where}: the Ray cluster asks for its token, and this driver runs with "
                 f"RAY_AUTH_MODE=disabled: unset RAY_AUTH_MODE and {_fix(source)} ({DOCS})")
     if not found:
