@@ -176,8 +176,12 @@ MODULE_SECONDS = {
 }
 
 
+def _module_name(module) -> str:
+    return module.__name__.rpartition(".")[2]
+
+
 def _module(item) -> str:
-    return item.module.__name__.rpartition(".")[2]
+    return _module_name(item.module)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -197,7 +201,7 @@ def _empty_home(tmp_path_factory) -> str:
 
 
 def _starts_ray(module) -> bool:
-    return "ray" in MODULE_MARKS.get(module.__name__.rpartition(".")[2], ())
+    return "ray" in MODULE_MARKS.get(_module_name(module), ())
 
 
 @pytest.fixture(scope="module", autouse=True)
