@@ -51,7 +51,8 @@ def test_quick_bench_writes_json_and_table(tmp_path):
 
 def test_the_process_cpu_figures_are_each_process_over_its_ticks_in_aba_units():
     from quadarm_sitl.bench.suite import _process_cpu
-    flight = {"wire": {"cpu_time_s": {"simulator": 0.9, "controller": 0.6},
+    flight = {"wire": {"cpu_time_s": {"simulator": 0.9, "controller": 0.6,
+                                      "simulator_wire": 0.3, "controller_step": 0.36},
                        "lockstep": {"ticks": 1000}}}
     baselines = {"cpu": [{"aba_cpu_us": 3.0, "tick_cpu_us": 600.0}],
                  "parts": [{"parts_aba": {"controller": 80.0}}]}
@@ -61,4 +62,6 @@ def test_the_process_cpu_figures_are_each_process_over_its_ticks_in_aba_units():
     assert out["lockstep_cpu_aba"]["both"]["median"] == pytest.approx(500.0)
     assert out["inproc_cpu_aba"]["median"] == pytest.approx(200.0)
     assert out["inproc_cpu_aba_less_controller"]["median"] == pytest.approx(120.0)
-    assert out["controller_wire_aba"]["median"] == pytest.approx(120.0)
+    assert out["controller_wire_aba"]["median"] == pytest.approx(80.0)     # 600 - 360 us
+    assert out["lockstep_cpu_aba"]["simulator_flight"]["median"] == pytest.approx(200.0)
+    assert out["controller_step_over_inproc"]["median"] == pytest.approx(1.5)   # 120 / 80

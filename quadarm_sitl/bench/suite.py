@@ -126,22 +126,29 @@ def run_bench(out_dir: Path, quick: bool, repeats: int, controller: str | None =
 
 
 def _process_cpu(lockstep: list[dict], baselines: dict) -> dict:
-    """Each lockstep process's CPU time a tick (the summary's `wire.cpu_time_s`, from tick
-    0 to its report), in ABA units of CPU time, beside the in-process tick's (log on); the
-    controller's wire work is its process's CPU less the in-process controller's part
-    (the step and its internals), the simulator's compared with the in-process tick less
-    that part."""
+    """Each lockstep process's CPU time a tick (the summary's `wire.cpu_time_s`: each
+    process's own clock from tick 0 to its report, and of it the wire's work in the
+    simulator and the step in the controller), in ABA units of CPU time, beside the
+    in-process tick's (log on) and its controller part. What is not the wire's in each
+    process (the simulator's flight, the controller's step) is the in-process work done
+    once a tick after a wait instead of back to back: its ratio to the in-process part is
+    what the machine makes of that (cold caches after a sleep)."""
     aba = statistics.median(c["aba_cpu_us"] for c in baselines["cpu"])
     inproc = [c["tick_cpu_us"] / aba for c in baselines["cpu"]]
-    controller_part = [p["parts_aba"]["controller"] for p in baselines["parts"]]
-    per_tick = {side: [s["wire"]["cpu_time_s"][side] / s["wire"]["lockstep"]["ticks"] * 1e6
-                       / aba for s in lockstep] for side in ("simulator", "controller")}
-    both = [a + b for a, b in zip(per_tick["simulator"], per_tick["controller"])]
-    part = statistics.median(controller_part)
+    part = statistics.median(p["parts_aba"]["controller"] for p in baselines["parts"])
+
+    def per_tick(key):
+        return [s["wire"]["cpu_time_s"][key] / s["wire"]["lockstep"]["ticks"] * 1e6 / aba
+                for s in lockstep]
+    sim, ctl = per_tick("simulator"), per_tick("controller")
+    sim_wire, step = per_tick("simulator_wire"), per_tick("controller_step")
     return {"inproc_cpu_aba": stats(inproc),
             "inproc_cpu_aba_less_controller": stats([v - part for v in inproc]),
-            "lockstep_cpu_aba": {"simulator": stats(per_tick["simulator"]),
-                                 "controller": stats(per_tick["controller"]),
-                                 "both": stats(both)},
-            "controller_wire_aba": stats([v - part for v in per_tick["controller"]]),
+            "lockstep_cpu_aba": {"simulator": stats(sim), "controller": stats(ctl),
+                                 "both": stats([a + b for a, b in zip(sim, ctl)]),
+                                 "simulator_wire": stats(sim_wire),
+                                 "simulator_flight": stats([a - b for a, b in zip(sim, sim_wire)]),
+                                 "controller_step": stats(step)},
+            "controller_wire_aba": stats([a - b for a, b in zip(ctl, step)]),
+            "controller_step_over_inproc": stats([v / part for v in step]),
             "aba_cpu_us": stats([c["aba_cpu_us"] for c in baselines["cpu"]])}

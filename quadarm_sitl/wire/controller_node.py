@@ -63,6 +63,7 @@ class ControllerNode(Endpoint):
         self.last_tick = -1          # the tick last stepped
         self._last_answer = ([], [])     # its datagrams and frames (answered again on a re-send)
         self.steps = 0
+        self.step_cpu_s = 0.0        # CPU time in the controller's own step (not the wire's)
         self.newest_tick = -1        # the newest tick heard from the simulator
         self._newest_wall = time.perf_counter()   # when it was heard
         self.forged_end_of_run = 0   # EndOfRun frames of a tick already answered: ignored
@@ -133,13 +134,17 @@ class ControllerNode(Endpoint):
         pose = self.poses.latest
         meas = Measurements(t, pose.stamp_s, pose.p_world_m, pose.euler_zyx_rad,
                             self._joint_stamp, state.q_joint_rad)
+        t0 = time.process_time()
         try:
             cmd = checked_commands(self.controller.step(t, meas))
         except Exception as exc:   # noqa: BLE001 - a controller's error ends its flight, reported
             self._fail(failure_of(exc))
             return
+        finally:
+            self.step_cpu_s += time.process_time() - t0
         if self.steps == 0:
             self.restart_accounts()     # the run's accounts start with the first answer
+            self.step_cpu_s = 0.0
         pack = self.mav.pack if answer else self.mav.encode
         sim_time = self.serving.sim_time
         datagrams = []
@@ -227,4 +232,5 @@ class ControllerNode(Endpoint):
         return {"steps": self.steps, "skipped_ticks": self.skipped_ticks,
                 "rates_hz": {"pose": rate_hz(self.poses.arrivals),
                              "joint_state": rate_hz(self.joint_arrivals)},
-                "forged_end_of_run": self.forged_end_of_run, **self.accounts()}
+                "forged_end_of_run": self.forged_end_of_run, "step_cpu_s": self.step_cpu_s,
+                **self.accounts()}

@@ -133,8 +133,11 @@ def merge(sim: dict, controller: dict | None) -> dict:
             "steps", "skipped_ticks", "rates_hz", "forged_end_of_run")}
     wire["cpus"] = {"simulator": sides.get("cpu"),                 # null: not pinned
                     "controller": (controller or {}).get("cpu")}
-    wire["cpu_time_s"] = {"simulator": sides.get("cpu_time_s"),    # from tick 0 to the report
-                          "controller": (controller or {}).get("cpu_time_s")}
+    wire["cpu_time_s"] = {                  # each process's, from tick 0 to its report
+        "simulator": sides.get("cpu_time_s"),
+        "simulator_wire": sides.get("wire_cpu_s"),           # of it: the wire's work
+        "controller": (controller or {}).get("cpu_time_s"),
+        "controller_step": (controller or {}).get("step_cpu_s")}   # of it: the step's
     if sides.get("ground_station") is not None:
         wire["ground_station"] = sides["ground_station"]
     if sides.get("requests_answered"):       # answers to the controller's own requests

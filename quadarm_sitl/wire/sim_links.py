@@ -55,6 +55,21 @@ class _WireLink:
         self.sent_at = 0.0             # perf_counter when this tick's data went out
         self._failure_given = False    # the controller's failure handed to the loop
         self._health_from = None       # (latencies, arrivals, wall time) at the last health()
+        self.wire_cpu_s = 0.0          # this process's CPU time in the wire's work (below)
+        for name in ("begin_tick", "send", "answer", "log_traffic"):
+            setattr(self, name, self._clocked(getattr(self, name)))
+
+    def _clocked(self, method):
+        """`method` with its CPU time added to `wire_cpu_s`: what the simulator does for
+        the wire (pacing, sending, waiting and reading, logging the traffic), apart from
+        the flight the in-process loop flies too."""
+        def clocked(*args):
+            t0 = time.process_time()
+            try:
+                return method(*args)
+            finally:
+                self.wire_cpu_s += time.process_time() - t0
+        return clocked
 
     def start(self) -> None:
         self.sim.cpu = pin_to_cpu("simulator", self.wire.instance, self.wire.cpu_affinity)
@@ -104,6 +119,7 @@ class _WireLink:
         """The simulator's accounts (merged with the controller's into streams by the run)."""
         s = self.stats
         return {"simulator": self.sim.accounts() | {
+                    "wire_cpu_s": self.wire_cpu_s,
                     "sensor_faults": dict(sensor_faults.counts),
                     # what the simulator checked of the answers, and the vehicle's limits
                     "input_checks": dict(self.sim.input_checks,
