@@ -10,13 +10,13 @@ Asserted: no crash and no hang; the lockstep flight is bit-identical to the unto
 with the same seed; each injected item is counted under its own counter; the log is
 complete and read by mcap's indexed reader."""
 
-import json
-
 import pytest
 from mcap.reader import make_reader
 
 from netns import have_netns, run_job
 from quadarm_sitl.flightlog import topics
+from quadarm_sitl.wire.reports import merge
+from realtime_pace import PaceProbe, skip_if_the_machine_lags
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
 
@@ -25,12 +25,18 @@ METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
            "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
            "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
            "joint_torque_max_nm", "failsafe")
+MODES = ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)]
 
 
-@pytest.fixture(scope="module",
-                params=["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])
+@pytest.fixture(scope="module")
 def fuzzed(request):
-    return request.param, run_job("fuzz", request.param, jobs="fuzz_jobs.py", timeout=600)
+    """(mode, the job's result, the pace probe beside the flights, the fuzzed flight's
+    summary merged with the controller's report: what the real-time gate reads)."""
+    with PaceProbe() as probe:
+        r = run_job("fuzz", request.param, jobs="fuzz_jobs.py", timeout=600)
+    flown = r["fuzzed"]
+    merged = merge(flown["summary"], flown["report"]) if flown["summary"] else None
+    return request.param, r, probe, merged
 
 
 def _flight_records(path) -> set:
@@ -43,26 +49,23 @@ def _flight_records(path) -> set:
                 for _s, c, m in reader.iter_messages(topics=list(FLIGHT_TOPICS))}
 
 
+@pytest.mark.parametrize("fuzzed", MODES, indirect=True)
 def test_no_crash_no_hang_and_the_log_is_complete(fuzzed):
-    mode, r = fuzzed
+    _mode, r, probe, merged = fuzzed
     assert r["started"] and r["rounds"] > 20, r["sent"]
-    for side in ("sim", "controller"):
-        end = r["fuzzed"][side]
-        assert not end["hung"] and end["rc"] == 0, (side, end["stderr"])
-    summary = r["fuzzed"]["summary"]
-    assert summary["interrupted"] is None and summary["sim_time_s"] == 4.0
-    if mode == "realtime" and not summary["stable"]:
-        rt = summary["wire"]["realtime"]
-        pytest.skip(f"the machine did not keep the pace: {rt['deadline_misses']} deadline "
-                    f"misses, failsafe {json.dumps(summary['failsafe'])}")
-    assert summary["stable"] and summary["failsafe"] is None
+    with skip_if_the_machine_lags(merged, probe):
+        for side in ("sim", "controller"):
+            end = r["fuzzed"][side]
+            assert not end["hung"] and end["rc"] == 0, (side, end["stderr"])
+        summary = r["fuzzed"]["summary"]
+        assert summary["interrupted"] is None and summary["sim_time_s"] == 4.0
+        assert summary["stable"] and summary["failsafe"] is None
     assert _flight_records(r["fuzzed"]["log"])
 
 
+@pytest.mark.parametrize("fuzzed", ["lockstep"], indirect=True)   # real time: not repeatable
 def test_the_lockstep_flight_is_bit_identical_to_the_untouched_one(fuzzed):
-    mode, r = fuzzed
-    if mode != "lockstep":
-        pytest.skip("real time is paced by the wall clock: not repeatable bit for bit")
+    _mode, r, _probe, _merged = fuzzed
     ref, fuzz = r["reference"]["summary"], r["fuzzed"]["summary"]
     assert {k: fuzz[k] for k in METRICS} == {k: ref[k] for k in METRICS}
     assert _flight_records(r["fuzzed"]["log"]) == _flight_records(r["reference"]["log"])
@@ -82,8 +85,9 @@ def test_the_lockstep_flight_is_bit_identical_to_the_untouched_one(fuzzed):
             r["fuzzed"]["sides"][0]["can"]["received"]
 
 
+@pytest.mark.parametrize("fuzzed", MODES, indirect=True)
 def test_each_injected_item_is_counted_under_its_own_counter(fuzzed):
-    mode, r = fuzzed
+    mode, r, _probe, _merged = fuzzed          # counts do not depend on the pace: no gate
     n = r["sent"]
     # datagrams the kernel dropped for a full receive buffer (a very busy machine) never
     # reached a counter: each count may then fall short by that many, never exceed

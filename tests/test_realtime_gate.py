@@ -1,31 +1,148 @@
-"""The real-time tests' third gate (tests/realtime_pace.py): a failed assertion that the
-reply window decides becomes a skip only on a machine the cold-step probe names, and
-stands otherwise with the probe's measurements in its message; the probe itself runs."""
+"""The real-time tests' one gate (tests/realtime_pace.py), fed measurements on both sides
+of each of its thresholds: a failed assertion becomes a skip only when the flight fell
+behind and a bare pacing loop missed its pace too; otherwise it stands. And the loops
+themselves count a late tick."""
+
+import time
 
 import pytest
 
 import realtime_pace as rp
 
-
-class _Probe:           # a bare loop beside the flight that kept the pace
-    result = {"ticks": 100, "misses": 0, "miss_pct": 0.0, "max_late_ms": 0.0}
-
-
-def test_a_machine_the_probe_names_turns_the_failure_into_a_skip(monkeypatch):
-    monkeypatch.setattr(rp, "cold_machine", lambda: (True, "the step took 0.80 ms"))
-    with pytest.raises(pytest.skip.Exception, match="far slower .* 0.80 ms .* 0.083"):
-        with rp.skip_if_the_reply_window_cannot_judge({}, _Probe()):
-            assert 0.083 <= 0.08
+TICKS = 10_000                      # a flight's ticks: the lag threshold is 10 of them
+AT_LAG = round(TICKS * rp.FLIGHT_LAG_PCT / 100)
 
 
-def test_on_any_other_machine_the_failure_stands_with_the_measurements(monkeypatch):
-    monkeypatch.setattr(rp, "cold_machine", lambda: (False, "the step took 0.30 ms"))
-    with pytest.raises(AssertionError, match="not the machine: the step took 0.30 ms"):
-        with rp.skip_if_the_reply_window_cannot_judge({}, _Probe()):
-            assert 0.083 <= 0.08
+def realtime_summary(deadline_miss_pct=0.0, skipped=0, unanswered=0) -> dict:
+    """A merged real-time summary with the three counts the gate reads of the flight."""
+    return {"wire": {"realtime": {"deadline_miss_pct": deadline_miss_pct,
+                                  "deadline_misses": round(deadline_miss_pct * TICKS / 100)},
+                     "controller": {"steps": TICKS, "skipped_ticks": skipped},
+                     "lockstep": {"ticks": TICKS, "missed": unanswered},
+                     "cpus": {"simulator": None, "controller": None}}}
 
 
-def test_the_cold_step_probe_times_both_ways():
-    r = rp.cold_step_probe(ticks=60)
-    assert r["hot_ms"] > 0 and r["cold_ms"] > 0
-    assert r["ratio"] == pytest.approx(r["cold_ms"] / r["hot_ms"])
+def loop(miss_pct: float, ticks: int = TICKS) -> dict:
+    return {"cpu": None, "ticks": ticks, "misses": round(miss_pct * ticks / 100),
+            "miss_pct": miss_pct, "max_late_ms": 9.0}
+
+
+class Beside:                       # what PaceProbe leaves: the loop beside the flight
+    def __init__(self, miss_pct: float) -> None:
+        self.result = loop(miss_pct)
+
+
+KEPT = loop(0.0)
+JUST_OVER = 1e-6                    # a reading just past a threshold
+
+
+# -- the flight: did it fall behind? ----------------------------------------------------
+
+@pytest.mark.parametrize("counts, what", [
+    ({"deadline_miss_pct": rp.FLIGHT_LAG_PCT + JUST_OVER}, "the simulator missed"),
+    ({"skipped": AT_LAG + 1}, "the controller fell behind and skipped 11 of 10000"),
+    ({"unanswered": AT_LAG + 1}, "11 of 10000 ticks had no new answer in the reply window"),
+])
+def test_each_count_just_over_its_threshold_is_a_lag(counts, what):
+    assert what in rp.flight_lag(realtime_summary(**counts))
+
+
+@pytest.mark.parametrize("counts", [
+    {"deadline_miss_pct": rp.FLIGHT_LAG_PCT}, {"skipped": AT_LAG}, {"unanswered": AT_LAG},
+    {},
+])
+def test_each_count_at_its_threshold_is_no_lag(counts):
+    assert rp.flight_lag(realtime_summary(**counts)) is None
+
+
+def test_a_flight_that_is_not_real_time_or_left_no_summary_is_no_lag():
+    lockstep = realtime_summary(deadline_miss_pct=50.0, skipped=5000, unanswered=5000)
+    del lockstep["wire"]["realtime"]
+    assert rp.flight_lag(lockstep) is None
+    assert rp.flight_lag(None) is None and rp.flight_lag({}) is None
+
+
+def test_every_lag_of_the_flight_is_named():
+    lag = rp.flight_lag(realtime_summary(2.0, AT_LAG + 1, AT_LAG + 1))
+    assert lag == ("the simulator missed 200 deadlines (2.00 % of its ticks) and the "
+                   "controller fell behind and skipped 11 of 10000 ticks (0.11 %) and 11 "
+                   "of 10000 ticks had no new answer in the reply window (0.11 %)")
+
+
+# -- the machine: did a bare loop miss its pace? -----------------------------------------
+
+@pytest.mark.parametrize("beside, after, missed", [
+    (rp.BESIDE_MISS_PCT, rp.AFTER_MISS_PCT, False),
+    (rp.BESIDE_MISS_PCT + JUST_OVER, 0.0, True),
+    (0.0, rp.AFTER_MISS_PCT + JUST_OVER, True),
+    (0.0, 0.0, False),
+])
+def test_a_bare_loop_over_its_threshold_is_the_machine_missing_its_pace(beside, after, missed):
+    assert rp.machine_missed_its_pace(loop(beside), loop(after)) is missed
+
+
+def test_the_verdict_needs_both_the_flight_behind_and_a_loop_that_missed():
+    lag = rp.flight_lag(realtime_summary(skipped=AT_LAG + 1))
+    assert rp.lag_reason(None, loop(50.0), loop(50.0)) is None       # the flight kept up
+    assert rp.lag_reason(lag, loop(rp.BESIDE_MISS_PCT), loop(rp.AFTER_MISS_PCT)) is None
+    reason = rp.lag_reason(lag, loop(0.0), loop(rp.AFTER_MISS_PCT + 0.5))
+    assert reason.startswith(rp.MISSED_PACE + ": in the flight the controller fell behind")
+    assert "0 of 10000 ticks (0.00 %, limit 0.1 %)" in reason         # the loop beside
+    assert "150 of 10000 (1.5 %, limit 1 %, on CPU None)" in reason   # the loops after
+
+
+# -- the gate around a test's assertions --------------------------------------------------
+
+def through_the_gate(summary: dict, beside: float, check) -> BaseException | None:
+    """What `check()` raises inside the gate (a skip included: never caught by pytest here,
+    so that a skip where a failure should stand fails this test)."""
+    try:
+        with rp.skip_if_the_machine_lags(summary, Beside(beside)):
+            check()
+    except (Exception, pytest.skip.Exception) as exc:
+        return exc
+    return None
+
+
+def fails():
+    assert 0.083 <= 0.08
+
+
+def test_assertions_that_hold_pass_whatever_the_machine():
+    assert through_the_gate(realtime_summary(unanswered=TICKS), 100.0, lambda: None) is None
+
+
+def test_a_failure_in_a_flight_that_kept_its_schedule_stands_on_a_lagging_machine():
+    raised = through_the_gate(realtime_summary(unanswered=AT_LAG), 100.0, fails)
+    assert type(raised) is AssertionError and "0.083 <= 0.08" in str(raised)
+
+
+def test_a_failure_in_a_flight_behind_on_a_machine_that_missed_its_pace_is_a_skip():
+    raised = through_the_gate(realtime_summary(unanswered=AT_LAG + 1),
+                              rp.BESIDE_MISS_PCT + 0.01, fails)
+    assert isinstance(raised, pytest.skip.Exception)
+    reason = str(raised)
+    assert reason.startswith(rp.MISSED_PACE + ": in the flight 11 of 10000 ticks had no new")
+    assert "beside it missed 11 of 10000 ticks (0.11 %" in reason
+    assert "right after it" in reason and reason.endswith("(failed: assert 0.083 <= 0.08)")
+
+
+def test_an_error_that_is_no_failed_assertion_is_never_excused():
+    def raises():
+        raise KeyError("failsafe")
+    assert type(through_the_gate(realtime_summary(unanswered=TICKS), 100.0, raises)) is KeyError
+
+
+# -- the bare loops ----------------------------------------------------------------------
+
+def test_a_loop_whose_work_outlasts_its_period_misses_every_tick_after_the_first_few():
+    # 6 ms of work a 4 ms tick: tick n starts >= 2n ms late, past a period from n = 3
+    r = rp._result(rp._loop(0.2, work_s=0.006), timeout_s=60)       # a process of its own
+    assert r["ticks"] == 50 and r["misses"] >= r["ticks"] - 3 and r["max_late_ms"] > 90
+
+
+def test_the_probe_beside_a_flight_counts_its_ticks():
+    with rp.PaceProbe() as probe:
+        time.sleep(2.0)
+    assert probe.result is not None and probe.result["ticks"] > 0
+    assert 0 <= probe.result["misses"] <= probe.result["ticks"]

@@ -14,8 +14,7 @@ import numpy as np
 import pytest
 
 from netns import have_netns, run_job
-from realtime_pace import (PaceProbe, skip_if_the_machine_lags,
-                           skip_if_the_reply_window_cannot_judge)
+from realtime_pace import PaceProbe, skip_if_the_machine_lags
 from quadarm_iface.ned import NedConversion
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="cannot make a private network "
@@ -127,7 +126,7 @@ def test_realtime_flight_of_the_paper_task(tmp_path):
         assert w["realtime"]["tick_period_ms"]["p50"] == pytest.approx(4.0, rel=0.02)
         # cpu_affinity = "off" (the default): the kernel places both processes
         assert w["cpus"] == {"simulator": None, "controller": None}
-    with skip_if_the_reply_window_cannot_judge(s, probe):   # late answers: larger errors
+        # answers that miss their window are used a tick late: larger errors
         assert s["ee_pos_err_max_m"] <= 0.08 and s["ee_rot_err_max_rad"] <= 0.07
 
 

@@ -20,10 +20,12 @@ from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, 
 from quadarm_sitl.config.faults import StreamFaults
 from quadarm_sitl.wire.faults import FaultyOutput
 from quadarm_sitl.wire.links import PythonCanJointBus
+from quadarm_sitl.wire.reports import merge
 from quadarm_sitl.flightlog import topics
 from quadarm_sitl.flightlog.reader import read_log
 
 from netns import have_netns, run_job
+from realtime_pace import PaceProbe, skip_if_the_machine_lags
 
 needs_netns = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
@@ -114,14 +116,16 @@ def test_foreign_traffic_does_not_blind_the_controllers_peer_timeout():
 @needs_netns
 @pytest.mark.realtime
 def test_a_controller_away_for_1_5_s_follows_the_ticks_that_went_on_and_ends_on_end_of_run():
-    r = run_job("paused_controller", "realtime", jobs="fuzz_jobs.py")
+    with PaceProbe() as probe:
+        r = run_job("paused_controller", "realtime", jobs="fuzz_jobs.py")
     assert r["started"]
     s = r["summary"]
-    assert s["failsafe"]["reason"] == "controller commands stale"
-    assert s["wire"]["lockstep"]["missed"] > 0              # the simulator went on
-    # the controller rejoined the ticks that ran on, and ended on EndOfRun, not silence
-    assert r["controller"]["rc"] == 0, r["controller"]["stderr"]
-    assert "silent" not in r["controller"]["stderr"]
+    with skip_if_the_machine_lags(merge(s, r["report"]) if s else None, probe):
+        assert s["failsafe"]["reason"] == "controller commands stale"
+        assert s["wire"]["lockstep"]["missed"] > 0              # the simulator went on
+        # the controller rejoined the ticks that ran on, and ended on EndOfRun, not silence
+        assert r["controller"]["rc"] == 0, r["controller"]["stderr"]
+        assert "silent" not in r["controller"]["stderr"]
 
 
 @needs_netns
