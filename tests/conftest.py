@@ -21,6 +21,8 @@ from pathlib import Path
 
 import pytest
 
+import realtime_pace
+
 PR_SET_CHILD_SUBREAPER = 36
 LEFT_BEHIND_GRACE_S = 5.0
 
@@ -184,6 +186,13 @@ def pytest_collection_modifyitems(config, items):
         for name in MODULE_MARKS.get(_module(item), ()):
             item.add_marker(name)
     items.sort(key=lambda item: -MODULE_SECONDS.get(_module(item), 0))   # a stable sort
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    """Before the test's fixtures (a module's flights among them): the real-time gate fails
+    a real-time flight of a test without the `realtime` marker (tests/realtime_pace.py)."""
+    realtime_pace.running_test_is_marked = item.get_closest_marker("realtime") is not None
 
 
 @pytest.fixture(autouse=True)

@@ -30,8 +30,9 @@ whose bare loops keep the pace fails: late answers there are the code's. Nothing
 times the code under test, so no slowness of the code can excuse itself; what the
 controller's step costs is kept, in instructions, by tests/test_tick_cost.py.
 
-A skip's reason starts with MISSED_PACE; tests/conftest.py counts such skips apart in the
-suite's closing summary of the real-time tests.
+A real-time flight belongs to the suite's serial phase (README, "Run the tests"): the gate
+fails a test that flies one without the `realtime` marker (tests/conftest.py says, before
+each test, whether it carries it).
 
 `python tests/realtime_pace.py SECONDS [WORK_S [CPU]]` runs one loop (until SIGTERM, at
 most SECONDS) and prints its counts as JSON.
@@ -55,6 +56,10 @@ AFTER_MISS_PCT = 1.0         # the loops with work after it
 MAX_PROBE_S = 1200.0
 MISSED_PACE = "this machine did not keep a 250 Hz pace"
 NO_LOOP = {"cpu": None, "ticks": 0, "misses": 0, "miss_pct": 0.0, "max_late_ms": 0.0}
+
+# whether the running test carries the `realtime` marker (set by tests/conftest.py; None
+# outside a test run)
+running_test_is_marked: bool | None = None
 
 
 def pacing_loop(max_s: float, work_s: float = 0.0, cpu: int | None = None,
@@ -187,6 +192,7 @@ def machine_lagged(summary: dict | None, probe: PaceProbe) -> str | None:
 def skip_if_the_machine_lags(summary: dict | None, probe: PaceProbe):
     """Around a real-time test's assertions (see the module's doc): a failed assertion
     stands unless the flight fell behind and a bare loop missed the pace too."""
+    _fail_unless_marked(summary)
     try:
         yield
     except AssertionError as exc:
@@ -194,6 +200,14 @@ def skip_if_the_machine_lags(summary: dict | None, probe: PaceProbe):
         if reason is None:
             raise
         _skip_naming_the_failure(reason, exc)
+
+
+def _fail_unless_marked(summary: dict | None) -> None:
+    """A real-time flight in a test without the `realtime` marker fails that test."""
+    import pytest
+    if ((summary or {}).get("wire") or {}).get("realtime") and running_test_is_marked is False:
+        pytest.fail("a real-time flight in a test without the `realtime` marker: mark it, so "
+                    "that it flies in the suite's serial phase", pytrace=False)
 
 
 def _skip_naming_the_failure(reason: str, exc: AssertionError) -> None:

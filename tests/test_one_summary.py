@@ -44,7 +44,16 @@ RUNS = {
     "inproc_sigterm": (["--transport", "inproc", *SHORT], 130),
 }
 WIRE_RUNS = [n for n in RUNS if n.startswith("wire")]
-ALL_RUNS = [pytest.param(n, marks=needs_netns) if n in WIRE_RUNS else n for n in RUNS]
+REALTIME_RUNS = ["wire_realtime"]        # flown in the suite's real-time phase, alone
+
+
+def _marks(name: str) -> list:
+    if name in REALTIME_RUNS:
+        return [needs_netns, pytest.mark.realtime]
+    return [needs_netns] if name in WIRE_RUNS else []
+
+
+ALL_RUNS = [pytest.param(n, marks=_marks(n)) for n in RUNS]
 
 
 def _start(tmp: Path, name: str) -> subprocess.Popen:
@@ -79,15 +88,19 @@ def _finish(name: str, proc: subprocess.Popen) -> None:
         f"{name}: exit {proc.returncode}\n{out}\n{err}"
 
 
+def _flown(tmp: Path, names: list[str]) -> dict:
+    return {n: (tmp / f"{n}.mcap", json.loads((tmp / f"{n}.json").read_text())) for n in names}
+
+
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory) -> dict:
-    """name -> (log path, the run's --summary): every flight at once (a lockstep flight is
-    the same however busy the machine), but the real-time one, flown alone after them."""
+    """name -> (log path, the run's --summary): every flight but the real-time one, at
+    once (a lockstep flight is the same however busy the machine)."""
     tmp = tmp_path_factory.mktemp("flights")
-    names = [n for n in RUNS if HAVE_NETNS or n not in WIRE_RUNS]
+    names = [n for n in RUNS if n not in REALTIME_RUNS and (HAVE_NETNS or n not in WIRE_RUNS)]
     procs = {n: _start(tmp, n) for n in names if n.startswith("inproc")}
     _interrupt(procs["inproc_sigterm"], tmp / "inproc_sigterm.mcap", signal.SIGTERM)
-    wire = {n: _start(tmp, n) for n in names if n in WIRE_RUNS and n != "wire_realtime"}
+    wire = {n: _start(tmp, n) for n in names if n in WIRE_RUNS}
     for name, proc in wire.items():
         if name.endswith(("_sigint", "_sigterm")):
             _interrupt(proc, tmp / f"{name}.mcap",
@@ -95,13 +108,20 @@ def flights(tmp_path_factory) -> dict:
     procs |= wire
     for name, proc in procs.items():
         _finish(name, proc)
-    if "wire_realtime" in names:
-        _finish("wire_realtime", _start(tmp, "wire_realtime"))
-    return {n: (tmp / f"{n}.mcap", json.loads((tmp / f"{n}.json").read_text())) for n in names}
+    return _flown(tmp, names)
 
 
 @pytest.fixture(scope="module")
-def analysed(flights, tmp_path_factory) -> dict:
+def realtime_flights(tmp_path_factory) -> dict:
+    """The real-time flights, as `flights`: one at a time, for the tests marked realtime
+    only (the suite's real-time phase)."""
+    tmp = tmp_path_factory.mktemp("realtime_flights")
+    for name in REALTIME_RUNS:
+        _finish(name, _start(tmp, name))
+    return _flown(tmp, REALTIME_RUNS)
+
+
+def _analyse(flights: dict, tmp_path_factory) -> dict:
     """name -> analyze's summary.json (the command, as a user runs it)."""
     folders = {name: tmp_path_factory.mktemp(f"analysis_{name}") for name in flights}
     procs = {name: subprocess.Popen([*CLI, "analyze", str(log), "--out", str(folders[name]),
@@ -116,22 +136,46 @@ def analysed(flights, tmp_path_factory) -> dict:
     return out
 
 
+@pytest.fixture(scope="module")
+def analysed(flights, tmp_path_factory) -> dict:
+    return _analyse(flights, tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def realtime_analysed(realtime_flights, tmp_path_factory) -> dict:
+    return _analyse(realtime_flights, tmp_path_factory)
+
+
+@pytest.fixture
+def flight(request, name) -> tuple[Path, dict]:
+    """(log path, summary) of the run `name`, from the fixture that flies it."""
+    return request.getfixturevalue(
+        "realtime_flights" if name in REALTIME_RUNS else "flights")[name]
+
+
+@pytest.fixture
+def analysis(request, name) -> dict:
+    """analyze's summary.json of the run `name`."""
+    return request.getfixturevalue(
+        "realtime_analysed" if name in REALTIME_RUNS else "analysed")[name]
+
+
 def _as_json(value):
     return json.loads(json.dumps(clean(value)))
 
 
 @pytest.mark.parametrize("name", ALL_RUNS)
-def test_analyze_the_summary_metadata_and_the_run_summary_are_one(flights, analysed, name):
-    log, summary = flights[name]
+def test_analyze_the_summary_metadata_and_the_run_summary_are_one(flight, analysis, name):
+    log, summary = flight
     in_log = read_log(log).run_summary
-    assert analysed[name] == summary, name
+    assert analysis == summary, name
     assert in_log == summary, name
-    assert list(analysed[name]) == list(summary)             # the same keys, in order too
+    assert list(analysis) == list(summary)                   # the same keys, in order too
 
 
 @pytest.mark.parametrize("name", ALL_RUNS)
-def test_each_kind_of_run_says_what_it_was(flights, name):
-    _log, s = flights[name]
+def test_each_kind_of_run_says_what_it_was(flight, name):
+    _log, s = flight
     wire = name.startswith("wire")
     assert ("wire" in s) == ("faults" in s) == ("mode" in s) == wire and "failsafe" in s
     if name.endswith(("_sigint", "_sigterm")):
@@ -155,10 +199,10 @@ def test_each_kind_of_run_says_what_it_was(flights, name):
 
 
 @pytest.mark.parametrize("name", ALL_RUNS)
-def test_only_the_keys_no_record_holds_are_carried(flights, name):
+def test_only_the_keys_no_record_holds_are_carried(flight, name):
     """A log whose `summary` metadata lies in every key: the recomputed keys still come out
     as the run's (from the records and the `run` metadata), the carried ones as the lie."""
-    log_path, summary = flights[name]
+    log_path, summary = flight
     log = read_log(log_path)
     lie = {k: "not the run's" for k in summary}
     log.metadata["summary"] = {"json": json.dumps(lie)}

@@ -32,8 +32,14 @@ class Beside:                       # what PaceProbe leaves: the loop beside the
         self.result = loop(miss_pct)
 
 
-KEPT = loop(0.0)
 JUST_OVER = 1e-6                    # a reading just past a threshold
+
+
+@pytest.fixture(autouse=True)
+def as_a_test_marked_realtime(monkeypatch):
+    """The gate's own tests stand for real-time tests (marked), but for the one that says
+    otherwise."""
+    monkeypatch.setattr(rp, "running_test_is_marked", True)
 
 
 # -- the flight: did it fall behind? ----------------------------------------------------
@@ -99,7 +105,7 @@ def through_the_gate(summary: dict, beside: float, check) -> BaseException | Non
     try:
         with rp.skip_if_the_machine_lags(summary, Beside(beside)):
             check()
-    except (Exception, pytest.skip.Exception) as exc:
+    except (Exception, pytest.skip.Exception, pytest.fail.Exception) as exc:
         return exc
     return None
 
@@ -131,6 +137,16 @@ def test_an_error_that_is_no_failed_assertion_is_never_excused():
     def raises():
         raise KeyError("failsafe")
     assert type(through_the_gate(realtime_summary(unanswered=TICKS), 100.0, raises)) is KeyError
+
+
+def test_a_real_time_flight_in_a_test_without_the_marker_fails(monkeypatch):
+    monkeypatch.setattr(rp, "running_test_is_marked", False)
+    raised = through_the_gate(realtime_summary(), 0.0, lambda: None)
+    assert isinstance(raised, pytest.fail.Exception) and "`realtime` marker" in str(raised)
+    lockstep = realtime_summary()
+    del lockstep["wire"]["realtime"]
+    assert through_the_gate(lockstep, 0.0, lambda: None) is None
+    assert through_the_gate(None, 0.0, lambda: None) is None
 
 
 # -- the bare loops ----------------------------------------------------------------------

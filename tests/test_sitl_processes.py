@@ -53,6 +53,7 @@ def test_killing_the_simulator_ends_the_controller_with_a_message():
     assert r["controller_exit_after_kill_s"] < 5.0
 
 
+@pytest.mark.realtime
 def test_ground_station_sees_heartbeat_attitude_and_position_at_the_documented_rates():
     with PaceProbe() as probe:
         r = run_job("gcs", "realtime")
