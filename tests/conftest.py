@@ -195,6 +195,53 @@ def pytest_runtest_setup(item):
     realtime_pace.running_test_is_marked = item.get_closest_marker("realtime") is not None
 
 
+# The real-time tests' outcomes, for the suite's closing line: nodeid -> "passed",
+# "failed" (its assertions), "error" (its set-up or teardown), "missed_pace" (skipped by
+# the real-time gate: the machine missed its pace) or "skipped" (for another reason).
+# Of a test's phases, the first that did not pass decides; a skip is never a pass.
+_realtime_outcomes: dict[str, str] = {}
+
+
+def _phase_outcome(report) -> str | None:
+    if report.passed:
+        return "passed" if report.when == "call" else None
+    if report.failed:
+        return "failed" if report.when == "call" else "error"
+    reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+    return "missed_pace" if realtime_pace.MISSED_PACE in reason else "skipped"
+
+
+def pytest_runtest_logreport(report):
+    if "realtime" not in report.keywords:
+        return
+    outcome = _phase_outcome(report)
+    if outcome is not None and _realtime_outcomes.get(report.nodeid, "passed") == "passed":
+        _realtime_outcomes[report.nodeid] = outcome
+
+
+def realtime_summary_line(outcomes: list[str]) -> str:
+    """`real-time tests: 5 judged (4 passed, 1 failed), 2 skipped (2 as the machine missed
+    its pace)`, with the errors and the skips for other reasons when there are any."""
+    n = {kind: outcomes.count(kind) for kind in
+         ("passed", "failed", "error", "missed_pace", "skipped")}
+    line = (f"real-time tests: {n['passed'] + n['failed']} judged ({n['passed']} passed, "
+            f"{n['failed']} failed)")
+    if n["error"]:
+        line += f", {n['error']} with an error in set-up or teardown"
+    line += f", {n['missed_pace'] + n['skipped']} skipped"
+    reasons = []
+    if n["missed_pace"]:
+        reasons.append(f"{n['missed_pace']} as the machine missed its pace")
+    if n["skipped"]:
+        reasons.append(f"{n['skipped']} for another reason")
+    return line + (f" ({', '.join(reasons)})" if reasons else "")
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _realtime_outcomes:
+        terminalreporter.write_line(realtime_summary_line(list(_realtime_outcomes.values())))
+
+
 @pytest.fixture(autouse=True)
 def in_a_scratch_folder(tmp_path, monkeypatch):
     """Runs write their default flight logs (runs/...) under the test's own folder."""
