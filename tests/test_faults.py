@@ -123,7 +123,7 @@ def test_pose_dropout_holds_the_pose_and_is_counted(tmp_path):
     assert s["faults"]["sensor"]["joint_ticks_held"] == 25           # 250 Hz over 0.1 s
     pose_link = s["wire"]["mavlink_sim_to_controller"]
     assert pose_link["messages"] == 2 * (100 - 5) + 4        # distinct: 95 poses, 4 HEARTBEATs
-    assert pose_link["received"] == pose_link["sent"]         # re-sends (a slow CI) included
+    assert pose_link["received"] == pose_link["sent"]         # re-sends (a loaded machine) included
 
 
 def test_killing_the_controller_at_a_time_engages_the_failsafe(tmp_path):

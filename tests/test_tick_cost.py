@@ -3,15 +3,13 @@ units of one Pinocchio forward-dynamics call (ABA) on the run's model, counted i
 instructions by valgrind's callgrind (quadarm_sitl.bench.instructions), must stay within
 BOUND_ABA.
 
-The count is the same whatever else the machine runs (it repeats to within 1e-4 here; the
-same code imported from two places differed by 1e-3), so this bound can only fail for a
-change of the code. It was a bound on CPU time, 120 ABA units (twice the 60-unit target):
-quiet, the tick read 108-114 units, beside other work 121-138, and CI failed on a change
-that cost nothing. In instructions the tick is 76.1-76.2 units (2026-12-17, the default
-profile, the first 6 s of the paper task); the bound leaves it 18 % for work a change adds
-honestly, and a change that needs more raises it here and says why (docs/bench.md). The
-measure runs in the second phase (marker `alone`) only for its length: about 70 s under
-callgrind."""
+The count is the same whatever else the machine runs (it repeats to within 1e-4; the same
+code imported from two places differs by 1e-3), so this bound can only fail for a change
+of the code: CPU time, which follows the machine's load, could not be bounded that
+tightly. The tick counts about 76 units (the default profile, the first 6 s of the paper
+task); the bound leaves it 18 % for work a change adds honestly, and a change that needs
+more raises it here and says why (docs/bench.md). The measure runs in the second phase
+(marker `alone`) only for its length: about 70 s under callgrind."""
 
 import shutil
 

@@ -1,5 +1,5 @@
-"""The wire's edges: single foreign frames, datagrams and early ends that once crashed a
-process, ended a flight, blinded a time-out or mis-stamped the log. Real processes in a
+"""The wire's edges: single foreign frames, datagrams and early ends that must not crash a
+process, end a flight, blind a time-out or mis-stamp the log. Real processes in a
 private namespace (tests/fuzz_jobs.py), real sockets and buses."""
 
 import json
@@ -109,7 +109,7 @@ def test_foreign_traffic_does_not_blind_the_controllers_peer_timeout():
     r = run_job("flooded_peer_timeout", "lockstep", jobs="fuzz_jobs.py")
     assert r["started"]
     assert r["controller"]["rc"] == 3 and "silent" in r["controller"]["stderr"]
-    # peer_timeout_s is 2 s; before the fix the flood kept it from ever expiring
+    # peer_timeout_s is 2 s: the flood of foreign traffic must not keep it from expiring
     assert r["controller_exit_after_kill_s"] < 6.0, r
 
 
