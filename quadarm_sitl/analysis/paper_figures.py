@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from quadarm_iface.frames import wrap_angle
 from quadarm_sim.rotors import saturated_between as saturated
@@ -24,13 +25,22 @@ from quadarm_sitl.analysis.recompute import NO_LIMIT_N, rotor_limits
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 
+# Fig. 4's 3-D box: an axis is drawn at least this share of the longest one (a flat path
+# keeps room for its tick labels), with at most this many tick intervals, its name this
+# many points off the tick labels, the box at this share of the axes (the names at its
+# edges stay on the figure)
+PATH3D_MIN_BOX_SHARE = 0.25
+PATH3D_TICK_BINS = 4
+PATH3D_LABEL_PAD = 18
+PATH3D_ZOOM = 0.85
+
 
 def fig4_path3d(log: FlightLog, out: Path) -> Path | None:
     t, xd, p, _e = ee_pairs(log)
     if not t.size:
         return None
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3-D projection)
-    fig = plt.figure(figsize=(7.0, 6.0))
+    fig = plt.figure(figsize=(8.0, 7.0))
     ax = fig.add_subplot(projection="3d")
     ax.plot(xd[:, 0], xd[:, 1], xd[:, 2], "--", color=COLORS[0], lw=1.5, label="desired")
     ax.plot(p[:, 0], p[:, 1], p[:, 2], "-", color=COLORS[1], lw=1.0, label="actual")
@@ -39,10 +49,13 @@ def fig4_path3d(log: FlightLog, out: Path) -> Path | None:
     both = np.vstack([xd[:, :3], p])
     span = np.nanmax(both, axis=0) - np.nanmin(both, axis=0)
     if np.all(np.isfinite(span)):
-        ax.set_box_aspect(tuple(np.maximum(span, 0.05 * max(float(span.max()), 1e-3))))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+        ax.set_box_aspect(tuple(np.maximum(span, PATH3D_MIN_BOX_SHARE
+                                           * max(float(span.max()), 1e-3))),
+                          zoom=PATH3D_ZOOM)
+    for axis, name in zip((ax.xaxis, ax.yaxis, ax.zaxis), XYZ_NAMES):
+        axis.set_major_locator(MaxNLocator(nbins=PATH3D_TICK_BINS))
+        axis.set_label_text(f"{name} [m]")
+        axis.labelpad = PATH3D_LABEL_PAD
     ax.set_title("Fig. 4: end-effector path, desired vs actual\n" + title(log), fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
     return finish(fig, out / "fig4_path3d.png")

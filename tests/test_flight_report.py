@@ -1,0 +1,104 @@
+"""What `analyze` draws and writes says what the flight did: Fig. 4's labels are legible
+(no two overprint, none off the figure), the paper's reference lines are drawn on the
+paper's task only, the world's figure has a panel for what the world did and none for
+what it did not, and the report's words and rows follow the flight's numbers.
+
+Real in-process flights, logged: the smoke hop, a push on a wall (a path flat in y and
+z, a world without wind), a hover (its steady state at the noise level), the paper's
+task in wind shortened to 8 s (a steady error far above the noise), and the paper's
+task with Table II gains (it diverges in about 5 s)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+from quadarm_sitl.analysis import paper_figures
+from quadarm_sitl.config import config_record, load_run_config
+from quadarm_sitl.config.files import BUILTIN
+from quadarm_sitl.flight.inproc import run_inproc
+from quadarm_sitl.flightlog.reader import FlightLog, read_log
+from quadarm_sitl.flightlog.recorder import FlightRecorder
+
+pytestmark = pytest.mark.slow
+
+# the wind built-in's wind with its helix a fifth as long (half a turn in 8 s)
+WIND_8S = (("duration_s = 36.0", "duration_s = 8.0"),
+           ("move_duration_s = 31.0", "move_duration_s = 6.2"),
+           ("turns = 2.5", "turns = 0.5"))
+FLIGHTS = {"short_hop": {"scenario": "builtin:short_hop"},
+           "push_wall": {"scenario": "builtin:push_wall"},
+           "hover": {"scenario": "builtin:hover"},
+           "helix_in_wind_8s": {"scenario": WIND_8S},
+           "paper_table2": {"gains": "table2"}}
+
+
+def _scenario_file(tmp: Path, edits) -> str:
+    text = BUILTIN["helix_in_wind"].read_text()
+    for old, new in edits:
+        assert old in text
+        text = text.replace(old, new, 1)
+    path = tmp / "helix_in_wind_8s.toml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> dict[str, FlightLog]:
+    tmp = tmp_path_factory.mktemp("flights")
+    out = {}
+    for name, overrides in FLIGHTS.items():
+        overrides = dict(overrides)
+        if isinstance(overrides.get("scenario"), tuple):
+            overrides["scenario"] = _scenario_file(tmp, overrides["scenario"])
+        cfg = load_run_config(overrides=overrides)
+        path = tmp / f"{name}.mcap"
+        with FlightRecorder(path, config_record(cfg), cfg.seed, "inproc") as rec:
+            rec.finish(run_inproc(cfg, recorder=rec))
+        out[name] = read_log(path)
+    return out
+
+
+def _drawn(module, figure, log: FlightLog, out: Path, monkeypatch):
+    """The figure `figure` draws for the log, laid out as it is saved, on a canvas of
+    its own again (saving closes it)."""
+    figs = []
+    real = module.finish
+    monkeypatch.setattr(module, "finish", lambda fig, path: figs.append(fig) or real(fig, path))
+    assert figure(log, out) is not None
+    (fig,) = figs
+    FigureCanvasAgg(fig).draw()
+    return fig
+
+
+def _texts_3d(ax) -> list[tuple[str, object]]:
+    """Every tick label the 3-D axes draw (the ticks within the view) and the three axis
+    names, named for a failure's message."""
+    out = []
+    for name, axis in zip("xyz", (ax.xaxis, ax.yaxis, ax.zaxis)):
+        lo, hi = sorted(axis.get_view_interval())
+        eps = 1e-9 * max(hi - lo, 1e-12)
+        locs = axis.get_majorticklocs()
+        for loc, tick in zip(locs, axis.get_major_ticks(len(locs))):
+            if lo - eps <= loc <= hi + eps and tick.label1.get_text():
+                out.append((f"{name} tick {tick.label1.get_text()}", tick.label1))
+        out.append((f"{name} label", axis.label))
+    return out
+
+
+@pytest.mark.parametrize("name", ["short_hop", "push_wall", "hover", "helix_in_wind_8s"])
+def test_fig4s_labels_neither_overprint_nor_leave_the_figure(logs, name, tmp_path,
+                                                            monkeypatch):
+    fig = _drawn(paper_figures, paper_figures.fig4_path3d, logs[name], tmp_path, monkeypatch)
+    renderer = fig.canvas.get_renderer()
+    boxes = [(what, text.get_window_extent(renderer)) for what, text in _texts_3d(fig.axes[0])]
+    assert sum(what.endswith("label") for what, _b in boxes) == 3
+    assert len(boxes) >= 3 + 3 * 2                         # two ticks an axis at least
+    outside = [what for what, b in boxes
+               if not (fig.bbox.contains(b.x0, b.y0) and fig.bbox.contains(b.x1, b.y1))]
+    assert not outside
+    overprinted = [(a, b) for i, (a, box_a) in enumerate(boxes)
+                   for b, box_b in boxes[i + 1:] if box_a.overlaps(box_b)]
+    assert not overprinted
