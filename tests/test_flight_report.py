@@ -102,3 +102,42 @@ def test_fig4s_labels_neither_overprint_nor_leave_the_figure(logs, name, tmp_pat
     overprinted = [(a, b) for i, (a, box_a) in enumerate(boxes)
                    for b, box_b in boxes[i + 1:] if box_a.overlaps(box_b)]
     assert not overprinted
+
+
+def _paper_lines(ax) -> list[str]:
+    return [line.get_label() for line in ax.get_lines() if "paper" in line.get_label()]
+
+
+@pytest.mark.parametrize("name, figure", [("fig7", paper_figures.fig7_tracking_errors),
+                                          ("fig5", paper_figures.fig5_clik_errors)])
+def test_the_papers_peaks_are_drawn_on_the_papers_task_only(logs, name, figure, tmp_path,
+                                                            monkeypatch):
+    paper = _drawn(paper_figures, figure, logs["paper_table2"], tmp_path, monkeypatch)
+    assert [len(_paper_lines(ax)) for ax in paper.axes] == [1, 1]
+    assert all(_paper_lines(ax)[0].startswith(f"paper Fig. {name[3:]}") for ax in paper.axes)
+    for other in ("short_hop", "helix_in_wind_8s"):
+        fig = _drawn(paper_figures, figure, logs[other], tmp_path, monkeypatch)
+        assert len(fig.axes) == 2 and not any(_paper_lines(ax) for ax in fig.axes), other
+
+
+def _panels(fig) -> dict[str, list[str]]:
+    """The world figure's panels by their y label: the labels of their curves."""
+    return {ax.get_ylabel(): [line.get_label() for line in ax.get_lines()
+                              if not line.get_label().startswith("_")]
+            for ax in fig.axes}
+
+
+ERRORS = {"EE position error [m]", "EE orientation error [rad]"}
+
+
+def test_the_world_figure_has_a_panel_for_what_acted_only(logs, tmp_path, monkeypatch):
+    from quadarm_sitl.analysis import world_figure
+    wall = _panels(_drawn(world_figure, world_figure.world_figure, logs["push_wall"],
+                          tmp_path, monkeypatch))
+    assert set(wall) == {"force [N]"} | ERRORS              # no wind, no push, no payload
+    assert wall["force [N]"] == ["contact force"]
+    wind = _panels(_drawn(world_figure, world_figure.world_figure, logs["helix_in_wind_8s"],
+                          tmp_path, monkeypatch))
+    assert set(wind) == {"wind (world) [m/s]"} | ERRORS
+    assert wind["wind (world) [m/s]"] == ["wind x", "wind y", "wind z", "speed"]
+    assert world_figure.world_figure(logs["short_hop"], tmp_path) is None   # still air

@@ -1,6 +1,7 @@
 """The paper's figures (Figs. 4-10) of a flight, from its log: the EE path, the CLIK and
 tracking errors, the EE pose desired and actual, the rotor thrusts with their limits, the
-joint torques, the inertia norm.
+joint torques, the inertia norm. The paper's own peaks (Figs. 5 and 7) are drawn beside a
+flight of the paper's task only: on another scenario they measure nothing.
 
 Conventions (those of the metrics, `quadarm_sitl.flight.metrics`): time is the sim time
 `t_s` carried by each message; the EE orientation is the ZYX angles [psi, theta, phi]
@@ -22,6 +23,7 @@ from quadarm_sitl.analysis.figure_kit import (COLORS, XYZ_NAMES, ZYX_NAMES, dive
                                               ee_pairs, finish, mark_divergence, plt, rows_with,
                                               series, tick_dt, time_axes, title, vec)
 from quadarm_sitl.analysis.recompute import NO_LIMIT_N, rotor_limits
+from quadarm_sitl.flight.summary import flew_paper_task
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 
@@ -110,8 +112,9 @@ def fig7_tracking_errors(log: FlightLog, out: Path) -> Path | None:
     for ax, y, unit, name in ((axes[0], pos, "m", r"$\|p_{e,d} - p_e\|$"),
                               (axes[1], rot, "rad", r"$\|\phi_{e,d} - \phi_e\|$")):
         ax.plot(t, y, color=COLORS[0], lw=1.0, label=name)
-        ax.axhline(4e-2, color="gray", ls="--", lw=1.0,
-                   label=f"paper Fig. 7 transient peak ~4e-2 {unit}")
+        if flew_paper_task(log.config):
+            ax.axhline(4e-2, color="gray", ls="--", lw=1.0,
+                       label=f"paper Fig. 7 transient peak ~4e-2 {unit}")
         mark_divergence(ax, t_div)
         ax.set_ylabel(f"error norm [{unit}]")
         time_axes(ax, t)
@@ -131,8 +134,9 @@ def fig5_clik_errors(log: FlightLog, out: Path) -> Path | None:
             (axes[0], np.linalg.norm(err[:, :3], axis=1), "m", "position", 3e-3),
             (axes[1], np.linalg.norm(err[:, 3:], axis=1), "rad", "orientation", 9e-3)):
         ax.plot(t, y, color=COLORS[0], lw=1.0, label=f"CLIK {name} error norm")
-        ax.axhline(paper, color="gray", ls="--", lw=1.0,
-                   label=f"paper Fig. 5 peak ~{paper:.0e} {unit}")
+        if flew_paper_task(log.config):
+            ax.axhline(paper, color="gray", ls="--", lw=1.0,
+                       label=f"paper Fig. 5 peak ~{paper:.0e} {unit}")
         ax.set_ylabel(f"{name} error norm [{unit}]")
         time_axes(ax, t)
         ax.legend(loc="best", fontsize=8)

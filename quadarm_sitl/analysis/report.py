@@ -18,7 +18,7 @@ import numpy as np
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 from quadarm_sitl.flight.metrics import FINAL_WINDOW_S
-from quadarm_sitl.flight.summary import flown_by, paper_flew
+from quadarm_sitl.flight.summary import PAPER_TASK, flew_paper_task, flown_by, paper_flew
 from .recompute import METRIC_KEYS, NO_LIMIT_N, carried_keys, rotor_limits
 
 
@@ -311,8 +311,8 @@ def _paper_table(log: FlightLog, summary: dict) -> list[str]:
            "not exact numbers. They are for the 36 s helix "
            "task in paper conditions. \"ratio\" is ours / paper.", ""]
     caveats = []
-    if scen != "paper_helix":
-        caveats.append(f"this run flew `{scen}`, not the paper's task (`paper_helix`): "
+    if not flew_paper_task(cfg):
+        caveats.append(f"this run flew `{scen}`, not the paper's task (`builtin:{PAPER_TASK}`): "
                        "the comparison is indicative only")
     if cond != "paper":
         caveats.append(f"conditions `{cond}`, not the paper's (Remark 3: ideal conditions "

@@ -9,6 +9,8 @@ from pathlib import Path
 
 from quadarm_sitl.config.controller import PAPER
 
+PAPER_TASK = "paper_helix"      # the built-in scenario of the paper's task
+
 
 def clean(value):
     """JSON has no NaN or infinity: write them as null."""
@@ -44,6 +46,14 @@ def paper_flew(cfg: dict) -> bool:
     """The paper's controller flew, by a run's resolved config (a log of before the
     controller was recorded: it did)."""
     return (cfg.get("controller") or {"spec": PAPER}).get("spec") == PAPER
+
+
+def flew_paper_task(cfg: dict) -> bool:
+    """The run flew the paper's task, the built-in `paper_helix`, by its resolved config
+    (a log of before the scenario's source was recorded: by the scenario's name)."""
+    name = (cfg.get("scenario") or {}).get("name")
+    source = (cfg.get("sources") or {}).get("scenario")
+    return name == PAPER_TASK and source in (None, f"builtin:{PAPER_TASK}")
 
 
 def flown_by(cfg: dict) -> str:
