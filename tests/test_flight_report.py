@@ -141,3 +141,64 @@ def test_the_world_figure_has_a_panel_for_what_acted_only(logs, tmp_path, monkey
     assert set(wind) == {"wind (world) [m/s]"} | ERRORS
     assert wind["wind (world) [m/s]"] == ["wind x", "wind y", "wind z", "speed"]
     assert world_figure.world_figure(logs["short_hop"], tmp_path) is None   # still air
+
+
+def _report(log: FlightLog, tmp_path: Path) -> tuple[str, dict]:
+    from quadarm_sitl.analysis.recompute import recompute_summary
+    from quadarm_sitl.analysis.report import write_report
+    summary = recompute_summary(log)
+    return write_report(log, summary, [], tmp_path).read_text(), summary
+
+
+def _this_run(text: str) -> str:
+    note = next(line for line in text.splitlines() if line.startswith("Note: the paper's plant"))
+    return note[note.index("This run"):]
+
+
+# the flown vehicle's (the paper's) pose sensor: 1 mm bias + 5 mm standard deviation
+POSITION_NOISE_M = 0.001 + 0.005
+
+
+def test_the_reports_steady_state_follows_the_numbers(logs, tmp_path):
+    text, s = _report(logs["helix_in_wind_8s"], tmp_path / "wind")
+    said = _this_run(text)
+    assert s["ee_pos_err_final_m"] > 2 * POSITION_NOISE_M          # the wind's steady error
+    assert "at the noise level" not in said and "above the noise level" in said
+    assert f"{1e3 * s['ee_pos_err_final_m']:.1f} mm" in said
+    assert f"{s['ee_pos_err_final_m'] / POSITION_NOISE_M:.0f}x" in said
+    assert "The world acted on this flight" in said
+    text, s = _report(logs["hover"], tmp_path / "hover")
+    said = _this_run(text)
+    assert s["ee_pos_err_final_m"] <= 2 * POSITION_NOISE_M
+    assert "at the noise level" in said and "above the noise level" not in said
+    assert "(within the paper's ~4e-2 m)" in said and "world" not in said
+    text, s = _report(logs["paper_table2"], tmp_path / "table2")
+    said = _this_run(text)
+    assert s["stable"] is False and "it has no steady state" in said
+    assert "noise level" not in said
+
+
+def test_the_reports_metrics_have_a_row_for_each_world_key(logs, tmp_path):
+    text, s = _report(logs["push_wall"], tmp_path)
+    own = logs["push_wall"].run_summary["world"]
+    assert set(s["world"]) == set(own) and s["world"]["contact_force_max_n"] > 0.1
+    rows = {line.split(" | ")[0].strip("| `"): line for line in text.splitlines()
+            if line.startswith("| `world")}
+    assert set(rows) == {f"world.{k}" for k in s["world"]}
+    units = {"wind_speed_max_m_s": "m/s", "contact_force_max_n": "N",
+             "contact_force_mean_n": "N", "contact_time_s": "s", "payload_held_s": "s",
+             "push_force_max_n": "N"}
+    for k, v in s["world"].items():
+        cells = [c.strip() for c in rows[f"world.{k}"].strip("|").split("|")]
+        assert cells[1].split()[0] == cells[2] and float(cells[2]) == pytest.approx(v, rel=5e-3)
+        if k in units:
+            assert cells[1].endswith(f" {units[k]}"), cells
+    text, _s = _report(logs["short_hop"], tmp_path / "still")
+    assert "| `world.` " not in text and "| `world` | n/a |" in text   # still air
+
+
+def test_the_caveat_names_a_flight_of_another_task(logs, tmp_path):
+    other, _s = _report(logs["short_hop"], tmp_path / "hop")
+    assert "not the paper's task (`builtin:paper_helix`)" in other
+    paper, _s = _report(logs["paper_table2"], tmp_path / "paper")
+    assert "not the paper's task" not in paper

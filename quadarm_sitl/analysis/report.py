@@ -35,7 +35,13 @@ CAPTIONS = {
     "wire_health": "Wire health: message rates, messages per tick, command sources",
 }
 
-UNITS = {"_m": "m", "_rad": "rad", "_n": "N", "_nm": "N m", "_s": "s"}
+UNITS = {"_m_s": "m/s", "_m": "m", "_rad": "rad", "_n": "N", "_nm": "N m", "_kg": "kg",
+         "_s": "s"}         # by the key's last suffix; the first that matches
+
+PAPER_EE_PEAK = 4e-2        # the paper's Fig. 7 transient peak, m and rad
+# A steady state (the final EE position error) within this many times the pose sensor's
+# noise (its bias plus its standard deviation, a coordinate) is at the noise level
+NOISE_LEVEL_FACTOR = 2.0
 
 
 # -- formatting ---------------------------------------------------------------------------
@@ -56,6 +62,12 @@ def _num(v) -> str:
     if isinstance(v, (list, tuple, np.ndarray)):
         return "[" + ", ".join(_num(x) for x in v) + "]"
     return _cell(str(v))
+
+
+def _e(v: float) -> str:
+    """A paper's value as the paper's figures print it: 4e-2."""
+    mantissa, exponent = f"{v:.0e}".split("e")
+    return f"{mantissa}e{int(exponent)}"
 
 
 def _cell(s: str) -> str:
@@ -272,10 +284,10 @@ def _paper_table(log: FlightLog, summary: dict) -> list[str]:
             ("5", "CLIK position error norm, max", "~3e-3 m", 3e-3, g("ik_pos_err_max_m"), "m"),
             ("5", "CLIK orientation error norm, max", "~9e-3 rad", 9e-3,
              g("ik_rot_err_max_rad"), "rad"),
-            ("7", "EE position error, transient max", "~4e-2 m", 4e-2,
-             g("ee_pos_err_max_m"), "m"),
-            ("7", "EE orientation error, transient max", "~4e-2 rad", 4e-2,
-             g("ee_rot_err_max_rad"), "rad"),
+            ("7", "EE position error, transient max", f"~{_e(PAPER_EE_PEAK)} m",
+             PAPER_EE_PEAK, g("ee_pos_err_max_m"), "m"),
+            ("7", "EE orientation error, transient max", f"~{_e(PAPER_EE_PEAK)} rad",
+             PAPER_EE_PEAK, g("ee_rot_err_max_rad"), "rad"),
             ("7", f"EE position error, steady state (mean of the last {FINAL_WINDOW_S:g} s)",
              "~1e-3 m (order of the noise mean)", 1e-3, g("ee_pos_err_final_m"), "m"),
             ("7", f"EE orientation error, steady state (mean of the last {FINAL_WINDOW_S:g} s)",
@@ -333,12 +345,62 @@ def _paper_table(log: FlightLog, summary: dict) -> list[str]:
             "plant is the physical, underactuated vehicle (thrust only along z_b, so it must "
             "tilt before it accelerates): with it, the paper's Table II gains diverge within "
             "about 5 s, and the `default` gain profile keeps the paper's controller "
-            "structure with gains that give a stable cascade. The transient EE error peak is "
-            "set by the underactuated dynamics, so it stays above the paper's ~4e-2; the "
-            "steady state is at the noise level. See `docs/gains.md` in the repository."
+            "structure with gains that give a stable cascade; on the paper's task its "
+            "transient EE error peak is set by the underactuated dynamics. See "
+            "`docs/gains.md` in the repository."
             + (" This run uses the Table II gains (`table2`), which are expected to diverge "
-               "on this plant." if gains == "table2" else ""), ""]
+               "on this plant." if gains == "table2" else "")
+            + " " + _this_run(cfg, summary), ""]
     return out
+
+
+def _this_run(cfg: dict, summary: dict) -> str:
+    """The run's own transient peak and steady state, in words that follow its numbers."""
+    if summary.get("stable") is False:
+        return (f"This run diverged at {_num(summary.get('diverged_at_s'))} s: its peak is "
+                "the divergence's, and it has no steady state.")
+    peaks = [(_finite(summary.get(k)), unit)
+             for k, unit in (("ee_pos_err_max_m", "m"), ("ee_rot_err_max_rad", "rad"))]
+    if any(peak is None for peak, _unit in peaks):
+        return "This run has no EE error to judge."
+    against = " and ".join(f"{_num(peak)} {unit} ({'above' if peak > PAPER_EE_PEAK else 'within'}"
+                           f" the paper's ~{_e(PAPER_EE_PEAK)} {unit})" for peak, unit in peaks)
+    return (f"This run: the transient EE errors peak at {against}; "
+            + _steady_state(cfg, summary))
+
+
+def _steady_state(cfg: dict, summary: dict) -> str:
+    """The steady state (the final EE errors) against the pose sensor's noise."""
+    pos, rot = (_finite(summary.get(k)) for k in ("ee_pos_err_final_m", "ee_rot_err_final_rad"))
+    if pos is None or rot is None:
+        return "the steady state is n/a."
+    window = min(FINAL_WINDOW_S, _finite(summary.get("sim_time_s")) or FINAL_WINDOW_S)
+    held = (f"the steady state (the mean of the last {window:g} s) is {1e3 * pos:.1f} mm / "
+            f"{1e3 * rot:.1f} mrad")
+    noise = _position_noise_m(cfg)
+    if noise is None:
+        return held + ", in conditions without sensor noise."
+    bias, std = noise
+    sensor = (f"the pose sensor's position noise ({1e3 * bias:g} mm bias + {1e3 * std:g} mm "
+              "standard deviation a coordinate)")
+    if pos <= NOISE_LEVEL_FACTOR * (bias + std):
+        return (held + ": its position error at the noise level, within "
+                f"{NOISE_LEVEL_FACTOR:g}x {sensor}.")
+    acted = (" The world acted on this flight: its rows are in the summary metrics below."
+             if isinstance(summary.get("world"), dict) else "")
+    return (held + f": its position error {pos / (bias + std):.0f}x {sensor}, above the "
+            "noise level." + acted)
+
+
+def _position_noise_m(cfg: dict) -> tuple[float, float] | None:
+    """The pose sensor's position noise a coordinate (|bias|, standard deviation) [m] of
+    the flown vehicle; None in conditions without sensor noise."""
+    if not (cfg.get("conditions") or {}).get("sensor_noise"):
+        return None
+    sensors = (cfg.get("vehicle") or {}).get("sensors") or {}
+    bias = _finite(sensors.get("position_noise_mean_m"))
+    std = _finite(sensors.get("position_noise_std_m"))
+    return None if bias is None or std is None else (abs(bias), std)
 
 
 def _metrics_table(log: FlightLog, summary: dict) -> list[str]:
@@ -359,6 +421,7 @@ def _metrics_table(log: FlightLog, summary: dict) -> list[str]:
         if own:
             row.append(_same(v, own[k]) if k in own else "")
         rows.append(row)
+    rows += _world_rows(summary.get("world"), own.get("world"), bool(own))
     header = ["metric", "from the log"] + (["the run's own summary"] if own else [])
     out = ["## Summary metrics", "",
            "Recomputed from the log alone (`quadarm_sitl.analysis.recompute`); EE errors are "
@@ -369,6 +432,21 @@ def _metrics_table(log: FlightLog, summary: dict) -> list[str]:
            "counters): they are the run's own summary's, from the log's metadata."
            + ("" if own else " The log has no run summary to compare with (cut short)."), ""]
     return out + _table(header, rows) + [""]
+
+
+def _world_rows(world, own_world, compared: bool) -> list[list[str]]:
+    """A row for each key of the summary's `world` (what the world did: the wind, the
+    contact force, the payload held, the pushes), as `world.KEY`; none in still air."""
+    if not isinstance(world, dict):
+        return []
+    rows = []
+    for k, v in world.items():
+        row = [f"`world.{k}`", f"{_num(v)} {_unit(k)}".strip()]
+        if compared:
+            row.append(_same(v, own_world[k]) if isinstance(own_world, dict)
+                       and k in own_world else "")
+        rows.append(row)
+    return rows
 
 
 def _same(ours, theirs) -> str:
