@@ -19,6 +19,7 @@ from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 from quadarm_sitl.flight.metrics import FINAL_WINDOW_S
 from quadarm_sitl.flight.summary import PAPER_TASK, flew_paper_task, flown_by, paper_flew
+from quadarm_sitl.units import unit_of
 from .recompute import METRIC_KEYS, NO_LIMIT_N, carried_keys, rotor_limits
 
 
@@ -34,9 +35,6 @@ CAPTIONS = {
     "fig10_inertia_norm": "Fig. 10: norm of M vs M0",
     "wire_health": "Wire health: message rates, messages per tick, command sources",
 }
-
-UNITS = {"_m_s": "m/s", "_m": "m", "_rad": "rad", "_n": "N", "_nm": "N m", "_kg": "kg",
-         "_s": "s"}         # by the key's last suffix; the first that matches
 
 PAPER_EE_PEAK = 4e-2        # the paper's Fig. 7 transient peak, m and rad
 # A steady state (the final EE position error) within this many times the pose sensor's
@@ -72,13 +70,6 @@ def _e(v: float) -> str:
 
 def _cell(s: str) -> str:
     return s.replace("|", "\\|").replace("\n", " ")
-
-
-def _unit(key: str) -> str:
-    for suffix, unit in UNITS.items():
-        if key.endswith(suffix):
-            return unit
-    return ""
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -361,7 +352,7 @@ def _this_run(cfg: dict, summary: dict) -> str:
                 "the divergence's, and it has no steady state.")
     peaks = [(_finite(summary.get(k)), unit)
              for k, unit in (("ee_pos_err_max_m", "m"), ("ee_rot_err_max_rad", "rad"))]
-    if any(peak is None for peak, _unit in peaks):
+    if any(peak is None for peak, _u in peaks):
         return "This run has no EE error to judge."
     against = " and ".join(f"{_num(peak)} {unit} ({'above' if peak > PAPER_EE_PEAK else 'within'}"
                            f" the paper's ~{_e(PAPER_EE_PEAK)} {unit})" for peak, unit in peaks)
@@ -414,7 +405,7 @@ def _metrics_table(log: FlightLog, summary: dict) -> list[str]:
         if k not in summary:
             continue
         v = summary[k]
-        unit = _unit(k) if not isinstance(v, (bool, str)) and v is not None else ""
+        unit = unit_of(k) if not isinstance(v, (bool, str)) and v is not None else ""
         if k == "rtf":
             unit = "x real time" if _finite(v) is not None else ""
         row = [f"`{k}`", f"{_num(v)} {unit}".strip() + (" (carried)" if k in carried else "")]
@@ -441,7 +432,7 @@ def _world_rows(world, own_world, compared: bool) -> list[list[str]]:
         return []
     rows = []
     for k, v in world.items():
-        row = [f"`world.{k}`", f"{_num(v)} {_unit(k)}".strip()]
+        row = [f"`world.{k}`", f"{_num(v)} {unit_of(k)}".strip()]
         if compared:
             row.append(_same(v, own_world[k]) if isinstance(own_world, dict)
                        and k in own_world else "")
