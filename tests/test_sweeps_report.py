@@ -56,6 +56,7 @@ def flown(tmp_path_factory):
                            "--quiet"], capture_output=True, text=True, timeout=300,
                           cwd=root)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    (root / "stdout.txt").write_text(proc.stdout)        # what the command printed
     deadline = time.monotonic() + 10       # Ray's own processes end with the command
     while set(live_descendants()) - before and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -90,6 +91,19 @@ def test_report_counts_match_the_table(flown):
         assert _count(report, what) == statuses.count(what), what
     # the sweep is meant to hold both, or the checks below say little
     assert statuses.count("stable") >= 1 and statuses.count("diverged") >= 1, statuses
+
+
+def test_the_commands_last_line_counts_as_the_report_does(flown):
+    out, report, table = flown
+    printed = (out.parent / "stdout.txt").read_text().splitlines()
+    statuses = [_status(r) for r in table]
+    settled = sum(s == "stable" and r["settled"] == "True" for s, r in zip(statuses, table))
+    assert printed[0] == (f"{len(table)} of {N_FLIGHTS} flights: {statuses.count('stable')} "
+                          f"stable ({settled} settled, {statuses.count('stable') - settled} not "
+                          f"settled), {statuses.count('diverged')} diverged, "
+                          f"{statuses.count('failed')} failed")
+    assert re.search(rf"^- of the stable, settled: {settled}, not settled: "
+                     rf"{statuses.count('stable') - settled}$", report, re.M)
 
 
 def test_divergence_reasons_are_counted(flown):
@@ -140,6 +154,20 @@ def sweep(tmp_path):
     path.write_text('[sweep]\nname = "unit"\n[base]\nscenario = "builtin:short_hop"\n'
                     '[axes]\nseed = [1, 2]\nconditions = ["paper", "ideal"]\n')
     return load_sweep(path)
+
+
+def test_the_outcome_line_counts_the_unsettled_among_the_stable():
+    from quadarm_sitl.sweeps.report import outcome_line
+    settled = {"stable": True, "settled": True}
+    table = [dict(settled, flight=str(i)) for i in range(4)] + [
+        {"flight": "4", "stable": True, "settled": False},
+        {"flight": "5", "stable": "True", "settled": "False"},          # as results.csv has it
+        {"flight": "6", "stable": False, "divergence_reason": "EE position error"},
+        {"flight": "7", "stable": False, "error": "RuntimeError: boom"}]
+    assert outcome_line(table[:6], 6) == ("6 of 6 flights: 6 stable (4 settled, 2 not "
+                                          "settled), 0 diverged, 0 failed")
+    assert outcome_line(table, 9) == ("8 of 9 flights: 6 stable (4 settled, 2 not settled), "
+                                      "1 diverged, 1 failed")
 
 
 def test_empty_table(sweep, tmp_path):

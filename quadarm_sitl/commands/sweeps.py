@@ -78,7 +78,7 @@ def _out(path: str) -> Path | None:
 
 def cmd_sweep(args) -> int:
     from quadarm_sitl.sweeps.engine import CodeMismatch, finished, run_flights
-    from quadarm_sitl.sweeps.report import write_report
+    from quadarm_sitl.sweeps.report import outcome_line, write_report
     from quadarm_sitl.sweeps.results import rows, write_tables
     from quadarm_sitl.sweeps.spec import load_sweep
     sweep = _load(load_sweep, args.sweep)
@@ -104,10 +104,7 @@ def cmd_sweep(args) -> int:
     table = rows(flights, summaries)
     parquet, csv_path = write_tables(table, out)
     report = write_report(sweep, table, out, len(flights))
-    stable = sum(1 for r in table if r.get("stable"))
-    failed = sum(1 for r in table if r.get("error"))
-    print(f"{len(table)} of {len(flights)} flights: {stable} stable, "
-          f"{len(table) - stable - failed} diverged, {failed} failed")
+    print(outcome_line(table, len(flights)))
     print(f"  table: {parquet}, {csv_path}\n  report: {report}")
     if interrupted:
         print(f"  interrupted: rerun the same command to fly the other "

@@ -130,10 +130,26 @@ def _ids(rows: list[dict], n: int = 3) -> str:
     return ", ".join(ids) + (f", ... ({len(rows)})" if len(rows) > n else "")
 
 
+def outcomes(table: list[dict]) -> dict[str, list[dict]]:
+    """The rows by outcome: "stable" (of them "settled" and "not settled"), "diverged",
+    "failed"."""
+    groups = {s: [r for r in table if status(r) == s] for s in ("stable", "diverged", "failed")}
+    groups["settled"] = [r for r in groups["stable"] if settled(r)]
+    groups["not settled"] = [r for r in groups["stable"] if not settled(r)]
+    return groups
+
+
+def outcome_line(table: list[dict], n_flights: int) -> str:
+    """The sweep's one line of outcomes, as `quadarm-sitl sweep` prints it at the end."""
+    n = {k: len(rows) for k, rows in outcomes(table).items()}
+    return (f"{len(table)} of {n_flights} flights: {n['stable']} stable ({n['settled']} "
+            f"settled, {n['not settled']} not settled), {n['diverged']} diverged, "
+            f"{n['failed']} failed")
+
+
 # -- the Markdown sections ----------------------------------------------------------------
 def header(sweep: Sweep, table: list[dict], n_flights: int) -> list[str]:
-    groups = {s: [r for r in table if status(r) == s] for s in ("stable", "diverged", "failed")}
-    unsettled = [r for r in groups["stable"] if not settled(r)]
+    groups = outcomes(table)
     how = sweep.transport + (f", {sweep.mode}" if sweep.transport == "wire" else "")
     axes = ", ".join(f"`{a.key}` ({a.kind})" for a in sweep.axes) or "none"
     lines = [f"# Sweep report: {sweep.name}", "",
@@ -142,8 +158,8 @@ def header(sweep: Sweep, table: list[dict], n_flights: int) -> list[str]:
              f"- axes: {axes}",
              f"- flights in the table: {len(table)} of {n_flights}",
              f"- stable: {len(groups['stable'])}",
-             f"- of the stable, settled: {len(groups['stable']) - len(unsettled)}, not "
-             f"settled: {len(unsettled)}",
+             f"- of the stable, settled: {len(groups['settled'])}, not "
+             f"settled: {len(groups['not settled'])}",
              f"- diverged: {len(groups['diverged'])}",
              f"- failed: {len(groups['failed'])}",
              "- the table: [results.csv](results.csv), [results.parquet](results.parquet)",
