@@ -224,3 +224,40 @@ def test_no_stable_flight(sweep, tmp_path):
     assert _count(report, "failed") == 1
     # one value per axis: no axis figure, no stability region
     assert _figures(report) == ["sweep_error_hist.png"]
+
+
+def _drawn_figures(monkeypatch) -> dict[str, object]:
+    """The sweep report's figures as drawn, by file name (saved, then kept)."""
+    from quadarm_sitl.sweeps import report as sweep_report
+    figs = {}
+    real = sweep_report._finish
+
+    def finish(fig, path):
+        figs[path.name] = fig
+        return real(fig, path)
+    monkeypatch.setattr(sweep_report, "_finish", finish)
+    return figs
+
+
+def test_the_axis_figures_name_their_axis_and_its_unit(tmp_path, monkeypatch):
+    path = tmp_path / "labels.toml"
+    path.write_text('[sweep]\nname = "labels"\ntransport = "wire"\n'
+                    'stability_axes = ["gains.attitude.kp", "faults.udp.delay_s"]\n'
+                    '[base]\nscenario = "builtin:helix_in_wind"\n[axes]\nseed = [1, 2]\n'
+                    '"gains.attitude.kp" = [20.0, 30.0]\n"faults.udp.delay_s" = [0.0, 0.01]\n'
+                    '"scenario.wind.mean_world_m_s.0" = [1.0, 3.0]\n')
+    sweep = load_sweep(path)
+    table = [{"flight": f.id, **f.values, "stable": True, "settled": True,
+              "ee_pos_err_max_m": 0.05 + 0.01 * i, "ee_rot_err_max_rad": 0.04}
+             for i, f in enumerate(sweep.flights())]
+    figs = _drawn_figures(monkeypatch)
+    write_report(sweep, table, tmp_path / "out", len(table))
+    expected = {"seed": "seed", "gains.attitude.kp": "gain attitude kp [1/s²]",
+                "faults.udp.delay_s": "fault UDP delay [s]",
+                "scenario.wind.mean_world_m_s.0": "scenario wind mean world[0] [m/s]"}
+    for key, label in expected.items():
+        axes = figs[f"sweep_axis_{key}.png"].axes
+        assert [ax.get_xlabel() for ax in axes] == [label, label], key
+    (ax, _colorbar) = figs["sweep_stability.png"].axes
+    assert (ax.get_xlabel(), ax.get_ylabel()) == (expected["gains.attitude.kp"],
+                                                  expected["faults.udp.delay_s"])

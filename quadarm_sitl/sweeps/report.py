@@ -30,6 +30,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from .labels import axis_label  # noqa: E402
 from .spec import Sweep  # noqa: E402
 
 DPI = 110
@@ -298,7 +299,7 @@ def fig_axis(sweep: Sweep, table: list[dict], key: str, values: list, out: Path)
         _mark_top(ax, x[st == "failed"], f"failed ({int((st == 'failed').sum())})",
                   FAILED_C, "v", 0.90)
         _scale(ax, "x", x, ticks, labels)
-        ax.set_xlabel(key)
+        ax.set_xlabel(axis_label(key))
         ax.set_ylabel(f"{label} [{unit}]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="center right")
@@ -342,8 +343,8 @@ def fig_stability(sweep: Sweep, table: list[dict], a: tuple, b: tuple, out: Path
     _scale(ax, "x", xa, ta, la)
     _scale(ax, "y", xb, tb, lb)
     others = [k for k, _v in _swept(sweep, table) if k not in (ka, kb)]
-    ax.set_xlabel(ka)
-    ax.set_ylabel(kb)
+    ax.set_xlabel(axis_label(ka))
+    ax.set_ylabel(axis_label(kb))
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     ax.set_title(f"{sweep.name}: stability region over {ka} and {kb}"
