@@ -261,3 +261,32 @@ def test_the_axis_figures_name_their_axis_and_its_unit(tmp_path, monkeypatch):
     (ax, _colorbar) = figs["sweep_stability.png"].axes
     assert (ax.get_xlabel(), ax.get_ylabel()) == (expected["gains.attitude.kp"],
                                                   expected["faults.udp.delay_s"])
+
+
+def _reason(report: str) -> str:
+    return next(line for line in report.splitlines() if line.startswith("No stability region"))
+
+
+def test_a_report_without_a_stability_figure_says_why(sweep, tmp_path):
+    rows = [{"flight": f.id, **f.values, "stable": True, "settled": True,
+             "ee_pos_err_max_m": 0.05, "ee_rot_err_max_rad": 0.04} for f in sweep.flights()]
+    report = write_report(sweep, rows, tmp_path / "a", len(rows)).read_text()
+    assert "sweep_stability.png" not in _figures(report)
+    assert _reason(report) == ("No stability region: it needs two swept axes besides `seed` "
+                               "(the seeds are pooled), and the table has one: `conditions` "
+                               "(`stability_axes` in the sweep file can name `seed` as one).")
+    paper = [r for r in rows if r["conditions"] == "paper"]           # one value left
+    named = load_sweep(_with_stability_axes(sweep, tmp_path))
+    report = write_report(named, paper, tmp_path / "b", len(rows)).read_text()
+    assert _reason(report) == ("No stability region: the sweep file's `stability_axes` names "
+                               "`conditions` and `seed`, and `conditions` has one value in "
+                               "the table.")
+    both = write_report(named, rows, tmp_path / "c", len(rows)).read_text()
+    assert "sweep_stability.png" in _figures(both) and "No stability region" not in both
+
+
+def _with_stability_axes(sweep, tmp_path: Path) -> Path:
+    path = tmp_path / "named.toml"
+    path.write_text(Path(sweep.source).read_text().replace(
+        'name = "unit"', 'name = "unit"\nstability_axes = ["conditions", "seed"]'))
+    return path

@@ -4,12 +4,14 @@
 table, how many stable, diverged (reasons counted), failed (errors counted)), the error
 metrics over the stable flights (min, median, p90, max, and the worst flight's id, to
 re-fly with `quadarm-sitl run --config DIR/flights/<id>/run.toml`), and the figures: the
-error distributions, each peak error against each swept axis, and the stability region
-over the first two swept axes. Rows may lack metrics (a failed flight) or hold None/NaN;
-an empty table (Ctrl-C before any flight) gives a report saying so. A figure that fails is
-skipped with a warning, so that a report after hours of flights is never lost to a plot.
+error distributions, each peak error against each swept axis (labelled by
+quadarm_sitl.sweeps.labels), and the stability region over the first two swept axes (or
+why there is none). Rows may lack metrics (a failed flight) or hold None/NaN; an empty
+table (Ctrl-C before any flight) gives a report saying so. A figure that fails is skipped
+with a warning and named in the report, so that a report after hours of flights is never
+lost to a plot. `outcome_line` is the command's last line, from the header's counts.
 
-About 380 lines: three Markdown sections and three figures, one function each, over a
+About 470 lines: three Markdown sections and three figures, one function each, over a
 few helpers that read a row (status, value) and lay out a swept axis (_positions, _scale).
 """
 
@@ -392,8 +394,23 @@ def stability_axes(sweep: Sweep, swept: list[tuple[str, list]]) -> tuple | None:
     return tuple(pair) if len(pair) == 2 else None
 
 
-def figures(sweep: Sweep, table: list[dict], out: Path) -> list[tuple[Path, str, str]]:
-    """Draw the figures: (path, caption, how to read it) of each one drawn."""
+def no_stability_figure(sweep: Sweep, swept: list[tuple[str, list]]) -> str:
+    """Why there is no stability figure, when `stability_axes` found no pair."""
+    varied = [k for k, _v in swept]
+    if sweep.stability_axes:
+        named = " and ".join(f"`{k}`" for k in sweep.stability_axes)
+        flat = [f"`{k}`" for k in sweep.stability_axes if k not in varied]
+        return (f"the sweep file's `stability_axes` names {named}, and {' and '.join(flat)} "
+                f"{'has' if len(flat) == 1 else 'have'} one value in the table")
+    others = [f"`{k}`" for k in varied if k != "seed"]
+    return ("it needs two swept axes besides `seed` (the seeds are pooled), and the table "
+            + (f"has one: {others[0]}" if others else "has none")
+            + " (`stability_axes` in the sweep file can name `seed` as one)")
+
+
+def figures(sweep: Sweep, table: list[dict], out: Path) -> tuple[list, list[str]]:
+    """Draw the figures: (path, caption, how to read it) of each one drawn, and a line for
+    each figure not drawn, saying why."""
     swept = _swept(sweep, table)
     todo = [(fig_distributions, (), "Error distributions",
              "Each panel counts the flights by one error metric; stable flights in blue, "
@@ -413,15 +430,18 @@ def figures(sweep: Sweep, table: list[dict], out: Path) -> list[tuple[Path, str,
                      "flight there was stable (the colour is its worst peak EE position "
                      "error, yellow is worse), a red x if any diverged (k/n: how many of "
                      "the flights there). The stable region is where the dots are."))
-    drawn = []
+    drawn, not_drawn = [], []
+    if not pair:
+        not_drawn.append(f"No stability region: {no_stability_figure(sweep, swept)}.")
     for fn, extra, caption, how in todo:
         try:
             drawn.append((fn(sweep, table, *extra, out), caption, how))
         except Exception as exc:          # one bad figure must not cost the report
             plt.close("all")
-            warnings.warn(f"{fn.__name__}: not drawn ({type(exc).__name__}: {exc})",
-                          stacklevel=2)
-    return drawn
+            why = f"{type(exc).__name__}: {exc}"
+            warnings.warn(f"{fn.__name__}: not drawn ({why})", stacklevel=2)
+            not_drawn.append(f"Not drawn: {caption} ({why}).")
+    return drawn, not_drawn
 
 
 def write_report(sweep: Sweep, table: list[dict], out: Path, n_flights: int) -> Path:
@@ -432,11 +452,13 @@ def write_report(sweep: Sweep, table: list[dict], out: Path, n_flights: int) -> 
     lines = header(sweep, table, n_flights)
     if table:
         lines += metrics_table(table, out)
-        drawn = figures(sweep, table, out)
+        drawn, not_drawn = figures(sweep, table, out)
         lines += ["## Figures", ""]
         for path, caption, how in drawn:
             lines += [f"### {caption}", "", f"![{caption.replace('`', '')}]({quote(path.name)})", "",
                       f"How to read: {how}", ""]
+        for why in not_drawn:
+            lines += [why, ""]
         one = [a.key for a in sweep.axes if a.key not in dict(_swept(sweep, table))]
         if one:
             lines += [f"Axes with one value in the table (no figure): "
