@@ -15,6 +15,11 @@ from quadarm_sitl.commands.flight import cmd_controller, cmd_run, cmd_sim
 from quadarm_sitl.commands.logs import cmd_analyze, cmd_export, cmd_recover
 
 
+QUIET_HELP = ("no progress bar, and on stdout the verdict line alone (the flight, STABLE, "
+              "SETTLED / NOT SETTLED, DIVERGED, ...: the exit status says it too); errors "
+              "and warnings still on stderr, the files asked for still written")
+
+
 def cmd_bench(args) -> int:
     from pathlib import Path
 
@@ -40,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log", default=None,
                      help="flight log (MCAP); default runs/<date>-<time>.mcap")
     run.add_argument("--no-log", action="store_true", help="do not record the flight")
-    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     run.set_defaults(func=cmd_run, argv=None)
     sim = sub.add_parser("sim", help="the simulator process (plant and sensors)")
     _add_run_options(sim)
@@ -62,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     an = sub.add_parser("analyze", help="metrics, plots and a report from a flight log alone")
     an.add_argument("log", help="the flight log (.mcap)")
     an.add_argument("--out", help="output folder (default: the log's name without .mcap)")
-    an.add_argument("--quiet", action="store_true")
+    an.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     an.add_argument("--plot-internals", nargs="+", metavar="NAME",
                     help="plot these of the controller's internals (analyze lists the names)")
     an.set_defaults(func=cmd_analyze)

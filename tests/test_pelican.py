@@ -279,7 +279,7 @@ def test_paper_vehicle_short_hop_reports_no_saturation():
 def test_pelican_short_hop_through_the_cli(tmp_path):
     summary, log = tmp_path / "s.json", tmp_path / "p.mcap"
     proc = subprocess.run([*CLI, "run", "--transport", "inproc", "--vehicle", "pelican",
-                           "--scenario", "builtin:short_hop", "--quiet",
+                           "--scenario", "builtin:short_hop",
                            "--log", str(log), "--summary", str(summary)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr

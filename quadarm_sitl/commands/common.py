@@ -13,7 +13,7 @@ from quadarm_sim.tomlcheck import ConfigError
 from quadarm_sitl.config import check_instance, config_record, load_run_config
 from quadarm_sitl.config.faults import Faults, parse_fault_options
 from quadarm_sitl.config.files import VEHICLES
-from quadarm_sitl.flight.summary import format_summary, write_summary
+from quadarm_sitl.flight.summary import format_summary, format_verdict, write_summary
 
 from quadarm_sitl.exits import (EXIT_BROKEN_PIPE, EXIT_CONFIG, EXIT_CONTROLLER_FAILED,  # noqa: F401
                                 EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_PROCESS_DIED,
@@ -186,9 +186,13 @@ def _controller(cfg, args, reference=None):
 
 
 def _end_of_run(summary: dict, args, logged: bool) -> int:
-    """Write the summary file, then print: a closed stdout cannot cost the file."""
+    """Write the summary file, then print (with --quiet the verdict line alone): a closed
+    stdout cannot cost the file."""
     if args.summary:
         write_summary(summary, args.summary)
+    if getattr(args, "quiet", False):
+        print(format_verdict(summary))
+        return exit_status(summary)
     print(format_summary(summary))
     if args.summary:
         print(f"  summary written to {args.summary}")

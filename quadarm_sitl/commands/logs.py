@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 
 from quadarm_sitl.commands.common import EXIT_CONFIG
-from quadarm_sitl.flight.summary import format_summary, write_summary
+from quadarm_sitl.flight.summary import format_summary, format_verdict, write_summary
 
 
 def cmd_analyze(args) -> int:
@@ -49,6 +49,9 @@ def cmd_analyze(args) -> int:
         plots = write_plots(log, out) + plot_internals(log, args.plot_internals or [], out)
         bar.update(1)
     report = write_report(log, summary, plots, out)
+    if args.quiet:
+        print(format_verdict(summary))
+        return 0
     print(format_summary(summary))
     if names:
         print("  controller internals: " + ", ".join(

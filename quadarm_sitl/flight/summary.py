@@ -67,27 +67,39 @@ def flown_by(cfg: dict) -> str:
     return f"controller {ref['spec']}" + (f" (sha256 {sha[:12]})" if sha else "")
 
 
-def format_summary(s: dict) -> str:
+def format_verdict(s: dict) -> str:
+    """The flight and its verdict in one line (what `--quiet` prints)."""
+    return f"{_head(s)}: {_verdict(s)}"
+
+
+def _head(s: dict) -> str:
     cfg = s.get("config", {})
-    head = (f"quadarm-sitl: {cfg.get('scenario', {}).get('name', '?')}, "
+    return (f"quadarm-sitl: {cfg.get('scenario', {}).get('name', '?')}, "
             f"{flown_by(cfg)}, conditions {cfg.get('conditions_name', '?')}, "
             f"seed {cfg.get('seed', '?')}")
+
+
+def _verdict(s: dict) -> str:
+    """INTERRUPTED, CONTROLLER FAILED, STABLE (SETTLED or NOT SETTLED) or DIVERGED, and
+    the numbers that say so."""
     if s.get("interrupted"):
-        verdict = (f"INTERRUPTED ({s['interrupted']['signal']}) at {s['interrupted']['at_s']:.2f} s")
-    elif s.get("controller_failed"):
+        return f"INTERRUPTED ({s['interrupted']['signal']}) at {s['interrupted']['at_s']:.2f} s"
+    if s.get("controller_failed"):
         f = s["controller_failed"]
-        verdict = f"CONTROLLER FAILED at {f['at_s']:.3f} s: {f['reason']}"
-    elif s["stable"] and s.get("settled", True):
-        verdict = f"STABLE, SETTLED: flew {s['sim_time_s']:.2f} s"
-    elif s["stable"]:
+        return f"CONTROLLER FAILED at {f['at_s']:.3f} s: {f['reason']}"
+    if s["stable"] and s.get("settled", True):
+        return f"STABLE, SETTLED: flew {s['sim_time_s']:.2f} s"
+    if s["stable"]:
         band = (s.get("config") or {}).get("settled") or {}
-        verdict = (f"STABLE, NOT SETTLED: flew {s['sim_time_s']:.2f} s; final EE error "
-                   f"{1e3 * s['ee_pos_err_final_m']:.1f} mm / "
-                   f"{1e3 * s['ee_rot_err_final_rad']:.1f} mrad, the settled band "
-                   f"{1e3 * band.get('ee_pos_err_m', math.nan):.0f} mm / "
-                   f"{1e3 * band.get('ee_rot_err_rad', math.nan):.0f} mrad")
-    else:
-        verdict = (f"DIVERGED at {s['diverged_at_s']:.2f} s: {s['divergence_reason']}")
+        return (f"STABLE, NOT SETTLED: flew {s['sim_time_s']:.2f} s; final EE error "
+                f"{1e3 * s['ee_pos_err_final_m']:.1f} mm / "
+                f"{1e3 * s['ee_rot_err_final_rad']:.1f} mrad, the settled band "
+                f"{1e3 * band.get('ee_pos_err_m', math.nan):.0f} mm / "
+                f"{1e3 * band.get('ee_rot_err_rad', math.nan):.0f} mrad")
+    return f"DIVERGED at {s['diverged_at_s']:.2f} s: {s['divergence_reason']}"
+
+
+def format_summary(s: dict) -> str:
     tau = ", ".join(f"{v:.1e}" for v in s["joint_torque_max_nm"])
     lines = []
     window = f"last {min(5.0, s['sim_time_s']):g} s mean"
@@ -117,8 +129,8 @@ def format_summary(s: dict) -> str:
             lines.append(f"  FAILSAFE at {f['engaged_at_s']:.3f} s: {f['reason']} "
                          f"({f['action']})")
     return "\n".join([
-        head,
-        f"  {verdict}  " + (f"(wall {s['wall_time_s']:.1f} s, {s['rtf']:.1f}x real time)"
+        _head(s),
+        f"  {_verdict(s)}  " + (f"(wall {s['wall_time_s']:.1f} s, {s['rtf']:.1f}x real time)"
                             if s.get("wall_time_s") else "(wall time unknown: log cut short)"),
         f"  EE position error    max {s['ee_pos_err_max_m'] * 1e3:7.1f} mm   "
         f"{window} {s['ee_pos_err_final_m'] * 1e3:6.2f} mm",
