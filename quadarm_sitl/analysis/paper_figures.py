@@ -23,6 +23,7 @@ from quadarm_sitl.analysis.figure_kit import (COLORS, XYZ_NAMES, ZYX_NAMES, dive
                                               ee_pairs, finish, mark_divergence, plt, rows_with,
                                               series, tick_dt, time_axes, title, vec)
 from quadarm_sitl.analysis.recompute import NO_LIMIT_N, rotor_limits
+from quadarm_sitl.analysis.report import PAPER_EE_PEAK, paper_value
 from quadarm_sitl.flight.summary import flew_paper_task
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
@@ -108,13 +109,14 @@ def fig7_tracking_errors(log: FlightLog, out: Path) -> Path | None:
     pos = np.linalg.norm(xd[:, :3] - p, axis=1)
     rot = np.linalg.norm(wrap_angle(xd[:, 3:] - e), axis=1)
     t_div = diverged_at(log)
+    paper = paper_value(PAPER_EE_PEAK)
     fig, axes = plt.subplots(2, 1, figsize=(8.0, 6.0), sharex=True)
     for ax, y, unit, name in ((axes[0], pos, "m", r"$\|p_{e,d} - p_e\|$"),
                               (axes[1], rot, "rad", r"$\|\phi_{e,d} - \phi_e\|$")):
         ax.plot(t, y, color=COLORS[0], lw=1.0, label=name)
         if flew_paper_task(log.config):
-            ax.axhline(4e-2, color="gray", ls="--", lw=1.0,
-                       label=f"paper Fig. 7 transient peak ~4e-2 {unit}")
+            ax.axhline(PAPER_EE_PEAK, color="gray", ls="--", lw=1.0,
+                       label=f"paper Fig. 7 transient peak ~{paper} {unit}")
         mark_divergence(ax, t_div)
         ax.set_ylabel(f"error norm [{unit}]")
         time_axes(ax, t)
@@ -136,7 +138,7 @@ def fig5_clik_errors(log: FlightLog, out: Path) -> Path | None:
         ax.plot(t, y, color=COLORS[0], lw=1.0, label=f"CLIK {name} error norm")
         if flew_paper_task(log.config):
             ax.axhline(paper, color="gray", ls="--", lw=1.0,
-                       label=f"paper Fig. 5 peak ~{paper:.0e} {unit}")
+                       label=f"paper Fig. 5 peak ~{paper_value(paper)} {unit}")
         ax.set_ylabel(f"{name} error norm [{unit}]")
         time_axes(ax, t)
         ax.legend(loc="best", fontsize=8)

@@ -62,7 +62,7 @@ def _num(v) -> str:
     return _cell(str(v))
 
 
-def _e(v: float) -> str:
+def paper_value(v: float) -> str:
     """A paper's value as the paper's figures print it: 4e-2."""
     mantissa, exponent = f"{v:.0e}".split("e")
     return f"{mantissa}e{int(exponent)}"
@@ -275,9 +275,9 @@ def _paper_table(log: FlightLog, summary: dict) -> list[str]:
             ("5", "CLIK position error norm, max", "~3e-3 m", 3e-3, g("ik_pos_err_max_m"), "m"),
             ("5", "CLIK orientation error norm, max", "~9e-3 rad", 9e-3,
              g("ik_rot_err_max_rad"), "rad"),
-            ("7", "EE position error, transient max", f"~{_e(PAPER_EE_PEAK)} m",
+            ("7", "EE position error, transient max", f"~{paper_value(PAPER_EE_PEAK)} m",
              PAPER_EE_PEAK, g("ee_pos_err_max_m"), "m"),
-            ("7", "EE orientation error, transient max", f"~{_e(PAPER_EE_PEAK)} rad",
+            ("7", "EE orientation error, transient max", f"~{paper_value(PAPER_EE_PEAK)} rad",
              PAPER_EE_PEAK, g("ee_rot_err_max_rad"), "rad"),
             ("7", f"EE position error, steady state (mean of the last {FINAL_WINDOW_S:g} s)",
              "~1e-3 m (order of the noise mean)", 1e-3, g("ee_pos_err_final_m"), "m"),
@@ -354,8 +354,9 @@ def _this_run(cfg: dict, summary: dict) -> str:
              for k, unit in (("ee_pos_err_max_m", "m"), ("ee_rot_err_max_rad", "rad"))]
     if any(peak is None for peak, _u in peaks):
         return "This run has no EE error to judge."
+    paper = paper_value(PAPER_EE_PEAK)
     against = " and ".join(f"{_num(peak)} {unit} ({'above' if peak > PAPER_EE_PEAK else 'within'}"
-                           f" the paper's ~{_e(PAPER_EE_PEAK)} {unit})" for peak, unit in peaks)
+                           f" the paper's ~{paper} {unit})" for peak, unit in peaks)
     return (f"This run: the transient EE errors peak at {against}; "
             + _steady_state(cfg, summary))
 
