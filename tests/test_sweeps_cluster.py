@@ -85,6 +85,10 @@ WIRE_PLACE = ("instance", "sim_port", "controller_port", "gcs_port", "can_channe
 RESENT_TRAFFIC = re.compile(r"wire\.(mavlink_[a-z_]+|can_joint_[a-z]+)\."
                             r"|faults\.(injected|observed)\.(udp|can)\.")
 
+# the sweep command's last line when every flight flew and settled
+TWO_FLOWN = "2 of 2 flights: 2 stable (2 settled, 0 not settled), 0 diverged, 0 failed"
+FOUR_FLOWN = "4 of 4 flights: 4 stable (4 settled, 0 not settled), 0 diverged, 0 failed"
+
 SHORT_HOP = """\
 [sweep]
 name = "{name}"
@@ -420,7 +424,7 @@ def test_a_sweep_on_a_two_node_cluster_flies_as_each_flight_alone(cluster, tmp_p
         assert proc.returncode == 0, (f"sweep ({transport}): exit {proc.returncode}\n"
                                       f"{proc.stdout}\n{proc.stderr[-3000:]}\n"
                                       f"{cluster.log_tails()}")
-        assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in proc.stdout, proc.stdout
+        assert TWO_FLOWN in proc.stdout, proc.stdout
         for name in ("results.parquet", "results.csv", "report.md"):
             assert (out / name).exists(), name
         expected = {f.id: f.values for f in load_sweep(sweep_file).flights()}
@@ -533,7 +537,7 @@ def test_a_node_lost_mid_sweep_and_mid_tune_costs_no_row_and_no_trial(tmp_path):
                     d.wait()
     for kind, d in drivers.items():
         assert d.returncode == 0, (kind, outputs[kind])
-    assert "4 of 4 flights: 4 stable, 0 diverged, 0 failed" in outputs["sweep"][0], outputs
+    assert FOUR_FLOWN in outputs["sweep"][0], outputs
     problems = []
     for folder in sorted((tmp_path / "sweep" / "flights").iterdir()):
         swept = json.loads((folder / "summary.json").read_text())
@@ -583,7 +587,7 @@ def test_a_node_that_cannot_see_the_drivers_files_flies_them_the_same(tmp_path):
                 os.killpg(driver.pid, signal.SIGKILL)
                 driver.wait()
     assert driver.returncode == 0, stdout + stderr
-    assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in stdout, stdout
+    assert TWO_FLOWN in stdout, stdout
     assert watch.nodes_flying == {"head", "node2"}, watch.nodes_flying
     problems = []
     for folder in sorted((out / "flights").iterdir()):
@@ -634,6 +638,6 @@ def test_a_driver_on_a_machine_without_a_node_flies_through_ray_client(cluster, 
         client_logs = "\n".join(p.read_text(errors="replace")[-2000:] for p in sorted(
             (cluster.temp_dir / "session_latest" / "logs").glob("ray_client_server*.err")))
     assert driver.returncode == 0, stdout + stderr[-3000:] + client_logs
-    assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in stdout, stdout
+    assert TWO_FLOWN in stdout, stdout
     assert watch.nodes_flying, "no flight ran on the cluster's nodes"
 
