@@ -56,6 +56,7 @@ def flown(tmp_path_factory):
                            "--quiet"], capture_output=True, text=True, timeout=300,
                           cwd=root)
     assert proc.returncode == 0, proc.stderr[-3000:]
+    (root / "stdout.txt").write_text(proc.stdout)        # what the command printed
     deadline = time.monotonic() + 10       # Ray's own processes end with the command
     while set(live_descendants()) - before and time.monotonic() < deadline:
         time.sleep(0.2)
@@ -90,6 +91,19 @@ def test_report_counts_match_the_table(flown):
         assert _count(report, what) == statuses.count(what), what
     # the sweep is meant to hold both, or the checks below say little
     assert statuses.count("stable") >= 1 and statuses.count("diverged") >= 1, statuses
+
+
+def test_the_commands_last_line_counts_as_the_report_does(flown):
+    out, report, table = flown
+    printed = (out.parent / "stdout.txt").read_text().splitlines()
+    statuses = [_status(r) for r in table]
+    settled = sum(s == "stable" and r["settled"] == "True" for s, r in zip(statuses, table))
+    assert printed[0] == (f"{len(table)} of {N_FLIGHTS} flights: {statuses.count('stable')} "
+                          f"stable ({settled} settled, {statuses.count('stable') - settled} not "
+                          f"settled), {statuses.count('diverged')} diverged, "
+                          f"{statuses.count('failed')} failed")
+    assert re.search(rf"^- of the stable, settled: {settled}, not settled: "
+                     rf"{statuses.count('stable') - settled}$", report, re.M)
 
 
 def test_divergence_reasons_are_counted(flown):
@@ -140,6 +154,20 @@ def sweep(tmp_path):
     path.write_text('[sweep]\nname = "unit"\n[base]\nscenario = "builtin:short_hop"\n'
                     '[axes]\nseed = [1, 2]\nconditions = ["paper", "ideal"]\n')
     return load_sweep(path)
+
+
+def test_the_outcome_line_counts_the_unsettled_among_the_stable():
+    from quadarm_sitl.sweeps.report import outcome_line
+    settled = {"stable": True, "settled": True}
+    table = [dict(settled, flight=str(i)) for i in range(4)] + [
+        {"flight": "4", "stable": True, "settled": False},
+        {"flight": "5", "stable": "True", "settled": "False"},          # as results.csv has it
+        {"flight": "6", "stable": False, "divergence_reason": "EE position error"},
+        {"flight": "7", "stable": False, "error": "RuntimeError: boom"}]
+    assert outcome_line(table[:6], 6) == ("6 of 6 flights: 6 stable (4 settled, 2 not "
+                                          "settled), 0 diverged, 0 failed")
+    assert outcome_line(table, 9) == ("8 of 9 flights: 6 stable (4 settled, 2 not settled), "
+                                      "1 diverged, 1 failed")
 
 
 def test_empty_table(sweep, tmp_path):
@@ -196,3 +224,69 @@ def test_no_stable_flight(sweep, tmp_path):
     assert _count(report, "failed") == 1
     # one value per axis: no axis figure, no stability region
     assert _figures(report) == ["sweep_error_hist.png"]
+
+
+def _drawn_figures(monkeypatch) -> dict[str, object]:
+    """The sweep report's figures as drawn, by file name (saved, then kept)."""
+    from quadarm_sitl.sweeps import report as sweep_report
+    figs = {}
+    real = sweep_report._finish
+
+    def finish(fig, path):
+        figs[path.name] = fig
+        return real(fig, path)
+    monkeypatch.setattr(sweep_report, "_finish", finish)
+    return figs
+
+
+def test_the_axis_figures_name_their_axis_and_its_unit(tmp_path, monkeypatch):
+    path = tmp_path / "labels.toml"
+    path.write_text('[sweep]\nname = "labels"\ntransport = "wire"\n'
+                    'stability_axes = ["gains.attitude.kp", "faults.udp.delay_s"]\n'
+                    '[base]\nscenario = "builtin:helix_in_wind"\n[axes]\nseed = [1, 2]\n'
+                    '"gains.attitude.kp" = [20.0, 30.0]\n"faults.udp.delay_s" = [0.0, 0.01]\n'
+                    '"scenario.wind.mean_world_m_s.0" = [1.0, 3.0]\n')
+    sweep = load_sweep(path)
+    table = [{"flight": f.id, **f.values, "stable": True, "settled": True,
+              "ee_pos_err_max_m": 0.05 + 0.01 * i, "ee_rot_err_max_rad": 0.04}
+             for i, f in enumerate(sweep.flights())]
+    figs = _drawn_figures(monkeypatch)
+    write_report(sweep, table, tmp_path / "out", len(table))
+    expected = {"seed": "seed", "gains.attitude.kp": "gain attitude kp [1/s²]",
+                "faults.udp.delay_s": "fault UDP delay [s]",
+                "scenario.wind.mean_world_m_s.0": "scenario wind mean world[0] [m/s]"}
+    for key, label in expected.items():
+        axes = figs[f"sweep_axis_{key}.png"].axes
+        assert [ax.get_xlabel() for ax in axes] == [label, label], key
+    (ax, _colorbar) = figs["sweep_stability.png"].axes
+    assert (ax.get_xlabel(), ax.get_ylabel()) == (expected["gains.attitude.kp"],
+                                                  expected["faults.udp.delay_s"])
+
+
+def _reason(report: str) -> str:
+    return next(line for line in report.splitlines() if line.startswith("No stability region"))
+
+
+def test_a_report_without_a_stability_figure_says_why(sweep, tmp_path):
+    rows = [{"flight": f.id, **f.values, "stable": True, "settled": True,
+             "ee_pos_err_max_m": 0.05, "ee_rot_err_max_rad": 0.04} for f in sweep.flights()]
+    report = write_report(sweep, rows, tmp_path / "a", len(rows)).read_text()
+    assert "sweep_stability.png" not in _figures(report)
+    assert _reason(report) == ("No stability region: it needs two swept axes besides `seed` "
+                               "(the seeds are pooled), and the table has one: `conditions` "
+                               "(`stability_axes` in the sweep file can name `seed` as one).")
+    paper = [r for r in rows if r["conditions"] == "paper"]           # one value left
+    named = load_sweep(_with_stability_axes(sweep, tmp_path))
+    report = write_report(named, paper, tmp_path / "b", len(rows)).read_text()
+    assert _reason(report) == ("No stability region: the sweep file's `stability_axes` names "
+                               "`conditions` and `seed`, and `conditions` has one value in "
+                               "the table.")
+    both = write_report(named, rows, tmp_path / "c", len(rows)).read_text()
+    assert "sweep_stability.png" in _figures(both) and "No stability region" not in both
+
+
+def _with_stability_axes(sweep, tmp_path: Path) -> Path:
+    path = tmp_path / "named.toml"
+    path.write_text(Path(sweep.source).read_text().replace(
+        'name = "unit"', 'name = "unit"\nstability_axes = ["conditions", "seed"]'))
+    return path

@@ -1,6 +1,7 @@
 """The paper's figures (Figs. 4-10) of a flight, from its log: the EE path, the CLIK and
 tracking errors, the EE pose desired and actual, the rotor thrusts with their limits, the
-joint torques, the inertia norm.
+joint torques, the inertia norm. The paper's own peaks (Figs. 5 and 7) are drawn beside a
+flight of the paper's task only: on another scenario they measure nothing.
 
 Conventions (those of the metrics, `quadarm_sitl.flight.metrics`): time is the sim time
 `t_s` carried by each message; the EE orientation is the ZYX angles [psi, theta, phi]
@@ -13,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from quadarm_iface.frames import wrap_angle
 from quadarm_sim.rotors import saturated_between as saturated
@@ -21,8 +23,19 @@ from quadarm_sitl.analysis.figure_kit import (COLORS, XYZ_NAMES, ZYX_NAMES, dive
                                               ee_pairs, finish, mark_divergence, plt, rows_with,
                                               series, tick_dt, time_axes, title, vec)
 from quadarm_sitl.analysis.recompute import NO_LIMIT_N, rotor_limits
+from quadarm_sitl.analysis.report import PAPER_EE_PEAK, paper_value
+from quadarm_sitl.flight.summary import flew_paper_task
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
+
+# Fig. 4's 3-D box: an axis is drawn at least this share of the longest one (a flat path
+# keeps room for its tick labels), with at most this many tick intervals, its name this
+# many points off the tick labels, the box at this share of the axes (the names at its
+# edges stay on the figure)
+PATH3D_MIN_BOX_SHARE = 0.25
+PATH3D_TICK_BINS = 4
+PATH3D_LABEL_PAD = 18
+PATH3D_ZOOM = 0.85
 
 
 def fig4_path3d(log: FlightLog, out: Path) -> Path | None:
@@ -30,7 +43,7 @@ def fig4_path3d(log: FlightLog, out: Path) -> Path | None:
     if not t.size:
         return None
     from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the 3-D projection)
-    fig = plt.figure(figsize=(7.0, 6.0))
+    fig = plt.figure(figsize=(8.0, 7.0))
     ax = fig.add_subplot(projection="3d")
     ax.plot(xd[:, 0], xd[:, 1], xd[:, 2], "--", color=COLORS[0], lw=1.5, label="desired")
     ax.plot(p[:, 0], p[:, 1], p[:, 2], "-", color=COLORS[1], lw=1.0, label="actual")
@@ -39,10 +52,13 @@ def fig4_path3d(log: FlightLog, out: Path) -> Path | None:
     both = np.vstack([xd[:, :3], p])
     span = np.nanmax(both, axis=0) - np.nanmin(both, axis=0)
     if np.all(np.isfinite(span)):
-        ax.set_box_aspect(tuple(np.maximum(span, 0.05 * max(float(span.max()), 1e-3))))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
+        ax.set_box_aspect(tuple(np.maximum(span, PATH3D_MIN_BOX_SHARE
+                                           * max(float(span.max()), 1e-3))),
+                          zoom=PATH3D_ZOOM)
+    for axis, name in zip((ax.xaxis, ax.yaxis, ax.zaxis), XYZ_NAMES):
+        axis.set_major_locator(MaxNLocator(nbins=PATH3D_TICK_BINS))
+        axis.set_label_text(f"{name} [m]")
+        axis.labelpad = PATH3D_LABEL_PAD
     ax.set_title("Fig. 4: end-effector path, desired vs actual\n" + title(log), fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
     return finish(fig, out / "fig4_path3d.png")
@@ -93,12 +109,14 @@ def fig7_tracking_errors(log: FlightLog, out: Path) -> Path | None:
     pos = np.linalg.norm(xd[:, :3] - p, axis=1)
     rot = np.linalg.norm(wrap_angle(xd[:, 3:] - e), axis=1)
     t_div = diverged_at(log)
+    paper = paper_value(PAPER_EE_PEAK)
     fig, axes = plt.subplots(2, 1, figsize=(8.0, 6.0), sharex=True)
     for ax, y, unit, name in ((axes[0], pos, "m", r"$\|p_{e,d} - p_e\|$"),
                               (axes[1], rot, "rad", r"$\|\phi_{e,d} - \phi_e\|$")):
         ax.plot(t, y, color=COLORS[0], lw=1.0, label=name)
-        ax.axhline(4e-2, color="gray", ls="--", lw=1.0,
-                   label=f"paper Fig. 7 transient peak ~4e-2 {unit}")
+        if flew_paper_task(log.config):
+            ax.axhline(PAPER_EE_PEAK, color="gray", ls="--", lw=1.0,
+                       label=f"paper Fig. 7 transient peak ~{paper} {unit}")
         mark_divergence(ax, t_div)
         ax.set_ylabel(f"error norm [{unit}]")
         time_axes(ax, t)
@@ -118,8 +136,9 @@ def fig5_clik_errors(log: FlightLog, out: Path) -> Path | None:
             (axes[0], np.linalg.norm(err[:, :3], axis=1), "m", "position", 3e-3),
             (axes[1], np.linalg.norm(err[:, 3:], axis=1), "rad", "orientation", 9e-3)):
         ax.plot(t, y, color=COLORS[0], lw=1.0, label=f"CLIK {name} error norm")
-        ax.axhline(paper, color="gray", ls="--", lw=1.0,
-                   label=f"paper Fig. 5 peak ~{paper:.0e} {unit}")
+        if flew_paper_task(log.config):
+            ax.axhline(paper, color="gray", ls="--", lw=1.0,
+                       label=f"paper Fig. 5 peak ~{paper_value(paper)} {unit}")
         ax.set_ylabel(f"{name} error norm [{unit}]")
         time_axes(ax, t)
         ax.legend(loc="best", fontsize=8)

@@ -4,12 +4,14 @@
 table, how many stable, diverged (reasons counted), failed (errors counted)), the error
 metrics over the stable flights (min, median, p90, max, and the worst flight's id, to
 re-fly with `quadarm-sitl run --config DIR/flights/<id>/run.toml`), and the figures: the
-error distributions, each peak error against each swept axis, and the stability region
-over the first two swept axes. Rows may lack metrics (a failed flight) or hold None/NaN;
-an empty table (Ctrl-C before any flight) gives a report saying so. A figure that fails is
-skipped with a warning, so that a report after hours of flights is never lost to a plot.
+error distributions, each peak error against each swept axis (labelled by
+quadarm_sitl.sweeps.labels), and the stability region over the first two swept axes (or
+why there is none). Rows may lack metrics (a failed flight) or hold None/NaN; an empty
+table (Ctrl-C before any flight) gives a report saying so. A figure that fails is skipped
+with a warning and named in the report, so that a report after hours of flights is never
+lost to a plot. `outcome_line` is the command's last line, from the header's counts.
 
-About 380 lines: three Markdown sections and three figures, one function each, over a
+About 470 lines: three Markdown sections and three figures, one function each, over a
 few helpers that read a row (status, value) and lay out a swept axis (_positions, _scale).
 """
 
@@ -30,6 +32,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from .labels import axis_label  # noqa: E402
 from .spec import Sweep  # noqa: E402
 
 DPI = 110
@@ -130,10 +133,26 @@ def _ids(rows: list[dict], n: int = 3) -> str:
     return ", ".join(ids) + (f", ... ({len(rows)})" if len(rows) > n else "")
 
 
+def outcomes(table: list[dict]) -> dict[str, list[dict]]:
+    """The rows by outcome: "stable" (of them "settled" and "not settled"), "diverged",
+    "failed"."""
+    groups = {s: [r for r in table if status(r) == s] for s in ("stable", "diverged", "failed")}
+    groups["settled"] = [r for r in groups["stable"] if settled(r)]
+    groups["not settled"] = [r for r in groups["stable"] if not settled(r)]
+    return groups
+
+
+def outcome_line(table: list[dict], n_flights: int) -> str:
+    """The sweep's one line of outcomes, as `quadarm-sitl sweep` prints it at the end."""
+    n = {k: len(rows) for k, rows in outcomes(table).items()}
+    return (f"{len(table)} of {n_flights} flights: {n['stable']} stable ({n['settled']} "
+            f"settled, {n['not settled']} not settled), {n['diverged']} diverged, "
+            f"{n['failed']} failed")
+
+
 # -- the Markdown sections ----------------------------------------------------------------
 def header(sweep: Sweep, table: list[dict], n_flights: int) -> list[str]:
-    groups = {s: [r for r in table if status(r) == s] for s in ("stable", "diverged", "failed")}
-    unsettled = [r for r in groups["stable"] if not settled(r)]
+    groups = outcomes(table)
     how = sweep.transport + (f", {sweep.mode}" if sweep.transport == "wire" else "")
     axes = ", ".join(f"`{a.key}` ({a.kind})" for a in sweep.axes) or "none"
     lines = [f"# Sweep report: {sweep.name}", "",
@@ -142,8 +161,8 @@ def header(sweep: Sweep, table: list[dict], n_flights: int) -> list[str]:
              f"- axes: {axes}",
              f"- flights in the table: {len(table)} of {n_flights}",
              f"- stable: {len(groups['stable'])}",
-             f"- of the stable, settled: {len(groups['stable']) - len(unsettled)}, not "
-             f"settled: {len(unsettled)}",
+             f"- of the stable, settled: {len(groups['settled'])}, not "
+             f"settled: {len(groups['not settled'])}",
              f"- diverged: {len(groups['diverged'])}",
              f"- failed: {len(groups['failed'])}",
              "- the table: [results.csv](results.csv), [results.parquet](results.parquet)",
@@ -282,7 +301,7 @@ def fig_axis(sweep: Sweep, table: list[dict], key: str, values: list, out: Path)
         _mark_top(ax, x[st == "failed"], f"failed ({int((st == 'failed').sum())})",
                   FAILED_C, "v", 0.90)
         _scale(ax, "x", x, ticks, labels)
-        ax.set_xlabel(key)
+        ax.set_xlabel(axis_label(key))
         ax.set_ylabel(f"{label} [{unit}]")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="center right")
@@ -326,8 +345,8 @@ def fig_stability(sweep: Sweep, table: list[dict], a: tuple, b: tuple, out: Path
     _scale(ax, "x", xa, ta, la)
     _scale(ax, "y", xb, tb, lb)
     others = [k for k, _v in _swept(sweep, table) if k not in (ka, kb)]
-    ax.set_xlabel(ka)
-    ax.set_ylabel(kb)
+    ax.set_xlabel(axis_label(ka))
+    ax.set_ylabel(axis_label(kb))
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     ax.set_title(f"{sweep.name}: stability region over {ka} and {kb}"
@@ -375,8 +394,23 @@ def stability_axes(sweep: Sweep, swept: list[tuple[str, list]]) -> tuple | None:
     return tuple(pair) if len(pair) == 2 else None
 
 
-def figures(sweep: Sweep, table: list[dict], out: Path) -> list[tuple[Path, str, str]]:
-    """Draw the figures: (path, caption, how to read it) of each one drawn."""
+def no_stability_figure(sweep: Sweep, swept: list[tuple[str, list]]) -> str:
+    """Why there is no stability figure, when `stability_axes` found no pair."""
+    varied = [k for k, _v in swept]
+    if sweep.stability_axes:
+        named = " and ".join(f"`{k}`" for k in sweep.stability_axes)
+        flat = [f"`{k}`" for k in sweep.stability_axes if k not in varied]
+        return (f"the sweep file's `stability_axes` names {named}, and {' and '.join(flat)} "
+                f"{'has' if len(flat) == 1 else 'have'} one value in the table")
+    others = [f"`{k}`" for k in varied if k != "seed"]
+    return ("it needs two swept axes besides `seed` (the seeds are pooled), and the table "
+            + (f"has one: {others[0]}" if others else "has none")
+            + " (`stability_axes` in the sweep file can name `seed` as one)")
+
+
+def figures(sweep: Sweep, table: list[dict], out: Path) -> tuple[list, list[str]]:
+    """Draw the figures: (path, caption, how to read it) of each one drawn, and a line for
+    each figure not drawn, saying why."""
     swept = _swept(sweep, table)
     todo = [(fig_distributions, (), "Error distributions",
              "Each panel counts the flights by one error metric; stable flights in blue, "
@@ -396,15 +430,18 @@ def figures(sweep: Sweep, table: list[dict], out: Path) -> list[tuple[Path, str,
                      "flight there was stable (the colour is its worst peak EE position "
                      "error, yellow is worse), a red x if any diverged (k/n: how many of "
                      "the flights there). The stable region is where the dots are."))
-    drawn = []
+    drawn, not_drawn = [], []
+    if not pair:
+        not_drawn.append(f"No stability region: {no_stability_figure(sweep, swept)}.")
     for fn, extra, caption, how in todo:
         try:
             drawn.append((fn(sweep, table, *extra, out), caption, how))
         except Exception as exc:          # one bad figure must not cost the report
             plt.close("all")
-            warnings.warn(f"{fn.__name__}: not drawn ({type(exc).__name__}: {exc})",
-                          stacklevel=2)
-    return drawn
+            why = f"{type(exc).__name__}: {exc}"
+            warnings.warn(f"{fn.__name__}: not drawn ({why})", stacklevel=2)
+            not_drawn.append(f"Not drawn: {caption} ({why}).")
+    return drawn, not_drawn
 
 
 def write_report(sweep: Sweep, table: list[dict], out: Path, n_flights: int) -> Path:
@@ -415,11 +452,13 @@ def write_report(sweep: Sweep, table: list[dict], out: Path, n_flights: int) -> 
     lines = header(sweep, table, n_flights)
     if table:
         lines += metrics_table(table, out)
-        drawn = figures(sweep, table, out)
+        drawn, not_drawn = figures(sweep, table, out)
         lines += ["## Figures", ""]
         for path, caption, how in drawn:
             lines += [f"### {caption}", "", f"![{caption.replace('`', '')}]({quote(path.name)})", "",
                       f"How to read: {how}", ""]
+        for why in not_drawn:
+            lines += [why, ""]
         one = [a.key for a in sweep.axes if a.key not in dict(_swept(sweep, table))]
         if one:
             lines += [f"Axes with one value in the table (no figure): "
