@@ -92,7 +92,8 @@ CATALOGUE = [
     ("scenario", HOVER + "[wind.gust]\nintensity_m_s = [1.0, 1.0, 1.0]\n",
      "bad.toml: scenario.wind: unknown field(s) scenario.wind.gust "
      "(did you mean scenario.wind.gusts?)"),
-    ("scenario", HOVER + "[payload]\nmass_kg = 0.2\nrelease = 1.0\n",
+    ("scenario", HOVER + "[payload]\nmass_kg = 0.2\nposition_world_m = [0.0, 0.0, -0.6]\n"
+                         "release = 1.0\n",
      "bad.toml: scenario.payload: unknown field(s) scenario.payload.release "
      "(did you mean scenario.payload.release_s?)"),
     ("vehicle", vehicle_with("[rotors]", "[rotors]\nmotor_time_constant = 0.01"),

@@ -145,6 +145,7 @@ def test_the_guard_ends_only_its_own_processes_and_never_a_foreign_flight(tmp_pa
     inner = tmp_path / "inner"
     inner.mkdir()
     shutil.copy(CONFTEST, inner / "conftest.py")
+    shutil.copy(CONFTEST.with_name("realtime_pace.py"), inner)   # the conftest imports it
     wire = have_netns()
     (inner / "test_inner.py").write_text(f"HAVE_NETNS = {wire}\n" + INNER_TESTS)
     suite = subprocess.Popen([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",

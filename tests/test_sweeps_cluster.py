@@ -74,6 +74,10 @@ WIRE_WALL_CLOCK = {
     "wire.lockstep.reply_latency_ms.max": "wall time from a tick's data to its answer",
     "wire.controller.rates_hz.pose": "messages per second of wall time",
     "wire.controller.rates_hz.joint_state": "messages per second of wall time",
+    "wire.cpu_time_s.simulator": "the simulator process's CPU time",
+    "wire.cpu_time_s.simulator_wire": "the simulator process's CPU time in the wire's work",
+    "wire.cpu_time_s.controller": "the controller process's CPU time",
+    "wire.cpu_time_s.controller_step": "the controller process's CPU time in its step",
     # a tick's data is sent again after lockstep_timeout_s (50 ms) of wall time without
     # an answer: how often that happens depends on how busy the machine is
     "wire.lockstep.stalls": "ticks re-sent after a wall-clock time-out",

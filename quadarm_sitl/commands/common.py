@@ -46,7 +46,7 @@ def _load(args):
         cfg = load_run_config(args.config, overrides={
             **vehicle_overrides(getattr(args, "vehicle", None), args.gains),
             "conditions": args.conditions, "seed": args.seed,
-            "scenario": _absolute(args.scenario), "faults": parse_fault_options(args.fault),
+            "scenario": _callers_scenario(args), "faults": parse_fault_options(args.fault),
             "gains_file": _absolute(getattr(args, "gains_file", None)),
             "controller": _absolute_controller(getattr(args, "controller", None))})
         check_instance(cfg.wire, args.instance or 0)
@@ -62,6 +62,13 @@ def _absolute(path: str | None) -> str | None:
     if path is None or path.startswith("builtin:"):
         return path
     return str(Path(path).absolute())
+
+
+def _callers_scenario(args) -> str | None:
+    """--scenario FILE is the caller's file: made absolute when a run file is given (its
+    references are read from its own folder), else left as typed (read from the current
+    folder, and named so in its errors)."""
+    return _absolute(args.scenario) if args.config else args.scenario
 
 
 def _absolute_controller(spec: str | None) -> str | None:
