@@ -190,7 +190,11 @@ def test_the_reports_metrics_have_a_row_for_each_world_key(logs, tmp_path):
              "push_force_max_n": "N"}
     for k, v in s["world"].items():
         cells = [c.strip() for c in rows[f"world.{k}"].strip("|").split("|")]
-        assert cells[1].split()[0] == cells[2] and float(cells[2]) == pytest.approx(v, rel=5e-3)
+        assert cells[1].split()[0] == cells[2]
+        if isinstance(v, (int, float)):
+            assert float(cells[2]) == pytest.approx(v, rel=5e-3)
+        else:                       # the grasp of a payload push_wall does not have
+            assert cells[2] == ("n/a" if v is None else str(v)), cells
         if k in units:
             assert cells[1].endswith(f" {units[k]}"), cells
     text, _s = _report(logs["short_hop"], tmp_path / "still")
