@@ -25,8 +25,12 @@ STATE_IDS = (0x110, 0x111, 0x112)
 TORQUE_IDS = (0x120, 0x121, 0x122)
 Q_RESOLUTION_RAD = 4e-7
 TAU_RESOLUTION_NM = 2e-8
-_Q_NAMES = (("Q1", "Q2"), ("Q3", "Q4"), ("Q5",))
-_TAU_NAMES = (("Tau1", "Tau2"), ("Tau3", "Tau4"), ("Tau5",))
+# the signals of each frame in the order the encoders give their values (checked against
+# the DBC's own order when the codec is made)
+STATE_SIGNALS = (("Tick", "Q1", "Q2"), ("Tick", "Q3", "Q4"),
+                 ("Tick", "Q5", "PoseCount", "JointFresh", "EndOfRun"))
+TORQUE_SIGNALS = (("Tick", "Tau1", "Tau2"), ("Tick", "Tau3", "Tau4"),
+                  ("Tick", "Tau5", "Saturated"))
 
 
 def load_dbc() -> cantools.database.can.Database:
@@ -143,6 +147,10 @@ class JointBusCodec:
         self._state = [FrameLayout(self.db.get_message_by_frame_id(i)) for i in STATE_IDS]
         self._torque = [FrameLayout(self.db.get_message_by_frame_id(i)) for i in TORQUE_IDS]
         self._by_id = {m.frame_id: m for m in self._state + self._torque}
+        for layout, names in zip(self._state + self._torque, STATE_SIGNALS + TORQUE_SIGNALS):
+            if layout.names != names:
+                raise ValueError(f"joint_bus.dbc: {layout.name} has the signals "
+                                 f"{layout.names}, the codec encodes {names}")
         self._q_lim = self._limits(self.db.get_message_by_frame_id(STATE_IDS[0]), "Q1")
         self._tau_lim = self._limits(self.db.get_message_by_frame_id(TORQUE_IDS[0]), "Tau1")
 
