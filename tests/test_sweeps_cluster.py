@@ -798,7 +798,7 @@ def test_the_documented_token_steps_fly_a_sweep_from_fresh_machines(tmp_path):
         status = checked_until_both_nodes_are_there(machines, typed(check, **words), node)
         proc = _typed_ok(machines, typed(fly, **words), node)
     assert len(re.findall(ACTIVE_NODE, status, re.M)) == 2, status
-    assert "2 of 2 flights: 2 stable, 0 diverged, 0 failed" in proc.stdout, proc.stdout
+    assert TWO_FLOWN in proc.stdout, proc.stdout
 
 
 TUNE_ONE_TRIAL = HOP_TUNE.replace("trials = 3", "trials = 1")

@@ -70,7 +70,7 @@ def test_over_the_wire_they_are_the_in_process_values_within_the_wires_quantisat
 
 def test_analyze_lists_and_plots_them(logs, tmp_path):
     out = tmp_path / "a"
-    proc = subprocess.run([*CLI, "analyze", str(logs["inproc"]), "--out", str(out), "--quiet",
+    proc = subprocess.run([*CLI, "analyze", str(logs["inproc"]), "--out", str(out),
                            "--plot-internals", "tau", "thrust_sum"],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
