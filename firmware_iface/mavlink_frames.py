@@ -28,9 +28,10 @@ _CRC_LEN = 2
 _MAGIC_V2 = 0xFD
 
 
-if mavlink2.mcrf4xx is not None:            # the dialect's own CRC: fastcrc's where present
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)   # the dialect's own CRC: fastcrc's, if there
+if _MCRF4XX is not None:
     def _crc(buf: bytes) -> int:
-        return mavlink2.mcrf4xx(buf, 0xFFFF)
+        return _MCRF4XX(buf, 0xFFFF)
 else:
     def _crc(buf: bytes) -> int:
         return mavlink2.x25crc(buf).crc
