@@ -35,7 +35,6 @@ log = logging.getLogger(__name__)
 
 SUMMARY = "summary.json"
 WAIT_S = 0.5          # ray.wait in slices: Ctrl-C and SIGTERM are seen between them
-CANCEL_SETTLE_S = 10.0  # after Ctrl-C: how long the cancelled flights get to end
 LOG = "flight.mcap"
 
 
@@ -284,8 +283,8 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
                 ) -> dict[str, dict]:
     """Fly every flight not yet in `out` on Ray; return id -> summary of all of them (the
     ones already there included). At most `in_flight_limit()` are submitted at a time.
-    KeyboardInterrupt: cancels what is running, keeps what has finished, and re-raises."""
-    import ray
+    KeyboardInterrupt: keeps what has finished, leaves what is running to the shutdown, and
+    re-raises."""
     from tqdm import tqdm
 
     from quadarm_sitl.exits import raise_if_stopped
@@ -320,12 +319,11 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
                         on_result(flight, summary)
                     bar.update(1)
     finally:
-        for ref in pending:
-            ray.cancel(ref)
-        if pending:     # let the cancelled flights' replies in before Ray shuts down: a
-            # reply that reaches a driver tearing down aborts it inside Ray ("Tried to
-            # complete task that was not pending")
-            ray.wait(list(pending), num_returns=len(pending), timeout=CANCEL_SETTLE_S)
+        # interrupted (or failed): the flights still flying are not cancelled (Ray's
+        # cancel races the completion of a task that is just finishing and aborts the
+        # driver, "Tried to complete task that was not pending", ray-project/ray#54260);
+        # the shutdown ends them (a local instance's workers stop with it; a cluster's
+        # workers of this driver's job stop when it disconnects)
         _stop_in_background(stop)
     return results
 

@@ -358,10 +358,11 @@ def _fail_unfinished(study, numbers) -> None:
 
 
 def _end_trial(study, trial, running: dict, state) -> None:
-    """Cancel the trial's flights still running, and tell the study how it ended."""
-    import ray
+    """Tell the study how the trial ended and stop waiting for its other flights. They are
+    not cancelled (Ray's cancel races the completion of a task that is just finishing and
+    can abort the driver, ray-project/ray#54260): they end on their own or with the
+    driver, and their results are never read."""
     for ref in [r for r, (t, _f) in running.items() if t.number == trial.number]:
-        ray.cancel(ref)
         running.pop(ref)
     study.tell(trial, state=state)
 
