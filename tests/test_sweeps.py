@@ -167,9 +167,7 @@ def test_ctrl_c_keeps_the_finished_flights_and_a_rerun_flies_the_rest(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stdout, stderr = _signal_once_a_flight_is_in(proc, out, signal.SIGINT)
     kept = list((out / "flights").glob("*/summary.json"))
-    if proc.returncode == 0:              # every flight had finished before the signal
-        pytest.skip("the sweep finished before Ctrl-C reached it")
-    assert proc.returncode == 130, stdout + stderr
+    assert proc.returncode == 130, stdout + stderr        # 8 flights: not all done at once
     with (out / "results.csv").open() as f:
         assert len(list(csv.DictReader(f))) == len(kept) >= 1
     again = subprocess.run([*CLI, "sweep", str(path), "--out", str(out), "--quiet"],
@@ -256,9 +254,7 @@ def test_sigterm_ends_a_sweep_as_ctrl_c_does_after_ray_started(tmp_path):
     proc = subprocess.Popen([*CLI, "sweep", str(path), "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     stdout, stderr = _signal_once_a_flight_is_in(proc, out, signal.SIGTERM)
-    if proc.returncode == 0:
-        pytest.skip("the sweep finished before SIGTERM reached it")
-    assert proc.returncode == 130, stdout + stderr
+    assert proc.returncode == 130, stdout + stderr        # 8 flights: not all done at once
     kept = list((out / "flights").glob("*/summary.json"))
     with (out / "results.csv").open() as f:
         assert len(list(csv.DictReader(f))) == len(kept) >= 1

@@ -158,9 +158,11 @@ def default_log_path() -> str:
     return time.strftime("runs/%Y%m%d-%H%M%S.mcap")
 
 
-def _sigterm_interrupts() -> None:
-    """SIGTERM ends an in-process run like Ctrl-C (the log is finalised); it is also kept
-    in quadarm_sitl.exits.STOP_SIGNALS, for the loops that look there (raise_if_stopped)."""
+def _stop_signals_interrupt() -> None:
+    """SIGTERM ends an in-process run like Ctrl-C (the log is finalised). Either is also
+    kept in quadarm_sitl.exits.STOP_SIGNALS, for the loops that look there
+    (raise_if_stopped): a KeyboardInterrupt raised inside a garbage-collection callback
+    is lost."""
     import signal
 
     from quadarm_sitl.exits import STOP_SIGNALS
@@ -168,6 +170,7 @@ def _sigterm_interrupts() -> None:
     def handler(signum, _frame):
         STOP_SIGNALS.append(signal.Signals(signum).name)
         raise KeyboardInterrupt
+    signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
 
 

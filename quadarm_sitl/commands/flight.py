@@ -10,7 +10,7 @@ from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_CONTROLLER_FAILED, E
                                           EXIT_PROCESS_DIED, _common_argv, _config_error,
                                           _controller, _end_of_run, _load, _on_stop_signals,
                                           _live_sink, _progress, _recorder,
-                                          _sigterm_interrupts, _wire, say_live,
+                                          _stop_signals_interrupt, _wire, say_live,
                                           default_log_path, exit_status, fault_keys,
                                           say_controller_failure)
 from quadarm_sitl.flight.summary import write_summary
@@ -198,7 +198,7 @@ def _reexec_with_relays(argv: list[str], args) -> int:
 def _run_wire(cfg, args) -> int:
     from quadarm_sitl.wire.pair import in_private_netns, reexec_in_netns, run_pair
     from quadarm_sitl.wire.reports import merge
-    _sigterm_interrupts()
+    _stop_signals_interrupt()
     if args.controller and _controller(cfg, args) is None:     # fail before anything starts
         return EXIT_CONFIG
     _wire_cfg, interface = _wire(cfg)

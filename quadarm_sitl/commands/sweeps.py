@@ -9,7 +9,7 @@ from pathlib import Path
 from quadarm_sim.tomlcheck import ConfigError
 
 from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_INTERRUPTED, _config_error,
-                                          _sigterm_interrupts)
+                                          _stop_signals_interrupt)
 from quadarm_sitl.exits import raise_if_stopped
 
 
@@ -91,7 +91,7 @@ def cmd_sweep(args) -> int:
     print(f"quadarm-sitl sweep {sweep.name}: {len(flights)} flights ({sweep.transport}"
           f"{', ' + sweep.mode if sweep.transport == 'wire' else ''}) into {out}",
           file=sys.stderr)
-    _sigterm_interrupts()
+    _stop_signals_interrupt()
     interrupted = False
     try:
         summaries = run_flights(flights, out, args.address, progress=not args.quiet)
@@ -125,7 +125,7 @@ def cmd_tune(args) -> int:
     at_once = "as many as the CPUs fly" if tune.parallel is None else tune.parallel
     print(f"quadarm-sitl tune {tune.name}: {tune.trials} trials of {len(tune.seeds)} flights, "
           f"{at_once} at once, into {out}", file=sys.stderr)
-    _sigterm_interrupts()
+    _stop_signals_interrupt()
     try:
         result = tune_and_report(tune, out, args.address, progress=not args.quiet)
         raise_if_stopped()           # a stop that came as it ended, its raise lost
