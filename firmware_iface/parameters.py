@@ -53,13 +53,15 @@ def param_index(msg) -> int | None:
     return PARAM_NAMES.index(name) if name in PARAM_NAMES else None
 
 
-def autopilot_version_message(version: str = "0.1.0"):
+def autopilot_version_message(version: str = "0.1.0", custom_version: bytes = b"quadarm\0",
+                              uid: int = 0):
     """AUTOPILOT_VERSION: MAVLink 2 and C-cast parameters; flight_sw_version the package
-    version as 0xMMmmpp00 + FIRMWARE_VERSION_TYPE_OFFICIAL."""
+    version as 0xMMmmpp00 + FIRMWARE_VERSION_TYPE_OFFICIAL; `custom_version` (8 bytes) and
+    `uid` as given (SPEC.md's: "quadarm\0" and 0)."""
     parts = [int(p) if p.isdigit() else 0 for p in (version.split(".") + ["0", "0"])[:3]]
     sw = (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | \
         mavlink2.FIRMWARE_VERSION_TYPE_OFFICIAL
     caps = (mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST)
     return mavlink2.MAVLink_autopilot_version_message(
-        caps, sw, 0, 0, 0, b"quadarm\0", bytes(8), bytes(8), 0, 0, 0)
+        caps, sw, 0, 0, 0, custom_version, bytes(8), bytes(8), 0, 0, uid)

@@ -104,21 +104,61 @@ def check_the_stream(seen, summary):
         assert stamps == POSE_MS                      # 25 Hz of sim time, none missing
     seqs = [m.get_seq() for m in seen]
     assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:])), "seq gap or repeat"
+    gs = summary["wire"]["ground_station"]
     beats = [m for m in seen if m.get_type() == "HEARTBEAT"]
-    assert len(beats) == 4                            # 1 Hz of sim time: t = 0, 1, 2, 3 s
+    # 1 Hz of sim time (t = 0, 1, 2, 3 s), and by wall time where a second passed without
+    assert len(beats) == 4 + gs["heartbeats_by_wall_time"]
     for hb in beats:
         assert mavutil.mode_string_v10(hb) == "GUIDED"
         assert hb.base_mode == VEHICLE_BASE_MODE and hb.custom_mode == 4
         assert hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
         assert hb.type == mavlink2.MAV_TYPE_QUADROTOR
-        assert hb.autopilot == mavlink2.MAV_AUTOPILOT_GENERIC
+        assert hb.autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA    # the GCS's convention
+    for kind in ("ATTITUDE_QUATERNION", "GLOBAL_POSITION_INT"):      # with each pose sample
+        assert [m.time_boot_ms for m in seen if m.get_type() == kind] == POSE_MS
+    for kind in ("SYS_STATUS", "EXTENDED_SYS_STATE", "HOME_POSITION"):   # 1 Hz of sim time
+        assert sum(m.get_type() == kind for m in seen) == 4
+    check_the_derived_streams(seen)
     params = {m.param_id: m for m in seen if m.get_type() == "PARAM_VALUE"}
     assert {k: v.param_value for k, v in params.items()} == EXPECTED_PARAMS
     assert {v.param_count for v in params.values()} == {len(PARAM_NAMES)}
     assert sorted(v.param_index for v in params.values()) == list(range(len(PARAM_NAMES)))
     assert any(m.get_type() == "AUTOPILOT_VERSION" for m in seen)
-    gs = summary["wire"]["ground_station"]
-    assert gs["copied"] == 2 * len(POSE_MS) + 4 and gs["dropped"] == 0
+    assert gs["copied"] == 4 * len(POSE_MS) + 4 * 4 and gs["dropped"] == 0
+
+
+def check_the_derived_streams(seen):
+    """ATTITUDE_QUATERNION is ATTITUDE's rotation (scipy's, from the Euler angles);
+    GLOBAL_POSITION_INT is LOCAL_POSITION_NED placed at the origin (a degree of latitude
+    is 111046 m at 40.64 N); the status streams as documented."""
+    from scipy.spatial.transform import Rotation
+
+    from quadarm_sitl.wire import gcs_streams as g
+    by_ms = {}
+    for m in seen:
+        if hasattr(m, "time_boot_ms"):
+            by_ms.setdefault(m.time_boot_ms, {})[m.get_type()] = m
+    for ms in POSE_MS:
+        a, q = by_ms[ms]["ATTITUDE"], by_ms[ms]["ATTITUDE_QUATERNION"]
+        x, y, z, w = Rotation.from_euler("ZYX", [a.yaw, a.pitch, a.roll]).as_quat()
+        sign = 1.0 if w * q.q1 >= 0 else -1.0
+        assert [q.q1, q.q2, q.q3, q.q4] == pytest.approx([sign * v for v in (w, x, y, z)],
+                                                         abs=1e-6)
+        assert (q.rollspeed, q.pitchspeed, q.yawspeed) == (a.rollspeed, a.pitchspeed,
+                                                           a.yawspeed)
+        p, gp = by_ms[ms]["LOCAL_POSITION_NED"], by_ms[ms]["GLOBAL_POSITION_INT"]
+        assert (gp.lat * 1e-7 - g.ORIGIN_LAT_DEG) * 111046.0 == pytest.approx(p.x, abs=0.02)
+        assert gp.relative_alt == round(-p.z * 1e3)
+        assert gp.alt == round((g.ORIGIN_ALT_M - p.z) * 1e3)
+        assert (gp.vx, gp.vy, gp.vz) == tuple(round(v * 100) for v in (p.vx, p.vy, p.vz))
+    status = next(m for m in seen if m.get_type() == "SYS_STATUS")
+    assert status.onboard_control_sensors_health == (status.onboard_control_sensors_present
+                                                     | mavlink2.MAV_SYS_STATUS_GEOFENCE)
+    assert status.voltage_battery == g.BATTERY_MV
+    landed = next(m for m in seen if m.get_type() == "EXTENDED_SYS_STATE")
+    assert landed.landed_state == mavlink2.MAV_LANDED_STATE_IN_AIR
+    home = next(m for m in seen if m.get_type() == "HOME_POSITION")
+    assert (home.latitude, home.longitude) == (406400000, 158000000)
 
 
 @needs_netns
@@ -165,7 +205,8 @@ def test_gcs_port_of_the_run_file_inside_the_namespace_under_resends():
         assert [m["time_boot_ms"] for m in msgs if m["type"] == kind] == POSE_MS
     seqs = [m["seq"] for m in msgs]
     assert all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))
-    assert [m["mode"] for m in msgs if m["type"] == "HEARTBEAT"] == ["GUIDED"] * 4
+    by_wall_time = r["summary"]["wire"]["simulator"]["ground_station"]["heartbeats_by_wall_time"]
+    assert [m["mode"] for m in msgs if m["type"] == "HEARTBEAT"] == ["GUIDED"] * (4 + by_wall_time)
     assert {m["param_id"]: m["param_value"] for m in msgs
             if m["type"] == "PARAM_VALUE"} == EXPECTED_PARAMS
 
@@ -258,3 +299,69 @@ def test_the_relay_carries_both_ways_and_only_from_the_ground_station():
         relay.close()
         gcs.close()
         stranger.close()
+
+
+def test_a_ground_station_gets_heartbeats_by_wall_time_while_the_flight_is_away():
+    """No tick for 2.5 s of wall time (a lockstep run slower than real time, or waiting
+    for its controller): the ground station still gets a HEARTBEAT each second, in the
+    stream's sequence, so that MAVSDK's 3 s time-out does not drop the link."""
+    from quadarm_sitl.wire.ground_station import GroundStation
+    from quadarm_sitl.wire.links import GroundStationLink
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
+    gcs = GroundStation(GroundStationLink(fd=ours.detach()), (1, 1), (0.0,) * len(PARAM_NAMES))
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    try:
+        end = time.monotonic() + 2.5
+        while time.monotonic() < end:
+            gcs.serve()                        # what the simulator does while it waits
+            time.sleep(0.05)
+        theirs.setblocking(False)
+        got = []
+        while True:
+            try:
+                got += mav.parse_buffer(theirs.recv(65535)) or []
+            except BlockingIOError:
+                break
+        assert [m.get_type() for m in got] == ["HEARTBEAT"] * 3     # t = 0, 1, 2 s
+        assert [m.get_seq() for m in got] == [0, 1, 2]
+        assert gcs.accounts()["heartbeats_by_wall_time"] == 3
+    finally:
+        gcs.close()
+        theirs.close()
+
+
+def test_what_only_a_ground_station_is_answered():
+    """COMMAND_INT as COMMAND_LONG; HOME_POSITION on request; a refused write with a
+    PARAM_ERROR; AUTOPILOT_VERSION with an identity. The controller's answers stay SPEC.md's
+    (a COMMAND_INT from it gets nothing)."""
+    from quadarm_sitl.wire.ground_station import gcs_answers
+    values = tuple(float(i) for i in range(len(PARAM_NAMES)))
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+
+    def parsed(msg):
+        return mav.decode(bytearray(msg.pack(mav)))
+    goto = parsed(mavlink2.MAVLink_command_int_message(
+        1, 1, 0, mavlink2.MAV_CMD_DO_REPOSITION, 0, 0, -1, 0, 0, 0, 406410000, 158010000, 805))
+    assert [(m.get_type(), m.result, m.command) for m in gcs_answers(goto, (1, 1), values)] \
+        == [("COMMAND_ACK", mavlink2.MAV_RESULT_UNSUPPORTED, mavlink2.MAV_CMD_DO_REPOSITION)]
+    assert answers(goto, (1, 1), values) == []
+    for ask in (mavlink2.MAVLink_command_long_message(
+                    1, 1, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0,
+                    mavlink2.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0),
+                mavlink2.MAVLink_command_int_message(
+                    1, 1, 0, mavlink2.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0, 0)):
+        out = gcs_answers(parsed(ask), (1, 1), values)
+        assert [m.get_type() for m in out] == ["COMMAND_ACK", "HOME_POSITION"]
+        assert out[0].result == mavlink2.MAV_RESULT_ACCEPTED
+    write = parsed(mavlink2.MAVLink_param_set_message(1, 1, b"QS_DT_US", 5.0,
+                                                      mavlink2.MAV_PARAM_TYPE_INT32))
+    value, error = gcs_answers(write, (1, 1), values)
+    assert value.param_value == 3.0 and error.error == mavlink2.MAV_PARAM_ERROR_READ_ONLY
+    assert (error.param_id, error.param_index, error.target_system) == ("QS_DT_US", 3, 255)
+    version = parsed(mavlink2.MAVLink_command_long_message(
+        1, 1, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0, mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+        0, 0, 0, 0, 0, 0))
+    ours = gcs_answers(version, (1, 1), values)[1]
+    spec = answers(version, (1, 1), values)[1]
+    assert spec.flight_custom_version == b"quadarm\0" and spec.uid == 0
+    assert ours.uid != 0 and ours.flight_custom_version != spec.flight_custom_version
