@@ -28,8 +28,9 @@ class Divergence:
 
 @dataclass(frozen=True)
 class SettledBand:
-    """A stable flight is *settled* when its final EE errors (means over the last 5 s) are
-    within these: it ended near the reference, not in a sustained oscillation."""
+    """A stable flight is *settled* when its final EE errors (means over the run's final
+    window, metrics.FINAL_WINDOW_S) are within these: it ended near the reference, not in
+    a sustained oscillation."""
     ee_pos_err_m: float = 0.1
     ee_rot_err_rad: float = 0.1
 

@@ -11,10 +11,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt          # noqa: E402
 
+from quadarm_sitl.flight.metrics import FINAL_WINDOW_S   # noqa: E402
+
 METRICS = (("ee_pos_err_max_m", "EE position error max", 1e3, "mm"),
            ("ee_rot_err_max_rad", "EE orientation error max", 1e3, "mrad"),
-           ("ee_pos_err_final_m", "EE position error, last 5 s mean", 1e3, "mm"),
-           ("ee_rot_err_final_rad", "EE orientation error, last 5 s mean", 1e3, "mrad"),
+           ("ee_pos_err_final_m", f"EE position error, last {FINAL_WINDOW_S:g} s mean", 1e3, "mm"),
+           ("ee_rot_err_final_rad", f"EE orientation error, last {FINAL_WINDOW_S:g} s mean", 1e3, "mrad"),
            ("rotor_thrust_min_n", "rotor thrust min", 1.0, "N"),
            ("rotor_thrust_max_n", "rotor thrust max", 1.0, "N"))
 
