@@ -1,7 +1,7 @@
 """The one gate of the real-time tests: did this machine keep the flight's 250 Hz pace?
 
-A real-time flight is paced by the wall clock: a tick every 4 ms, its answer due within
-half a tick. A machine that cannot give the two processes their CPU in time makes the
+A real-time flight is paced by the wall clock: a tick every control period, its answer
+due within the reply window ([wire] realtime_reply_window, a share of the tick). A machine that cannot give the two processes their CPU in time makes the
 simulator's ticks start late, the controller skip ticks and the answers miss their window,
 whatever the code: the test then has nothing to say about the code. So every real-time
 test measures the machine itself, in the same test, with bare pacing loops that run none

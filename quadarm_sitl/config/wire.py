@@ -13,30 +13,32 @@ from quadarm_sim.tomlcheck import ConfigError, Table
 
 @dataclass(frozen=True)
 class WireConfig:
-    host: str
-    sim_port: int
-    controller_port: int
-    gcs_port: int
-    world_frame: str
-    thrust_full_scale_n: float
-    can_interface: str
-    can_channel: str
-    can_group: str
-    can_port: int
-    lockstep_timeout_s: float
-    lockstep_lost_after_s: float
-    stale_after_s: float
-    failsafe_hold_s: float
-    peer_timeout_s: float
-    realtime_reply_window: float
+    """A run's [wire] settings; each field's default here is the one of its key (the
+    shipped run.toml restates them, held equal by tests/test_facts_once.py)."""
+    host: str = "127.0.0.1"
+    sim_port: int = 14600
+    controller_port: int = 14601
+    gcs_port: int = 0
+    world_frame: str = "enu"
+    thrust_full_scale_n: float = 100.0
+    can_interface: str = "auto"
+    can_channel: str = "vcan0"
+    can_group: str = "239.74.163.2"
+    can_port: int = 43113
+    lockstep_timeout_s: float = 0.05
+    lockstep_lost_after_s: float = 30.0
+    stale_after_s: float = 0.09
+    failsafe_hold_s: float = 0.5
+    peer_timeout_s: float = 2.0
+    realtime_reply_window: float = 0.5
     realtime_spin_s: float = 0.0
     lockstep_spin_s: float = 0.0
     discovery_timeout_s: float = 120.0
     cpu_affinity: str = "off"
     ids: MavlinkIds = MavlinkIds()
     telemetry: bool = True
-    signing_key: bytes | None = None
-    instance: int = 0
+    signing_key: bytes | None = None     # [wire] signing_key_file: "" (no key) by default
+    instance: int = 0                    # --instance, not a key
 
     def for_instance(self, n: int) -> "WireConfig":
         """Shift every port and the CAN channel / group by instance n (stride 10 ports)."""
@@ -67,40 +69,48 @@ def wire_from_table(t: Table) -> WireConfig:
     for key, why in RETIRED_KEYS.items():
         if key in t.keys():           # not a key to suggest for a typo
             raise ConfigError(f"{t.path}.{key}: {why}")
-    if t.has("cpu_affinity") and t.string("cpu_affinity", "off") == "auto":
+    if t.has("cpu_affinity") and t.string("cpu_affinity") == "auto":
         raise ConfigError(f"{t.path}.cpu_affinity: \"auto\" pinned every pair to the same "
                           "two CPUs; it is \"off\" (the default: the kernel places the "
                           "processes) or \"pin\" (a CPU each, for one pair alone on a quiet "
                           "machine)")
-    port = lambda key, d: t.integer(key, d, lo=0, hi=65535)      # noqa: E731
+    d = WireConfig()
+    port = lambda key, default: t.integer(key, default, lo=0, hi=65535)      # noqa: E731
     w = WireConfig(
-        host=t.string("host", "127.0.0.1"),
-        sim_port=port("sim_port", 14600),
-        controller_port=port("controller_port", 14601),
-        gcs_port=port("gcs_port", 0),
-        world_frame=t.string("world_frame", "enu", choices=("enu", "nwu")),
-        thrust_full_scale_n=t.number("thrust_full_scale_n", 100.0, lo=1.0, hi=1e4),
-        can_interface=t.string("can_interface", "auto",
+        host=t.string("host", d.host),
+        sim_port=port("sim_port", d.sim_port),
+        controller_port=port("controller_port", d.controller_port),
+        gcs_port=port("gcs_port", d.gcs_port),
+        world_frame=t.string("world_frame", d.world_frame, choices=("enu", "nwu")),
+        thrust_full_scale_n=t.number("thrust_full_scale_n", d.thrust_full_scale_n, lo=1.0,
+                                     hi=1e4),
+        can_interface=t.string("can_interface", d.can_interface,
                                choices=("auto", "socketcan", "udp_multicast", "virtual")),
-        can_channel=t.string("can_channel", "vcan0"),
-        can_group=t.string("can_group", "239.74.163.2"),
-        can_port=port("can_port", 43113),
-        lockstep_timeout_s=t.number("lockstep_timeout_s", 0.05, lo=0.001, hi=10.0),
-        lockstep_lost_after_s=t.number("lockstep_lost_after_s", 30.0, lo=0.1, hi=86400.0),
-        stale_after_s=t.number("stale_after_s", 0.09, lo=0.001, hi=10.0),
-        failsafe_hold_s=t.number("failsafe_hold_s", 0.5, lo=0.0, hi=60.0),
-        peer_timeout_s=t.number("peer_timeout_s", 2.0, lo=0.1, hi=600.0),
-        realtime_reply_window=t.number("realtime_reply_window", 0.5, lo=0.0, hi=0.9),
-        realtime_spin_s=t.number("realtime_spin_s", 0.0, lo=0.0, hi=0.01),
-        lockstep_spin_s=t.number("lockstep_spin_s", 0.0, lo=0.0, hi=0.01),
-        cpu_affinity=t.string("cpu_affinity", "off", choices=("pin", "off")),
+        can_channel=t.string("can_channel", d.can_channel),
+        can_group=t.string("can_group", d.can_group),
+        can_port=port("can_port", d.can_port),
+        lockstep_timeout_s=t.number("lockstep_timeout_s", d.lockstep_timeout_s, lo=0.001,
+                                    hi=10.0),
+        lockstep_lost_after_s=t.number("lockstep_lost_after_s", d.lockstep_lost_after_s,
+                                       lo=0.1, hi=86400.0),
+        stale_after_s=t.number("stale_after_s", d.stale_after_s, lo=0.001, hi=10.0),
+        failsafe_hold_s=t.number("failsafe_hold_s", d.failsafe_hold_s, lo=0.0, hi=60.0),
+        peer_timeout_s=t.number("peer_timeout_s", d.peer_timeout_s, lo=0.1, hi=600.0),
+        realtime_reply_window=t.number("realtime_reply_window", d.realtime_reply_window,
+                                       lo=0.0, hi=0.9),
+        realtime_spin_s=t.number("realtime_spin_s", d.realtime_spin_s, lo=0.0, hi=0.01),
+        lockstep_spin_s=t.number("lockstep_spin_s", d.lockstep_spin_s, lo=0.0, hi=0.01),
+        cpu_affinity=t.string("cpu_affinity", d.cpu_affinity, choices=("pin", "off")),
         ids=MavlinkIds(
-            sim_system=t.integer("sim_system_id", 1, lo=1, hi=255),
-            sim_component=t.integer("sim_component_id", 1, lo=1, hi=255),
-            controller_system=t.integer("controller_system_id", 1, lo=1, hi=255),
-            controller_component=t.integer("controller_component_id", 191, lo=1, hi=255)),
-        telemetry=t.boolean("telemetry", True),
-        discovery_timeout_s=t.number("discovery_timeout_s", 120.0, lo=0.1, hi=3600.0),
+            sim_system=t.integer("sim_system_id", d.ids.sim_system, lo=1, hi=255),
+            sim_component=t.integer("sim_component_id", d.ids.sim_component, lo=1, hi=255),
+            controller_system=t.integer("controller_system_id", d.ids.controller_system,
+                                        lo=1, hi=255),
+            controller_component=t.integer("controller_component_id",
+                                           d.ids.controller_component, lo=1, hi=255)),
+        telemetry=t.boolean("telemetry", d.telemetry),
+        discovery_timeout_s=t.number("discovery_timeout_s", d.discovery_timeout_s, lo=0.1,
+                                     hi=3600.0),
         signing_key=_signing_key(t, t.string("signing_key_file", "")),
     )
     t.done()

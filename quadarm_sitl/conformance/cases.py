@@ -15,14 +15,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from quadarm_sitl.config.wire import WireConfig
 from quadarm_sitl.conformance.runner import DISCOVERY_TIMEOUT_S, Case, Outcome, run_case
 
-PEER_TIMEOUT_S = 2.0           # SPEC.md, lost-peer rule ([wire] peer_timeout_s)
+PEER_TIMEOUT_S = WireConfig.peer_timeout_s     # SPEC.md, lost-peer rule
 PEER_MARGIN_S = 1.5            # the bound: exit within peer_timeout_s + this after the kill
 END_OF_RUN_BOUND_S = 2.0       # exit within this after the simulator ended the run
 KILL_AT_S = 2.0                # sim time of the simulator's death in the lost-peer case
 LATE_START_S = 3.0
-REPLY_WINDOW = 0.5             # [wire] realtime_reply_window: half a tick
+REPLY_WINDOW = WireConfig.realtime_reply_window  # a share of the tick
 RESEND_TIMEOUT_S = 0.01        # the resend and loss cases' re-send time-out
 # A firmware that counts a re-sent pose sample again is one ahead of PoseCount (8 bit) and
 # answers only when further re-sends of the pose tick bring its count round: 255 re-sends
@@ -58,7 +59,7 @@ CASES = {
     "lost_peer": Case("lost_peer", f"the simulator SIGKILLs itself at sim time {KILL_AT_S:g} s "
                       "(kill.simulator_at_s)", faults=[f"kill.simulator_at_s={KILL_AT_S}"]),
     "realtime": Case("realtime", "the scenario paced by the wall clock (--mode realtime), "
-                     "reply window half a tick", mode="realtime"),
+                     f"reply window {REPLY_WINDOW:g} of a tick", mode="realtime"),
 }
 
 
