@@ -59,3 +59,55 @@ def test_the_conformance_cases_take_the_wire_defaults():
     shipped = wire_from_table(Table(_shipped_wire(), "wire"))
     assert cases.REPLY_WINDOW == shipped.realtime_reply_window
     assert cases.PEER_TIMEOUT_S == shipped.peer_timeout_s
+
+
+# The options of `run` that are not run options: its own, and --gcs / --live (with their
+# internal --gcs-fd / --live-fd), which `run --transport wire` hands the simulator itself
+# (through the relays out of the network namespace: commands/flight.py, _run_wire).
+RUN_ONLY = {"help", "transport", "summary", "trace", "log", "no_log", "quiet",
+            "gcs", "gcs_fd", "live", "live_host", "live_fd"}
+
+
+def _given_value(option) -> list[str]:
+    """A value for `option` that is not its default, as a user types it."""
+    spec = option.spec
+    if spec.get("action") == "store_true":
+        return [option.flag]
+    if spec.get("action") == "append":
+        return [option.flag, "udp.loss=0.05", option.flag, "can.loss=0.03"]
+    if "choices" in spec:
+        return [option.flag, next(c for c in spec["choices"] if c != spec.get("default"))]
+    if spec.get("type") is not None:
+        return [option.flag, "3"]
+    return [option.flag, f"given-{option.dest}"]
+
+
+def _subparser(command: str):
+    from quadarm_sitl.cli import build_parser
+    sub = next(a for a in build_parser()._subparsers._group_actions if a.choices)
+    return sub.choices[command]
+
+
+def test_every_option_of_run_is_a_run_option_or_run_alone():
+    from quadarm_sitl.commands.common import RUN_OPTIONS
+    options = {a.dest for a in _subparser("run")._actions}
+    assert sorted(options - RUN_ONLY - {o.dest for o in RUN_OPTIONS}) == []
+    for command in ("sim", "controller"):
+        dests = {a.dest for a in _subparser(command)._actions}
+        assert sorted({o.dest for o in RUN_OPTIONS} - dests) == [], command
+
+
+def test_every_run_option_given_reaches_the_simulator_and_the_controller():
+    """`run` given every run option: the command lines it starts the simulator and the
+    controller with (commands/flight.py, _run_wire) read back by their own parsers."""
+    from quadarm_sitl.cli import build_parser
+    from quadarm_sitl.commands.common import RUN_OPTIONS, _common_argv, _controller_argv
+    parser = build_parser()
+    given = parser.parse_args(["run", *[a for o in RUN_OPTIONS for a in _given_value(o)]])
+    children = {"sim": parser.parse_args(["sim", *_common_argv(given)]),
+                "controller": parser.parse_args(["controller", *_common_argv(given),
+                                                 *_controller_argv(given)])}
+    for option in RUN_OPTIONS:
+        for child in (("sim", "controller") if option.to == "both" else (option.to,)):
+            assert getattr(children[child], option.dest) == getattr(given, option.dest), \
+                (option.flag, child)

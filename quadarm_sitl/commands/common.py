@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from quadarm_sim.tomlcheck import ConfigError
@@ -108,16 +108,20 @@ def fault_keys(faults: Faults) -> list[str]:
 
 
 def _common_argv(args) -> list[str]:
+    """The run options the command line gave, as both child processes take them."""
+    return _child_argv(args, "both")
+
+
+def _controller_argv(args) -> list[str]:
+    """The run options for the controller process alone (--debug)."""
+    return _child_argv(args, "controller")
+
+
+def _child_argv(args, to: str) -> list[str]:
     out = []
-    for flag in ("config", "vehicle", "scenario", "conditions", "gains", "gains_file", "seed",
-                 "instance", "can_interface", "mode", "controller"):
-        value = getattr(args, flag, None)
-        if value is not None:
-            out += [f"--{flag.replace('_', '-')}", str(value)]
-    for fault in args.fault or []:
-        out += ["--fault", fault]
-    if getattr(args, "no_telemetry", False):
-        out.append("--no-telemetry")
+    for option in RUN_OPTIONS:
+        if option.to == to:
+            out += option.argv(getattr(args, option.dest, None))
     return out
 
 
@@ -245,48 +249,88 @@ def _instance_number(text: str) -> int:
     return n
 
 
+@dataclass(frozen=True)
+class RunOption:
+    """One option of `run`, `sim` and `controller` (argparse's `add_argument(flag,
+    **spec)`), and the child processes `run --transport wire` passes it to (`to`): "both",
+    or "controller" alone."""
+    flag: str
+    spec: dict
+    to: str = "both"
+
+    @property
+    def dest(self) -> str:
+        return self.flag.removeprefix("--").replace("-", "_")
+
+    def argv(self, value) -> list[str]:
+        """The option as a child's command line has it, for the value `run` was given."""
+        if self.spec.get("action") == "store_true":
+            return [self.flag] if value else []
+        if self.spec.get("action") == "append":
+            return [a for item in value or [] for a in (self.flag, item)]
+        return [] if value is None else [self.flag, str(value)]
+
+
+VEHICLE_OPTION = RunOption("--vehicle", dict(
+    metavar="paper|pelican|PATH",
+    help="the vehicle: paper (the paper's, builtin:vehicle), pelican (a physical Pelican, "
+         "builtin:pelican; gains `pelican` unless --gains) or a vehicle TOML "
+         "(docs/vehicles.md); default: the run file's"))
+
+RUN_OPTIONS = (
+    RunOption("--config", dict(help="run configuration TOML (default: the packaged run.toml)")),
+    RunOption("--scenario", dict(help="scenario TOML (docs/scenarios.md), or builtin:NAME "
+                                      "(`quadarm-sitl scenarios` lists them); default "
+                                      "builtin:paper_helix")),
+    RunOption("--conditions", dict(help="paper | ideal (or a name in the conditions file)")),
+    RunOption("--gains", dict(help="default | lagfree | delay_tolerant | table2 | pelican | "
+                                   "tuned (or a profile in the gains file)")),
+    VEHICLE_OPTION,
+    RunOption("--gains-file", dict(
+        metavar="PATH", help="the gains file --gains names a profile of (default: the "
+                             "packaged gains.toml; e.g. the file `quadarm-sitl tune` writes)")),
+    RunOption("--seed", dict(type=int, help="random seed of the sensor noise")),
+    RunOption("--instance", dict(type=_instance_number,
+                                 help="shift ports and CAN channel/group by N (0, 1, 2, ...)")),
+    RunOption("--can-interface", dict(choices=["auto", "socketcan", "udp_multicast", "virtual"],
+                                      help="joint bus interface (default: from the config, "
+                                           "auto)")),
+    RunOption("--fault", dict(action="append", metavar="KEY=VALUE",
+                              help="inject a fault, e.g. udp.loss=0.05, can.loss=0.05, "
+                                   "udp.delay_s=0.02, sensor.pose_dropout_s=[2,3], "
+                                   "kill.controller_at_s=5 (repeatable)")),
+    RunOption("--no-telemetry", dict(action="store_true",
+                                     help="the controller sends no DEBUG_FLOAT_ARRAY telemetry "
+                                          "and the simulator does not wait for it (a firmware "
+                                          "of your own; [wire] telemetry = false)")),
+    RunOption("--controller", dict(
+        metavar="MODULE:CLASS",
+        help="the controller to fly: MODULE:CLASS or path/to/file.py:CLASS, a class of the "
+             "controller contract (docs/controllers.md); default: the paper's")),
+    RunOption("--mode", dict(choices=["lockstep", "realtime"], default="lockstep",
+                             help="lockstep: sim time advances when the controller has "
+                                  "answered (deterministic); realtime: paced by the wall "
+                                  "clock")),
+    RunOption("--debug", dict(action="store_true",
+                              help="a failing controller's full traceback on stderr (the "
+                                   "flight log has it in any case)"), to="controller"),
+)
+
+
+def _add_option(p: argparse.ArgumentParser, option: RunOption) -> None:
+    p.add_argument(option.flag, **option.spec)
+
+
 def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", help="run configuration TOML (default: the packaged run.toml)")
-    p.add_argument("--scenario", help="scenario TOML (docs/scenarios.md), or builtin:NAME "
-                                        "(`quadarm-sitl scenarios` lists them); default "
-                                        "builtin:paper_helix")
-    p.add_argument("--conditions", help="paper | ideal (or a name in the conditions file)")
-    p.add_argument("--gains", help="default | lagfree | delay_tolerant | table2 | pelican | "
-                                    "tuned (or a profile in the gains file)")
-    add_vehicle_option(p)
-    p.add_argument("--gains-file", metavar="PATH",
-                   help="the gains file --gains names a profile of (default: the packaged "
-                        "gains.toml; e.g. the file `quadarm-sitl tune` writes)")
-    p.add_argument("--seed", type=int, help="random seed of the sensor noise")
-    p.add_argument("--instance", type=_instance_number,
-                   help="shift ports and CAN channel/group by N (0, 1, 2, ...)")
-    p.add_argument("--can-interface", choices=["auto", "socketcan", "udp_multicast", "virtual"],
-                   help="joint bus interface (default: from the config, auto)")
-    p.add_argument("--fault", action="append", metavar="KEY=VALUE",
-                   help="inject a fault, e.g. udp.loss=0.05, can.loss=0.05, udp.delay_s=0.02, "
-                        "sensor.pose_dropout_s=[2,3], kill.controller_at_s=5 (repeatable)")
-    p.add_argument("--no-telemetry", action="store_true",
-                   help="the controller sends no DEBUG_FLOAT_ARRAY telemetry and the simulator "
-                        "does not wait for it (a firmware of your own; [wire] telemetry = false)")
-    p.add_argument("--controller", metavar="MODULE:CLASS",
-                   help="the controller to fly: MODULE:CLASS or path/to/file.py:CLASS, a class "
-                        "of the controller contract (docs/controllers.md); default: the paper's")
-    p.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
-                   help="lockstep: sim time advances when the controller has answered "
-                        "(deterministic); realtime: paced by the wall clock")
-    p.add_argument("--debug", action="store_true",
-                   help="a failing controller's full traceback on stderr (the flight log "
-                        "has it in any case)")
+    for option in RUN_OPTIONS:
+        _add_option(p, option)
     if p.prog.split()[-1] in ("run", "sim"):
         _add_gcs_options(p)
         _add_live_options(p)
 
 
 def add_vehicle_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--vehicle", metavar="paper|pelican|PATH",
-                   help="the vehicle: paper (the paper's, builtin:vehicle), pelican (a "
-                        "physical Pelican, builtin:pelican; gains `pelican` unless --gains) "
-                        "or a vehicle TOML (docs/vehicles.md); default: the run file's")
+    _add_option(p, VEHICLE_OPTION)
 
 
 GCS_DEFAULT_PORT = 14550

@@ -8,8 +8,8 @@ import sys
 
 from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_CONTROLLER_FAILED, EXIT_INTERRUPTED,
                                           EXIT_PROCESS_DIED, _common_argv, _config_error,
-                                          _controller, _end_of_run, _load, _on_stop_signals,
-                                          _live_sink, _progress, _recorder,
+                                          _controller, _controller_argv, _end_of_run, _load,
+                                          _on_stop_signals, _live_sink, _progress, _recorder,
                                           _stop_signals_interrupt, _wire, say_live,
                                           default_log_path, exit_status, fault_keys,
                                           say_controller_failure)
@@ -227,7 +227,7 @@ def _run_wire(cfg, args) -> int:
     rc, sim, controller = run_pair(common, sim_extra,
                                    progress=not args.quiet and sys.stderr.isatty(),
                                    sim_fds=sim_fds,
-                                   controller_extra=["--debug"] if args.debug else [])
+                                   controller_extra=_controller_argv(args))
     if sim is None:
         print(f"quadarm-sitl: the simulator left no summary (exit status {rc})", file=sys.stderr)
         return EXIT_PROCESS_DIED
