@@ -1,13 +1,15 @@
-"""The one gate of the real-time tests: did this machine keep the flight's 250 Hz pace?
+"""The one gate of the real-time tests: did this machine keep the flight's pace?
 
 A real-time flight is paced by the wall clock: a tick every control period, its answer
-due within the reply window ([wire] realtime_reply_window, a share of the tick). A machine that cannot give the two processes their CPU in time makes the
-simulator's ticks start late, the controller skip ticks and the answers miss their window,
-whatever the code: the test then has nothing to say about the code. So every real-time
-test measures the machine itself, in the same test, with bare pacing loops that run none
-of the code under test (250 Hz, sleeping to absolute deadlines; a tick is missed when it
-starts more than one period after its deadline, as the simulator counts its own
-`wire.realtime.deadline_misses`: a late tick starts at once, the schedule is not moved):
+due within the reply window ([wire] realtime_reply_window, a share of the tick). A
+machine that cannot give the two processes their CPU in time makes the simulator's ticks
+start late, the controller skip ticks and the answers miss their window, whatever the
+code: the test then has nothing to say about the code. So every real-time test measures
+the machine itself, in the same test, with bare pacing loops that run none of the code
+under test (at the shipped run's control rate, PERIOD_S, sleeping to absolute deadlines;
+a tick is missed when it starts more than one period after its deadline, as the
+simulator counts its own `wire.realtime.deadline_misses`: a late tick starts at once,
+the schedule is not moved):
 
 - beside the flight (`PaceProbe`, from before it starts until it has ended): one loop
   that only sleeps. It costs the flight ~1 % of a CPU and sees the machine stall.
@@ -48,13 +50,15 @@ import subprocess
 import sys
 import time
 
-PERIOD_S = 0.004             # the simulator's tick
+from quadarm_sitl.config import shipped_control_rate_hz
+
+PERIOD_S = 1.0 / shipped_control_rate_hz()   # the simulator's tick
 FLIGHT_LAG_PCT = 0.1         # the flight: over this % of its ticks late, skipped or unanswered
 BESIDE_MISS_PCT = 0.1        # the sleeping loop beside the flight
 AFTER_S, AFTER_WORK_S = 2.0, 0.001
 AFTER_MISS_PCT = 1.0         # the loops with work after it
 MAX_PROBE_S = 1200.0
-MISSED_PACE = "this machine did not keep a 250 Hz pace"
+MISSED_PACE = f"this machine did not keep a {1.0 / PERIOD_S:g} Hz pace"
 NO_LOOP = {"cpu": None, "ticks": 0, "misses": 0, "miss_pct": 0.0, "max_late_ms": 0.0}
 
 # whether the running test carries the `realtime` marker (set by tests/conftest.py; None
@@ -139,7 +143,7 @@ def _pct(part: int, whole: int) -> float:
 
 
 def flight_lag(summary: dict | None) -> str | None:
-    """How the real-time flight fell behind its 250 Hz schedule, or None (also for a
+    """How the real-time flight fell behind its schedule, or None (also for a
     flight that is not a real-time one, or left no summary)."""
     wire = (summary or {}).get("wire") or {}
     rt, ctl, lk = wire.get("realtime"), wire.get("controller") or {}, wire.get("lockstep") or {}

@@ -111,3 +111,17 @@ def test_every_run_option_given_reaches_the_simulator_and_the_controller():
         for child in (("sim", "controller") if option.to == "both" else (option.to,)):
             assert getattr(children[child], option.dest) == getattr(given, option.dest), \
                 (option.flag, child)
+
+
+def test_no_tick_is_written_as_a_number():
+    """The control tick is the shipped conditions' (config.shipped_control_rate_hz, or a
+    flight's own RunConfig.dt_s): no 4 ms or 250 Hz literal stands for it in the package
+    or in the real-time gate."""
+    import re
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    tick = re.compile(r"\b0\.004\b|\b4e-3\b|\b1\.?0? ?/ ?250\b|[\"']control_rate_hz[\"'], 250")
+    files = [*sorted((root / "quadarm_sitl").rglob("*.py")), root / "tests" / "realtime_pace.py"]
+    found = [f"{p.relative_to(root)}:{n}" for p in files
+             for n, line in enumerate(p.read_text().splitlines(), 1) if tick.search(line)]
+    assert found == []

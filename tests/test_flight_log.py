@@ -20,6 +20,7 @@ from quadarm_sitl.analysis.recompute import METRIC_KEYS
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import read_log
 from quadarm_sitl.flightlog.recorder import JSON_CHANNELS
+from quadarm_sitl.config import shipped_control_rate_hz
 
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
 
@@ -198,7 +199,7 @@ def test_a_sigkilled_run_leaves_a_log_analyze_reads_up_to_the_kill(tmp_path, tra
     assert "cut short" in res.stderr
     s = json.loads((out / "summary.json").read_text())
     assert 0 < s["sim_time_s"] < 36 and s["log_complete"] is False
-    assert s["sim_time_s"] == pytest.approx(n_truth * 0.004, abs=0.01)
+    assert s["sim_time_s"] == pytest.approx(n_truth / shipped_control_rate_hz(), abs=0.01)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])

@@ -16,6 +16,7 @@ from realtime_pace import PaceProbe, skip_if_the_machine_lags
 from quadarm_sitl.exits import EXIT_CONTROLLER_FAILED
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import read_log
+from quadarm_sitl.config import shipped_control_rate_hz
 
 CONTROLLERS = Path(__file__).with_name("failing_controllers.py")
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
@@ -53,7 +54,7 @@ def check_the_verdict(name, path, proc, summary, log):
     assert summary["divergence_reason"] == "failsafe: " + reason
     assert summary["divergence_kind"] == "failsafe"
     at = summary["controller_failed"]["at_s"]
-    tick = 1 / 250
+    tick = 1.0 / shipped_control_rate_hz()
     # real time answers the tick flown with the newest answer: one tick later at most
     assert FAILS_AT_S - 1e-9 <= at <= FAILS_AT_S + (tick if path == "realtime" else 0) + 1e-9
     assert summary["sim_time_s"] == pytest.approx(at + 0.5, abs=1.5 * tick)   # the failsafe's hold

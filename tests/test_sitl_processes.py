@@ -16,11 +16,12 @@ import pytest
 from netns import have_netns, run_job
 from realtime_pace import PaceProbe, skip_if_the_machine_lags
 from quadarm_iface.ned import NedConversion
+from quadarm_sitl.config import shipped_control_rate_hz
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="cannot make a private network "
                                 "namespace here (unshare -rn, ip)")
 
-TICK_S = 0.004
+TICK_S = 1.0 / shipped_control_rate_hz()
 
 
 @pytest.mark.parametrize("mode", ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)])

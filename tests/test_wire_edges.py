@@ -26,6 +26,7 @@ from quadarm_sitl.flightlog.reader import read_log
 
 from netns import have_netns, run_job
 from realtime_pace import PaceProbe, skip_if_the_machine_lags
+from quadarm_sitl.config import shipped_control_rate_hz
 
 needs_netns = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
 CLI = [sys.executable, "-m", "quadarm_sitl.cli"]
@@ -137,7 +138,7 @@ def test_an_early_end_is_stamped_where_it_happened(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1, proc.stdout + proc.stderr          # the failsafe's end
     summary = json.loads(summary_path.read_text())
-    dt = 1 / 250
+    dt = 1.0 / shipped_control_rate_hz()
     end_tick = round(summary["sim_time_s"] / dt)
     assert summary["sim_time_s"] < 2.0
     log = read_log(log_path, topics=(topics.CAN_JOINT_BUS,))

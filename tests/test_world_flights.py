@@ -17,7 +17,7 @@ from mcap.writer import Writer
 
 from quadarm_sitl.analysis.plots import write_plots
 from quadarm_sitl.analysis.recompute import recompute_summary
-from quadarm_sitl.config import config_record, load_run_config
+from quadarm_sitl.config import config_record, load_run_config, shipped_control_rate_hz
 from quadarm_sitl.config.files import BUILTIN
 from quadarm_sitl.flight.inproc import run_inproc
 from quadarm_sitl.flight.summary import format_summary
@@ -99,7 +99,8 @@ def test_the_logged_contact_force_is_stiffness_times_penetration(tmp_path):
         v_n = float(np.asarray(d["ee_v_world_m_s"]) @ n)
         expected = max(0.0, surface.stiffness_n_m * d["penetration_m"] - surface.damping_n_s_m * v_n)
         assert float(f @ n) == pytest.approx(expected, rel=1e-9, abs=1e-12)
-    assert summary["world"]["contact_time_s"] == pytest.approx(len(rows) * 0.004)
+    assert summary["world"]["contact_time_s"] == pytest.approx(
+        len(rows) / shipped_control_rate_hz())
     assert summary["world"]["contact_force_max_n"] > 0.0
     # the 3-D view: the wall as a plate, and an arrow for the contact force while in contact
     touching = {round(d["t_s"], 3) for d in rows

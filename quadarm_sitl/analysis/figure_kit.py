@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from quadarm_iface.frames import zyx_from_rotation  # noqa: E402
 
+from quadarm_sitl.config import shipped_control_rate_hz  # noqa: E402
 from quadarm_sitl.flight.summary import flown_by  # noqa: E402
 from quadarm_sitl.flightlog import topics as T  # noqa: E402
 from quadarm_sitl.flightlog.reader import FlightLog  # noqa: E402
@@ -118,4 +119,4 @@ def tick_dt(log: FlightLog) -> float:
     try:
         return 1.0 / float(log.config["conditions"]["control_rate_hz"])
     except (KeyError, TypeError, ValueError, ZeroDivisionError):
-        return 0.004
+        return 1.0 / shipped_control_rate_hz()

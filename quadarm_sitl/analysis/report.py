@@ -15,6 +15,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from quadarm_sitl.config import shipped_control_rate_hz
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import FlightLog
 from quadarm_sitl.flight.metrics import FINAL_WINDOW_S
@@ -473,7 +474,7 @@ def _wire_section(log: FlightLog) -> list[str]:
         return []
     t_last = _last_time_s(log)
     duration = (t_last or 0.0) + 1.0 / float(
-        (log.config.get("conditions") or {}).get("control_rate_hz", 250.0))
+        (log.config.get("conditions") or {}).get("control_rate_hz", shipped_control_rate_hz()))
     rows = []
     for topic in T.WIRE_TRAFFIC:
         msgs = log.topic(topic)

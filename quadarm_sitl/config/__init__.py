@@ -22,7 +22,7 @@ from quadarm_sitl.config.files import BUILTIN, DATA, resolve, source_name
 from quadarm_sitl.config.profiles import (Conditions, Gains, gains_from_table, load_conditions,
                                           load_gains)
 from quadarm_sitl.config.run import (Divergence, RunConfig, SettledBand, check_instance,
-                                     load_run_config)
+                                     load_run_config, shipped_control_rate_hz)
 from quadarm_sitl.config.scenario import Scenario, Trajectory, load_scenario
 from quadarm_sitl.config.wire import WireConfig, wire_from_table
 
@@ -32,5 +32,5 @@ __all__ = [
     "VehicleParams", "WireConfig", "check_instance", "errors_name_source", "faults_from_table",
     "config_record", "gains_from_table", "load_conditions", "load_gains", "load_run_config",
     "load_scenario", "load_toml", "load_vehicle", "merge_tables", "model_decisions", "resolve",
-    "source_name", "wire_from_table",
+    "shipped_control_rate_hz", "source_name", "wire_from_table",
 ]

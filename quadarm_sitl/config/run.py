@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -177,6 +178,13 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         sources={k: str(v) for k, v in run.refs.items()},
         controller=controller_ref(run.controller, base),
     )
+
+
+@functools.cache
+def shipped_control_rate_hz() -> float:
+    """The control rate (Hz) of the shipped run file, stated once in its conditions: the
+    rate of a flight whose record names none, and the pace of the real-time tests."""
+    return load_run_config().conditions.control_rate_hz
 
 
 def _check_full_scale_carries_the_rotor_limits(full_scale_n: float, vehicle) -> None:

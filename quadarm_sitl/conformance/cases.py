@@ -15,7 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from quadarm_sitl.config.wire import WireConfig
+from quadarm_sitl.config import WireConfig, shipped_control_rate_hz
 from quadarm_sitl.conformance.runner import DISCOVERY_TIMEOUT_S, Case, Outcome, run_case
 
 PEER_TIMEOUT_S = WireConfig.peer_timeout_s     # SPEC.md, lost-peer rule
@@ -286,7 +286,7 @@ def judge_realtime(o: Outcome) -> tuple[bool, str]:
 
 def _control_rate_hz(s: dict) -> float:
     cond = (s.get("config") or {}).get("conditions") or {}
-    return float(cond.get("control_rate_hz", 250.0))
+    return float(cond.get("control_rate_hz", shipped_control_rate_hz()))
 
 
 JUDGES = {"heartbeat": judge_heartbeat, "answer_tick": judge_answer_tick,
