@@ -12,10 +12,10 @@ simulator counts its own `wire.realtime.deadline_misses`: a late tick starts at 
 the schedule is not moved):
 
 - beside the flight (`PaceProbe`, from before it starts until it has ended): one loop
-  that only sleeps. It costs the flight ~1 % of a CPU and sees the machine stall.
+  that only sleeps: it takes little CPU from the flight and sees the machine stall.
 - right after the flight, only when an assertion failed and the flight fell behind
   (`after_flight_probe`): a loop on each of the flight's CPUs at once, for AFTER_S,
-  spending AFTER_WORK_S of CPU a tick (about what each process of the pair spends). A
+  spending AFTER_WORK_S of CPU a tick (of the order each process of the pair spends). A
   loop that only sleeps is woken nearly on time even on a CPU it shares with busy
   processes, which starve the flight; a loop that must also work each tick is starved
   as the flight is.
