@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -28,8 +29,9 @@ class Divergence:
 
 @dataclass(frozen=True)
 class SettledBand:
-    """A stable flight is *settled* when its final EE errors (means over the last 5 s) are
-    within these: it ended near the reference, not in a sustained oscillation."""
+    """A stable flight is *settled* when its final EE errors (means over the run's final
+    window, metrics.FINAL_WINDOW_S) are within these: it ended near the reference, not in
+    a sustained oscillation."""
     ee_pos_err_m: float = 0.1
     ee_rot_err_rad: float = 0.1
 
@@ -176,6 +178,13 @@ def load_run_config(path=None, *, overrides: dict[str, Any] | None = None) -> Ru
         sources={k: str(v) for k, v in run.refs.items()},
         controller=controller_ref(run.controller, base),
     )
+
+
+@functools.cache
+def shipped_control_rate_hz() -> float:
+    """The control rate (Hz) of the shipped run file, stated once in its conditions: the
+    rate of a flight whose record names none, and the pace of the real-time tests."""
+    return load_run_config().conditions.control_rate_hz
 
 
 def _check_full_scale_carries_the_rotor_limits(full_scale_n: float, vehicle) -> None:
