@@ -126,5 +126,5 @@ def inproc_tick_cpu(quick: bool, controller: str | None = None,
     the measure the wire's processes are held to."""
     from quadarm_sitl.flight.tick_cost import tick_cpu_in_aba_units
 
-    return tick_cpu_in_aba_units(_bench_config(quick, vehicle), flights=1, log=True,
+    return tick_cpu_in_aba_units(_bench_config(quick, vehicle), log=True,
                                  controller_spec=controller)

@@ -132,40 +132,31 @@ def tick_in_aba_units(cfg, controller_spec: str | None = None, log: bool = False
                     "parts_aba": {k: v / aba_us for k, v in parts["parts_us"].items()}}
 
 
-def tick_cpu_in_aba_units(cfg, flights: int = 3, ticks: int | None = None,
-                          log: bool = False, controller_spec: str | None = None) -> dict:
+def tick_cpu_in_aba_units(cfg, log: bool = False, controller_spec: str | None = None) -> dict:
     """The in-process tick in ABA units of this process's CPU time (process_time: what
-    other processes on the machine take is not counted): each of `flights` flights of cfg's
-    scenario (its first `ticks` ticks when given; CPU time of `run_inproc` over the ticks
-    flown; with `log`, recorded to an MCAP file as `run` records it) over the median ABA
-    call measured just before and just after it, the least of those ratios. Each ratio is
-    of two measures taken under the same load: a busy machine slows both (shared caches),
-    a burst of load that one flight met leaves the others. `controller_spec`: a
-    --controller to fly instead of the paper's controller."""
+    other processes on the machine take is not counted): the CPU time of `run_inproc` over
+    cfg's flight a tick (with `log`, recorded to an MCAP file as `run` records it) over the
+    median ABA call measured just before and just after it, two measures taken under the
+    same load (a busy machine slows both: shared caches). `controller_spec`: a
+    --controller to fly instead of the paper's controller. `quadarm-sitl bench` calls it
+    once a repeat (`inproc_cpu_aba`)."""
     from quadarm_sitl.flight.controllers import build_controller
     from quadarm_sitl.flight.inputs import flight_start
     from quadarm_sitl.flight.inproc import run_inproc
     from quadarm_sitl.flightlog.recorder import FlightRecorder
 
-    best = None
-    for _ in range(flights):
-        before = aba_cost_us(cfg, clock=time.process_time)
-        flown = [0]
-        start = flight_start(cfg)
-        controller = build_controller(cfg, controller_spec, start.reference)
-        with tempfile.TemporaryDirectory() as tmp:
-            recorder = FlightRecorder(Path(tmp) / "tick.mcap", {}, cfg.seed, "inproc") \
-                if log else None
-            t0 = time.process_time()
-            summary = run_inproc(
-                cfg, on_tick=lambda k, n: flown.__setitem__(0, k + 1), recorder=recorder,
-                stop_requested=lambda: "enough" if ticks and flown[0] >= ticks else None,
-                controller=controller, start=start)
-            if recorder:
-                recorder.finish(summary)
-            tick_us = (time.process_time() - t0) / flown[0] * 1e6
-        aba_us = (before + aba_cost_us(cfg, clock=time.process_time)) / 2
-        if best is None or tick_us / aba_us < best[0] / best[1]:
-            best = (tick_us, aba_us)
-    tick_us, aba_us = best
+    before = aba_cost_us(cfg, clock=time.process_time)
+    flown = [0]
+    start = flight_start(cfg)
+    controller = build_controller(cfg, controller_spec, start.reference)
+    with tempfile.TemporaryDirectory() as tmp:
+        recorder = FlightRecorder(Path(tmp) / "tick.mcap", {}, cfg.seed, "inproc") \
+            if log else None
+        t0 = time.process_time()
+        summary = run_inproc(cfg, on_tick=lambda k, n: flown.__setitem__(0, k + 1),
+                             recorder=recorder, controller=controller, start=start)
+        if recorder:
+            recorder.finish(summary)
+        tick_us = (time.process_time() - t0) / flown[0] * 1e6
+    aba_us = (before + aba_cost_us(cfg, clock=time.process_time)) / 2
     return {"tick_cpu_us": tick_us, "aba_cpu_us": aba_us, "tick_aba": tick_us / aba_us}
