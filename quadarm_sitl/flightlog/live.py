@@ -13,7 +13,8 @@ and nothing waits for a client:
   where a server on 127.0.0.1 cannot be reached from the host: there `LiveRelay` hosts
   the server in the `run` process (the host's namespace) and the simulator's `LiveFeed`
   writes to it over an AF_UNIX datagram socketpair, without waiting: a datagram that finds
-  the socket full is dropped and counted. The relay tells the feed which topics a client
+  the socket full is dropped, as a full client queue drops in foxglove-sdk (the log, not
+  the live view, is the flight's record). The relay tells the feed which topics a client
   has subscribed to, so that the feed sends only those.
 """
 
@@ -178,7 +179,6 @@ class LiveFeed:
         self._number: dict[str, int] = {}
         self._wanted: frozenset[str] = frozenset()
         self._polled_at = 0.0
-        self.sent = self.dropped = 0
 
     def advertise(self, topic: str, spec: ChannelSpec) -> None:
         if topic in self._number:
@@ -222,11 +222,8 @@ class LiveFeed:
             return
         try:
             self._sock.send(_HEADER.pack(_MESSAGE, self._number[topic], log_time_ns) + data)
-            self.sent += 1
-        except (BlockingIOError, InterruptedError):
-            self.dropped += 1
-        except OSError:
-            self.dropped += 1
+        except OSError:            # the socket full (BlockingIOError) or the relay gone: dropped
+            pass
 
     def close(self) -> None:
         self._sock.close()
