@@ -139,7 +139,7 @@ def test_spoofed_actuator_controls_have_no_effect_with_signing_and_are_detected_
     try:
         spoofer.sendto(fake.pack(_hil(fake, [0.9] * 4)), ("127.0.0.1", wire.sim_port))
         _settle(sim)
-        assert sim.answers.rotors_waiting() == {} and sim.udp.foreign == 1          # detected, no effect
+        assert not _rotors_in(sim, 0) and sim.udp.foreign == 1          # detected, no effect
     finally:
         spoofer.close()
         sim.close()
@@ -157,17 +157,24 @@ def test_spoofed_actuator_controls_have_no_effect_with_signing_and_are_detected_
                      wrong_key.pack(_hil(wrong_key, [0.9] * 4))):
             ctl.udp.sock.sendto(data, ("127.0.0.1", wire.sim_port))
         _settle(sim)
-        assert sim.answers.rotors_waiting() == {} and sim.mav.counters.bad_signature == 2
+        assert not _rotors_in(sim, 0) and sim.mav.counters.bad_signature == 2
         ctl.udp.sock.sendto(signed, ("127.0.0.1", wire.sim_port))
         ctl.udp.sock.sendto(signed, ("127.0.0.1", wire.sim_port))      # a replay
         _settle(sim)
-        waiting = sim.answers.rotors_waiting()
-        assert list(waiting) == [0]
-        np.testing.assert_allclose(waiting[0], [30.0] * 4, rtol=1e-6)
+        assert _rotors_in(sim, 0)
+        commands, _ = sim.answers.take(0)
+        np.testing.assert_allclose(commands.rotor_thrust_n, [30.0] * 4, rtol=1e-6)
         assert sim.mav.counters.bad_signature == 3 and sim.mav.counters.received == 1
     finally:
         sim.close()
         ctl.close()
+
+
+def _rotors_in(sim, k):
+    """Tick k's rotor setpoints are in the simulator's store: with tick k's joint torques
+    put in beside them (the bus is idle here), its commands are complete."""
+    sim.answers.put_torques(k, np.zeros(5))
+    return sim.answers.has_commands(k)
 
 
 def _settle(sim):

@@ -28,10 +28,6 @@ class AnswerStore:
     def put_internals(self, tick: int, values: Internals | None) -> None:
         self._internals[tick] = values
 
-    def rotors_waiting(self) -> dict[int, np.ndarray]:
-        """The rotor setpoints in and not yet taken, by tick (a copy)."""
-        return dict(self._rotors)
-
     def has_commands(self, k: int) -> bool:
         """Tick k's rotor setpoints and joint torques are in."""
         return k in self._rotors and k in self._torques
