@@ -241,7 +241,7 @@ def test_the_observer_started_at_rest_averages_its_first_samples():
     v = b = 0 known) is the running mean of the samples, so its estimate after k + 1
     samples is their mean; the gains then reach the steady state's."""
     dt, T, sigma_z = 0.004, 0.04, 5e-3
-    obs = PoseObserver(dt, T, [sigma_z], [1e-9], [1e-9], [False], start_at_rest=True)
+    obs = PoseObserver(dt, T, [sigma_z], [1e-9], [1e-9], [False])
     z = 0.3 + sigma_z * np.random.default_rng(7).standard_normal(40)
     for k in range(40 * 10):
         obs.predict(k * dt, np.zeros(1))

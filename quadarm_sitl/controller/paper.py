@@ -116,7 +116,7 @@ class PaperController:
                 + [gains.observer_angular_accel_std_rad_s2] * 3,
                 sigma_b=[gains.observer_accel_drift_m_s3] * 3
                 + [gains.observer_angular_accel_drift_rad_s3] * 3,
-                wrap=[0, 0, 0, 1, 1, 1], start_at_rest=True)
+                wrap=[0, 0, 0, 1, 1, 1])
             self._pose_accel = np.zeros(6)
         # the scale of the translational inertia (rows p of M and C), adapted in flight
         self.translation_scale = 1.0

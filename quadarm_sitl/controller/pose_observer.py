@@ -26,10 +26,10 @@ sec. 6.5). b only corrects the
 prediction; the controller does not act on it. Angle residuals are wrapped.
 
 The first samples take the gains the same filter has on its way to that steady state,
-started from a body at rest (`start_at_rest`, start_gains): the first sample z_0 is the
-pose, v = 0 and b = 0. The steady-state gain from the first sample on held z_0's noise
-(5 mm) as if it were the pose and read its decay as motion: the vehicle flew that noise
-(up to 20 mm of EE error in the first second of a flight).
+started from a body at rest (start_gains; every flight starts at rest in hover): the first
+sample z_0 is the pose, v = 0 and b = 0, and the first samples are averaged. The
+steady-state gain from the first sample on would hold z_0's noise (5 mm) as if it were
+the pose and read its decay as motion, and the vehicle would fly that noise.
 """
 
 from __future__ import annotations
@@ -92,20 +92,18 @@ def start_gains(T: float, sigma_z: float, sigma_a: float, sigma_b: float,
 
 class PoseObserver:
     def __init__(self, dt_s: float, sample_period_s: float, sigma_z, sigma_a, sigma_b,
-                 wrap, start_at_rest: bool = False):
-        """start_at_rest: the samples after the first take the Kalman filter's gains from
-        a body at rest (start_gains), else the steady-state gain from the first on."""
+                 wrap):
+        """The samples after the first take the Kalman filter's gains from a body at rest
+        (start_gains), then the steady-state gain K."""
         self.dt = dt_s
         self.K = np.array([steady_state_gain(sample_period_s, z, a, b)
                            for z, a, b in zip(sigma_z, sigma_a, sigma_b)])   # (n, 3)
-        self._start_K = np.zeros((0, *self.K.shape))   # (k, n, 3): the k samples after z_0
-        if start_at_rest:
-            per_coord = [start_gains(sample_period_s, z, a, b)
-                         for z, a, b in zip(sigma_z, sigma_a, sigma_b)]
-            k = max(len(g) for g in per_coord)
-            self._start_K = np.stack(                  # each padded with its steady state
-                [np.vstack([g, np.repeat(K[None], k - len(g), 0)])
-                 for g, K in zip(per_coord, self.K)], axis=1)
+        per_coord = [start_gains(sample_period_s, z, a, b)
+                     for z, a, b in zip(sigma_z, sigma_a, sigma_b)]
+        k = max(len(g) for g in per_coord)
+        self._start_K = np.stack(                      # (k, n, 3): the k samples after z_0,
+            [np.vstack([g, np.repeat(K[None], k - len(g), 0)])   # each padded with K
+             for g, K in zip(per_coord, self.K)], axis=1)
         self._corrections = 0
         self.wrap = np.asarray(wrap, bool)
         n = len(self.wrap)
