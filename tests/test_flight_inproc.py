@@ -38,11 +38,12 @@ def test_default_gains_paper_conditions_meet_the_bar(paper_runs, seed):
     assert s["ee_rot_err_final_rad"] <= 0.01
 
 
-def test_speed_work_leaves_the_reference_flight_as_it_was(paper_runs):
-    """The numbers of seed 1 as the code before the optimisations flew them (speed never
-    changes the results). That code integrated the plant at 1 kHz; now one RK4 step a
-    4 ms tick (test_plant_rate_flies_as_a_4_khz_plant: the path moves by ~5e-10 m), which
-    moves these numbers by up to 3e-9 relative: the tolerance is 1e-8 relative."""
+def test_the_paper_flight_keeps_its_reference_numbers(paper_runs):
+    """The numbers of seed 1 in tests/data/reference_flight.json, flown with the plant
+    integrated at 1 kHz (work on speed never changes the results). The plant takes one
+    RK4 step a 4 ms tick (test_plant_rate_flies_as_a_4_khz_plant: the path moves by
+    ~5e-10 m), which moves these numbers by up to 3e-9 relative: the tolerance is 1e-8
+    relative."""
     ref = json.loads((Path(__file__).parent / "data" / "reference_flight.json").read_text())
     for key, value in ref["metrics"].items():
         assert paper_runs[1][key] == pytest.approx(value, rel=1e-8, abs=1e-15), key

@@ -60,10 +60,11 @@ def test_eight_pairs_beside_cpu_hogs_fly_bit_for_bit_the_flight_alone(tmp_path):
         _assert_same_flight(_flight(tmp_path, f"pair{i}"), alone)
 
 
-def test_a_controller_away_longer_than_the_old_give_up_changes_nothing(tmp_path):
-    """Stopped (SIGSTOP) for 3 s of wall time, past every wall-time rule there was (20
-    re-sends of 50 ms; the controller's 2 s peer timeout, which the re-sends keep fed):
-    the simulator re-sends and waits, and the flight is the flight alone."""
+def test_a_controller_stopped_within_lockstep_lost_after_s_changes_nothing(tmp_path):
+    """Stopped (SIGSTOP) for 3 s of wall time, some 60 re-sends of 50 ms and longer than
+    the controller's 2 s peer timeout (which the re-sends keep fed), within the 30 s of
+    lockstep_lost_after_s: the simulator re-sends and waits, and the flight is the flight
+    alone."""
     r = run_job("paused_controller_lockstep", "lockstep", "3.0", "30.0", timeout=300)
     assert r["sim"]["rc"] == 0 and r["controller"]["rc"] == 0, r
     s = r["summary"]

@@ -1,6 +1,7 @@
 """A scenario's world (docs/scenarios.md, "The world"): `[wind]` (with `[wind.gusts]` and
 `[[wind.changes]]`), `[payload]`, `[surface]` and `[[pushes]]`, checked on load into the
-plant's `WorldSpec` (quadarm_sim.world). Every limit of these keys is stated here, once."""
+plant's `WorldSpec` (quadarm_sim.world_spec). Every limit of these keys is stated here,
+once."""
 
 from __future__ import annotations
 
