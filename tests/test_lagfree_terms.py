@@ -222,6 +222,7 @@ def test_the_planned_vehicle_paths_jerk_and_snap_are_its_positions_finite_differ
     for k in range(n):
         ahead.append(path.clik.zeta_r[:3].copy())          # p_r at t_{k + lead}
         j, s = path.jerk_and_snap(k * dt)
+        path.advance(k * dt)
         jerk.append(j)
         snap.append(s)
         ee_jerk.append(ctrl.trajectory.jerk_and_snap(k * dt)[0][:3])
@@ -234,6 +235,28 @@ def test_the_planned_vehicle_paths_jerk_and_snap_are_its_positions_finite_differ
     assert np.abs(jerk - fd_jerk[at]).max() <= 0.01 * np.abs(jerk).max()
     assert np.abs(snap - fd_snap[at]).max() <= 0.05 * np.abs(snap).max()
     assert np.abs(jerk - ee_jerk).max() >= 0.02 * np.abs(ee_jerk).max()
+
+
+def test_reading_the_planned_paths_jerk_and_snap_leaves_the_path_where_it_is():
+    """`jerk_and_snap` reads; only `advance` (the controller's, once a tick) moves the
+    planned path: read twice, the same values and the same planned state; advanced, the
+    path moves on."""
+    cfg = load_run_config(overrides={"gains": "lagfree"})
+    path = build_controller(cfg).vehicle_path
+    init = cfg.scenario.initial
+    path.start(np.concatenate([init.p_world_m, init.euler_zyx_rad[:1], init.q_joint_rad]), 0.0)
+    t = 0.0
+    for _ in range(200):                   # under way: the lead taken up, the helix started
+        path.advance(t)
+        t += path.dt
+    zeta_r = path.clik.zeta_r.copy()
+    first, again = path.jerk_and_snap(t), path.jerk_and_snap(t)
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(path.clik.zeta_r, zeta_r)
+    path.advance(t)
+    assert np.abs(path.clik.zeta_r - zeta_r).max() > 0
+    assert np.abs(path.jerk_and_snap(t + path.dt)[0] - first[0]).max() > 0
 
 
 def test_the_observer_started_at_rest_averages_its_first_samples():

@@ -318,6 +318,7 @@ class PaperController:
             # standing for them (gains `flatness_vehicle_path` off)
             if self.vehicle_path is not None:
                 jerk, snap = self.vehicle_path.jerk_and_snap(t_s)
+                self.vehicle_path.advance(t_s)            # one tick on, once a tick
             else:
                 jerk, snap = (v[:3] for v in self.trajectory.jerk_and_snap(t_s))
             m = M_p[0, 0]

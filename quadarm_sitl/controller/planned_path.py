@@ -43,8 +43,8 @@ from .clik import Clik
 TiltPlan = Callable[[float, float, float, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 BANDWIDTH_RAD_S = 5.0      # omega: passes the helix's <= 1 rad/s (96 %), bounds the steps
-                           # at the time law's ends (at 20 rad/s they reached the rotors:
-                           # short_hop flew -69 .. 79 N, at 5 rad/s -6.7 .. 21.7 N)
+                           # at the time law's ends (at 20 rad/s they reach the rotors:
+                           # short_hop's thrust spans -69 .. 79 N, at 5 rad/s -6.7 .. 21.7 N)
 
 
 class PlannedVehiclePath:
@@ -78,7 +78,8 @@ class PlannedVehiclePath:
         self.clik.reset(zeta, x_d, sigma)
         self._t = t_s
 
-    def _advance(self) -> None:
+    def _step(self) -> None:
+        """One step of the planned CLIK (16), (16') and of the filter of d."""
         t = self._t
         x_d, x_d_dot = self.reference(t)
         x_d_ddot = self.reference.acceleration(t)
@@ -92,11 +93,17 @@ class PlannedVehiclePath:
         self._t = t + self.dt
 
     def jerk_and_snap(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """p_r_dddot and p_r_ddddot (world z-up) at this tick t_s, then one tick on."""
+        """p_r_dddot and p_r_ddddot (world z-up) at this tick t_s (the path as it stands:
+        `advance` moves it)."""
         jerk, snap = (v[:3] for v in self.reference.jerk_and_snap(t_s))
         d_f, d_f_dot = self._state
         d_f_ddot = self.omega ** 2 * (self._d - d_f) - 2.0 * self.omega * d_f_dot
-        self._advance()
-        if self._t < t_s + (self.lead_ticks + 0.5) * self.dt:     # still taking up the lead
-            self._advance()
         return jerk + d_f_dot, snap + d_f_ddot
+
+    def advance(self, t_s: float) -> None:
+        """The planned path one tick on, once a control tick t_s after its jerk and snap
+        are read: one step of the planned CLIK and its filter, two while the lead is
+        still being taken up."""
+        self._step()
+        if self._t < t_s + (self.lead_ticks + 0.5) * self.dt:
+            self._step()
