@@ -79,18 +79,24 @@ class Plant:
         tau = self._tau + self.world.generalized_force(q, v)
         return pin.aba(self.model, self.data, q, v, tau)
 
-    def _begin_world_step(self) -> None:
-        """What the world holds over the step from t_s (once per step)."""
+    def begin_world_step(self) -> None:
+        """The world over the plant step from t_s, at the plant's state: the gusts' next
+        draw from their random stream, the pushes that act, the payload put on or taken
+        off. Its owner (the flight loop) calls it once a tick, before `world_state`;
+        `step` begins each step of its own not begun yet, and a second call for the same
+        step does nothing."""
         if self.world is not None and self._world_step_t != self.t_s:
             self.world.begin_step(self.t_s, self.q, self.v, self.rotors.thrust_n)
             self._world_step_t = self.t_s
 
     def world_state(self) -> WorldState | None:
-        """What the world does over the step that starts now (None without a world): the
-        wind, drag, contact and pushes, and the payload held."""
+        """What the world does over the step from t_s, as `begin_world_step` began it
+        (None without a world): the wind, drag, contact and pushes, and the payload held."""
         if self.world is None:
             return None
-        self._begin_world_step()
+        if self._world_step_t != self.t_s:
+            raise RuntimeError(f"Plant.world_state at t = {self.t_s:g} s before "
+                               "begin_world_step: the world's step is not begun")
         return self.world.state
 
     @staticmethod
@@ -117,7 +123,7 @@ class Plant:
             # The rotor thrust at the step's start, middle and end (the exact response of
             # the motor lag to the held command), as body wrenches, eq. (15).
             # (Ideal rotors: one thrust, one wrench.)
-            self._begin_world_step()
+            self.begin_world_step()
             f0, f_mid, f1 = self.rotors.over_step(command_n, h)
             w0 = wrench(f0)
             w_mid = w0 if f_mid is f0 else wrench(f_mid)

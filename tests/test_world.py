@@ -104,6 +104,26 @@ def test_the_drag_depends_on_the_velocity_relative_to_the_air():
     assert side[3] == pytest.approx(-4 * omega * a.rolling_moment_n_s, rel=1e-12)
 
 
+def test_reading_the_world_state_draws_nothing_from_the_gusts_stream():
+    """Only `begin_world_step` (the flight loop's, once a tick) draws the gusts; reading
+    `world_state` leaves their random stream where it is and gives the begun step's state,
+    and a read of a step not begun is an error, not a draw."""
+    gusts = DrydenGusts(intensity_m_s=(1.5, 1.0, 0.5), length_scale_m=(15.0, 7.5, 1.0),
+                        speed_m_s=3.0)
+    plant = _plant_in(WorldSpec(wind=WindParams((1.0, 0.0, 0.0), (), gusts, True)))
+    stream = plant.world.wind.rng.bit_generator
+    plant.begin_world_step()
+    drawn = stream.state
+    first = plant.world_state()
+    assert plant.world_state() is first and stream.state == drawn
+    plant.step(np.full(4, 5.15), np.zeros(5), 0.004)
+    with pytest.raises(RuntimeError, match="before begin_world_step"):
+        plant.world_state()
+    assert stream.state == drawn
+    plant.begin_world_step()
+    assert stream.state != drawn and plant.world_state().t_s == pytest.approx(0.004)
+
+
 # -- contact and pushes --------------------------------------------------------------------
 WALL = Surface(point_world_m=(0.2, 0.0, 0.0), normal_world=(-1.0, 0.0, 0.0),
                stiffness_n_m=1000.0, damping_n_s_m=20.0, friction=0.3)
@@ -136,7 +156,7 @@ def test_the_worlds_generalized_force_is_pinocchios_external_force():
     push = Push(0.0, 1.0, "ee", (0.3, -0.2, 0.5), (0.01, 0.02, -0.03))
     plant = _plant_in(WorldSpec(surface=surface, pushes=(push,)))
     world = plant.world
-    plant.world_state()
+    plant.begin_world_step()
     tau = world.generalized_force(plant.q, plant.v)
     model = plant.model
     data = model.createData()
@@ -161,7 +181,7 @@ def test_the_worlds_generalized_force_is_pinocchios_external_force():
 def test_a_push_on_the_vehicle_is_its_wrench_in_the_body_frame():
     push = Push(0.0, 1.0, "vehicle", (1.0, 2.0, -0.5), (0.1, 0.0, 0.2))
     plant = _plant_in(WorldSpec(pushes=(push,)))
-    plant.world_state()
+    plant.begin_world_step()
     tau = plant.world.generalized_force(plant.q, plant.v)
     R = pin.Quaternion(plant.q[3:7]).toRotationMatrix()
     np.testing.assert_allclose(tau[:3], R.T @ push.force_world_n, atol=1e-14)
@@ -181,6 +201,7 @@ def test_the_payload_is_in_the_plants_inertia_while_held():
     bare = pin.computeTotalMass(plant.model)
     masses = []
     for _ in range(8):
+        plant.begin_world_step()
         state = plant.world_state()
         masses.append((state.t_s, pin.computeTotalMass(plant.model), state.payload_mass_kg))
         plant.step(np.full(4, 5.15), np.zeros(5), 0.004)
@@ -207,6 +228,7 @@ def _grasp_over_steps(payload: Payload, steps: int = 6):
     out = []
     for _ in range(steps):
         ee = plant.truth().ee_p_world_m
+        plant.begin_world_step()
         state = plant.world_state()
         out.append((state, pin.computeTotalMass(plant.model), ee))
         plant.step(np.full(4, 5.15), np.zeros(5), 0.004)
@@ -245,6 +267,7 @@ def test_a_grasp_takes_only_with_the_ee_within_the_tolerance_of_the_payload(
 
 def test_a_world_without_a_payload_says_so():
     plant = _plant_in(WorldSpec(wind=WindParams((1.0, 0.0, 0.0), (), None, True)))
+    plant.begin_world_step()
     state = plant.world_state()
     assert state.payload_grasp == "none" and not state.payload_held
 

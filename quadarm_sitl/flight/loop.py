@@ -216,6 +216,7 @@ class TickLoop:
             self.tick = k
             link.begin_tick(k, t)
             truth = self.plant.truth()
+            self.plant.begin_world_step()              # the gusts' draw for this tick
             world = self.plant.world_state()           # None in still air
             if world is not None:
                 self.world_metrics.record(world)
