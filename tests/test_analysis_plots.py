@@ -344,9 +344,10 @@ def test_the_papers_vehicle_has_far_limits_and_no_saturation(analysed, tmp_path,
     paper_figures.plt.close("all")
 
 
-def test_a_summary_of_before_the_saturation_keys_is_still_compared(limited, tmp_path):
-    """A log whose own summary predates `rotor_limits_n` / `rotor_saturated_s`: the
-    recomputed summary has them, in their place; the report compares the rest."""
+def test_a_summary_without_the_saturation_keys_is_still_compared(limited, tmp_path):
+    """A log whose own summary has no `rotor_limits_n` / `rotor_saturated_s` (a version
+    without them wrote it): the recomputed summary has them, in their place; the report
+    compares the rest."""
     flown, _out = limited
     own = dict(flown.run_summary or recompute_summary(flown))
     for k in ("rotor_limits_n", "rotor_saturated_s"):

@@ -186,7 +186,7 @@ def test_the_guard_ends_only_its_own_processes_and_never_a_foreign_flight(tmp_pa
             assert not _alive(pid), f"{cmd} ({pid}) survived the inner guard"
     finally:
         for pid in left:
-            if _alive(pid) and _mine(pid):           # the old guard left them: ours now
+            if _alive(pid) and _mine(pid):           # the inner guard missed it: end it here
                 os.kill(pid, signal.SIGKILL)
 
     # the foreign flight: up during the inner suite, alive after the guard of the test it

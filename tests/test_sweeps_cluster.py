@@ -89,7 +89,7 @@ WIRE_WALL_CLOCK = {
 # streams and in the faults report's injected / observed streams): those counters are
 # compared only when neither flight re-sent a tick. The flight itself, its ticks, misses
 # and failsafe ticks, is compared always: lockstep does not move on before the answer
-# is in. (A re-send is rare on an idle machine, and was seen on this busy one.)
+# is in. (A re-send is rare on an idle machine, and happens on a busy one.)
 # where a wire flight flew, not what: the sweep gives each flight an --instance of its
 # own, and the config records the wire as it flew
 WIRE_PLACE = ("instance", "sim_port", "controller_port", "gcs_port", "can_channel",

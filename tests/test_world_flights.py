@@ -203,9 +203,9 @@ def _without_grasp_fields(src, dst) -> None:
         writer.finish()
 
 
-def test_analyze_recomputes_the_world_of_a_log_of_before_the_grasp(tmp_path):
-    """A world log whose records have no grasp fields (written before them): `analyze`
-    recomputes its run's `world`, without them."""
+def test_analyze_recomputes_the_world_of_a_log_without_the_grasp_fields(tmp_path):
+    """A world log whose records have no grasp fields (a version without them wrote it):
+    `analyze` recomputes its run's `world`, without them."""
     scenario = tmp_path / "hover.toml"
     scenario.write_text(BUILTIN["hover"].read_text().replace("duration_s = 20.0", "duration_s = 5.0")
                         + '[payload]\nmass_kg = 0.01\nposition_world_m = "ee_reference_at_grasp"\n'
