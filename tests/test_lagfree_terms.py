@@ -222,6 +222,7 @@ def test_the_planned_vehicle_paths_jerk_and_snap_are_its_positions_finite_differ
     for k in range(n):
         ahead.append(path.clik.zeta_r[:3].copy())          # p_r at t_{k + lead}
         j, s = path.jerk_and_snap(k * dt)
+        path.advance(k * dt)
         jerk.append(j)
         snap.append(s)
         ee_jerk.append(ctrl.trajectory.jerk_and_snap(k * dt)[0][:3])
@@ -236,12 +237,34 @@ def test_the_planned_vehicle_paths_jerk_and_snap_are_its_positions_finite_differ
     assert np.abs(jerk - ee_jerk).max() >= 0.02 * np.abs(ee_jerk).max()
 
 
+def test_reading_the_planned_paths_jerk_and_snap_leaves_the_path_where_it_is():
+    """`jerk_and_snap` reads; only `advance` (the controller's, once a tick) moves the
+    planned path: read twice, the same values and the same planned state; advanced, the
+    path moves on."""
+    cfg = load_run_config(overrides={"gains": "lagfree"})
+    path = build_controller(cfg).vehicle_path
+    init = cfg.scenario.initial
+    path.start(np.concatenate([init.p_world_m, init.euler_zyx_rad[:1], init.q_joint_rad]), 0.0)
+    t = 0.0
+    for _ in range(200):                   # under way: the lead taken up, the helix started
+        path.advance(t)
+        t += path.dt
+    zeta_r = path.clik.zeta_r.copy()
+    first, again = path.jerk_and_snap(t), path.jerk_and_snap(t)
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(path.clik.zeta_r, zeta_r)
+    path.advance(t)
+    assert np.abs(path.clik.zeta_r - zeta_r).max() > 0
+    assert np.abs(path.jerk_and_snap(t + path.dt)[0] - first[0]).max() > 0
+
+
 def test_the_observer_started_at_rest_averages_its_first_samples():
     """A body at rest, with no process noise: the Kalman filter started from it (x = z_0,
     v = b = 0 known) is the running mean of the samples, so its estimate after k + 1
     samples is their mean; the gains then reach the steady state's."""
     dt, T, sigma_z = 0.004, 0.04, 5e-3
-    obs = PoseObserver(dt, T, [sigma_z], [1e-9], [1e-9], [False], start_at_rest=True)
+    obs = PoseObserver(dt, T, [sigma_z], [1e-9], [1e-9], [False])
     z = 0.3 + sigma_z * np.random.default_rng(7).standard_normal(40)
     for k in range(40 * 10):
         obs.predict(k * dt, np.zeros(1))

@@ -116,7 +116,7 @@ class PaperController:
                 + [gains.observer_angular_accel_std_rad_s2] * 3,
                 sigma_b=[gains.observer_accel_drift_m_s3] * 3
                 + [gains.observer_angular_accel_drift_rad_s3] * 3,
-                wrap=[0, 0, 0, 1, 1, 1], start_at_rest=True)
+                wrap=[0, 0, 0, 1, 1, 1])
             self._pose_accel = np.zeros(6)
         # the scale of the translational inertia (rows p of M and C), adapted in flight
         self.translation_scale = 1.0
@@ -318,6 +318,7 @@ class PaperController:
             # standing for them (gains `flatness_vehicle_path` off)
             if self.vehicle_path is not None:
                 jerk, snap = self.vehicle_path.jerk_and_snap(t_s)
+                self.vehicle_path.advance(t_s)            # one tick on, once a tick
             else:
                 jerk, snap = (v[:3] for v in self.trajectory.jerk_and_snap(t_s))
             m = M_p[0, 0]
