@@ -225,7 +225,7 @@ def test_the_planned_vehicle_paths_jerk_and_snap_are_its_positions_finite_differ
         path.advance(k * dt)
         jerk.append(j)
         snap.append(s)
-        ee_jerk.append(ctrl.trajectory.jerk_and_snap(k * dt)[0][:3])
+        ee_jerk.append(ctrl.reference.jerk_and_snap(k * dt)[0][:3])
     p = np.array(ahead)
     fd_jerk = np.gradient(np.gradient(np.gradient(p, dt, axis=0), dt, axis=0), dt, axis=0)
     fd_snap = np.gradient(fd_jerk, dt, axis=0)

@@ -105,7 +105,7 @@ class PaperController:
         self.allocation = RotorAllocation(vehicle.rotors)
         self.rotor_lag_lead = (RotorLagLead(vehicle.rotors, self.dt)
                                if gains.rotor_lag_lead and vehicle.rotors.has_lag else None)
-        self.trajectory = reference
+        self.reference = reference
         self.pose_observer = None
         if gains.pose_observer:
             sn = vehicle.sensors
@@ -251,8 +251,8 @@ class PaperController:
         """sigma_p = [theta_p, phi_p] of (25), (27) for the EE reference's acceleration
         and the yaw psi, and its first two rates from the reference's jerk and snap
         (flatness.py)."""
-        a = self.trajectory.acceleration(t_s)[:3] + np.array([0.0, 0.0, self.g_m_s2])
-        jerk, snap = self.trajectory.jerk_and_snap(t_s)
+        a = self.reference.acceleration(t_s)[:3] + np.array([0.0, 0.0, self.g_m_s2])
+        jerk, snap = self.reference.jerk_and_snap(t_s)
         _f, theta_p, phi_p = thrust_and_tilt(a, psi)                              # (24)-(27)
         tr = tilt_reference_rates(a, jerk[:3], snap[:3], psi, psi_dot, psi_ddot)
         return (np.array([theta_p, phi_p]), np.array([tr.theta_dot, tr.phi_dot]),
@@ -264,7 +264,7 @@ class PaperController:
             self._carrying = not self._carrying
             self.model.carry(self.told_payload if self._carrying else None)
         xi, xi_dot = self._estimate_rates(t_s, meas)
-        x_d, x_d_dot = self.trajectory(t_s)
+        x_d, x_d_dot = self.reference(t_s)
         sigma_clik, sigma_clik_dot, sigma_clik_ddot = self._clik_tilt(t_s, xi, xi_dot)
         if not self._started:
             self.clik.reset(np.concatenate([xi[:4], xi[6:]]), x_d, sigma_clik)
@@ -280,7 +280,7 @@ class PaperController:
         exact = g.clik_exact_accel
         zeta_r, zeta_r_dot, zeta_r_ddot = self.clik.step(
             x_d, x_d_dot, sigma_clik, sigma_clik_dot if g.clik_sigma_rate else None,
-            x_d_ddot=self.trajectory.acceleration(t_s) if exact else None,
+            x_d_ddot=self.reference.acceleration(t_s) if exact else None,
             sigma_b_motion=sigma_clik_dot, sigma_b_accel=sigma_clik_ddot)
         if not exact:
             zeta_r_ddot = (self.reference_accel(zeta_r_dot) if self.reference_accel
@@ -306,7 +306,7 @@ class PaperController:
         # accelerations follow from (24)-(29) and are zero in (23)
         alpha = np.concatenate([alpha_p, [alpha_psi, 0.0, 0.0], alpha_q])
         if g.translation_adaptation_rate > 0:
-            M_p, h_p = self._adapt_translation(M, h, self.trajectory.acceleration(t_s)[:3],
+            M_p, h_p = self._adapt_translation(M, h, self.reference.acceleration(t_s)[:3],
                                                p - zeta_r[:3], p_dot - zeta_r_dot[:3])
         else:
             M_p, h_p = M, h
@@ -320,7 +320,7 @@ class PaperController:
                 jerk, snap = self.vehicle_path.jerk_and_snap(t_s)
                 self.vehicle_path.advance(t_s)            # one tick on, once a tick
             else:
-                jerk, snap = (v[:3] for v in self.trajectory.jerk_and_snap(t_s))
+                jerk, snap = (v[:3] for v in self.reference.jerk_and_snap(t_s))
             m = M_p[0, 0]
             tr = tilt_reference_rates(u_f, m * jerk, m * snap, psi, zeta_r_dot[3],
                                       zeta_r_ddot[3])

@@ -134,7 +134,7 @@ class TickLoop:
         self.on_tick = on_tick
         # the plant, its sensors and the reference: the caller's when it built the
         # controller from that reference (one evaluation a tick), else built here
-        self.plant, self.sensors, self.desired = flight_start(cfg) if start is None else start
+        self.plant, self.sensors, self.reference = flight_start(cfg) if start is None else start
         self.dt = cfg.dt_s
         self.metrics = FlightMetrics(cfg.divergence, cfg.settled, rotors=cfg.vehicle.rotors,
                                      tick_s=self.dt)
@@ -228,7 +228,7 @@ class TickLoop:
                     rec.event(t, "fault", kind="kill_simulator")
                 os.kill(os.getpid(), signal.SIGKILL)       # injected fault: the process dies
             link.send(k, truth, meas, pose_new, pose_count, joint_new)
-            x_e_d, x_e_d_dot = self.desired(t)
+            x_e_d, x_e_d_dot = self.reference(t)
             if rec and link.log_while_waiting:          # while the controller works
                 self._log(record, k, t, truth, world, x_e_d, x_e_d_dot)
             answer = link.answer(k)
