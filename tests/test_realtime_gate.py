@@ -13,13 +13,15 @@ TICKS = 10_000                      # a flight's ticks: the lag threshold is 10 
 AT_LAG = round(TICKS * rp.FLIGHT_LAG_PCT / 100)
 
 
-def realtime_summary(deadline_miss_pct=0.0, skipped=0, unanswered=0) -> dict:
-    """A merged real-time summary with the three counts the gate reads of the flight."""
+def realtime_summary(deadline_miss_pct=0.0, skipped=0, unanswered=0, steps=TICKS,
+                     cpus=(None, None)) -> dict:
+    """A merged real-time summary with the three counts the gate reads of the flight (the
+    controller's `steps` of the simulator's TICKS), and the CPUs the two processes ran on."""
     return {"wire": {"realtime": {"deadline_miss_pct": deadline_miss_pct,
                                   "deadline_misses": round(deadline_miss_pct * TICKS / 100)},
-                     "controller": {"steps": TICKS, "skipped_ticks": skipped},
+                     "controller": {"steps": steps, "skipped_ticks": skipped},
                      "lockstep": {"ticks": TICKS, "missed": unanswered},
-                     "cpus": {"simulator": None, "controller": None}}}
+                     "cpus": dict(zip(("simulator", "controller"), cpus))}}
 
 
 def loop(miss_pct: float, ticks: int = TICKS) -> dict:
@@ -66,6 +68,15 @@ def test_a_flight_that_is_not_real_time_or_left_no_summary_is_no_lag():
     del lockstep["wire"]["realtime"]
     assert rp.flight_lag(lockstep) is None
     assert rp.flight_lag(None) is None and rp.flight_lag({}) is None
+
+
+def test_skipped_ticks_are_counted_of_the_steps_and_unanswered_ones_of_the_ticks():
+    """6 skipped of 5000 steps is 0.12 %, a lag; 6 unanswered of 10000 ticks 0.06 %, none:
+    a gate that divided either count by the other's whole would say otherwise."""
+    lag = rp.flight_lag(realtime_summary(skipped=6, unanswered=6, steps=5000))
+    assert lag == "the controller fell behind and skipped 6 of 5000 ticks (0.12 %)"
+    lag = rp.flight_lag(realtime_summary(unanswered=AT_LAG + 1, steps=TICKS // 2))
+    assert lag == "11 of 10000 ticks had no new answer in the reply window (0.11 %)"
 
 
 def test_every_lag_of_the_flight_is_named():
@@ -133,6 +144,43 @@ def test_a_failure_in_a_flight_behind_on_a_machine_that_missed_its_pace_is_a_ski
     assert "right after it" in reason and reason.endswith("(failed: assert 0.083 <= 0.08)")
 
 
+@pytest.fixture
+def loops_after(monkeypatch):
+    """The loops right after the flight, as measured on a machine whose answer is known:
+    `loops_after.miss_pct` is what they missed; `loops_after.cpus` the CPUs they ran on."""
+    class After:
+        miss_pct, cpus = 0.0, None
+
+        def __call__(self, cpus):
+            self.cpus = cpus
+            return loop(self.miss_pct)
+    after = After()
+    monkeypatch.setattr(rp, "after_flight_probe", after)
+    return after
+
+
+def test_a_failure_in_a_flight_behind_on_a_machine_that_kept_its_pace_stands(loops_after):
+    """The flight fell behind, but the bare loops beside it and after it kept the pace
+    (each at its limit): the lateness is the code's, and the failure stands."""
+    loops_after.miss_pct = rp.AFTER_MISS_PCT
+    raised = through_the_gate(realtime_summary(skipped=TICKS // 2, cpus=(0, 1)),
+                              rp.BESIDE_MISS_PCT, fails)
+    assert type(raised) is AssertionError and "0.083 <= 0.08" in str(raised)
+    assert loops_after.cpus == [0, 1]                 # on the flight's own CPUs
+
+
+def test_a_failure_in_a_flight_behind_is_a_skip_when_the_loops_after_it_missed(loops_after):
+    loops_after.miss_pct = rp.AFTER_MISS_PCT + JUST_OVER
+    raised = through_the_gate(realtime_summary(skipped=TICKS // 2, cpus=(0, 1)), 0.0, fails)
+    assert isinstance(raised, pytest.skip.Exception), raised
+    assert "the controller fell behind and skipped 5000 of 10000 ticks" in str(raised)
+
+
+def test_a_failure_in_a_flight_that_kept_its_schedule_runs_no_loops_after_it(loops_after):
+    raised = through_the_gate(realtime_summary(unanswered=AT_LAG), 100.0, fails)
+    assert type(raised) is AssertionError and loops_after.cpus is None
+
+
 def test_an_error_that_is_no_failed_assertion_is_never_excused():
     def raises():
         raise KeyError("failsafe")
@@ -157,8 +205,12 @@ def test_a_loop_whose_work_outlasts_its_period_misses_every_tick_after_the_first
     assert r["ticks"] == 50 and r["misses"] >= r["ticks"] - 3 and r["max_late_ms"] > 90
 
 
-def test_the_probe_beside_a_flight_counts_its_ticks():
+def test_the_probe_beside_a_flight_counts_one_tick_a_period_of_its_life():
+    """Its loop lives within the `with` block (its process started at the entry, stopped
+    at the exit): at most one tick a period of that time, and at least one."""
+    t0 = time.perf_counter()
     with rp.PaceProbe() as probe:
         time.sleep(2.0)
-    assert probe.result is not None and probe.result["ticks"] > 0
-    assert 0 <= probe.result["misses"] <= probe.result["ticks"]
+    lived_s = time.perf_counter() - t0
+    assert probe.result is not None
+    assert 1 <= probe.result["ticks"] <= lived_s / rp.PERIOD_S + 1, (probe.result, lived_s)
