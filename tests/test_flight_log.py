@@ -16,6 +16,8 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from conftest import cmdline, descendants
+from identity import (assert_same_log, assert_same_summary, log_messages, resends,
+                      without_resends)
 from quadarm_sitl.analysis.recompute import METRIC_KEYS
 from quadarm_sitl.flightlog import topics as T
 from quadarm_sitl.flightlog.reader import read_log
@@ -42,45 +44,15 @@ def logs(tmp_path_factory):
                           scenario="builtin:paper_helix")}
 
 
-def _messages(path):
-    """Every message but the wall-clock ones (/flight/status: they differ run to run)."""
-    with open(path, "rb") as f:
-        return sorted((ch.topic, m.log_time, m.data)
-                      for _s, ch, m in make_reader(f).iter_messages()
-                      if ch.topic not in T.STATUS)
-
-
-def _resends(path) -> int:
-    return sum(1 for topic, _t, data in _messages(path)
-               if topic == T.WIRE_EVENTS and json.loads(data)["event"] == "resend")
-
-
-def _copy_key(message):
-    """What a re-send's copy shares with its original (docs/log-format.md): the topic, the
-    log time and the bytes; a peer HEARTBEAT, logged at the tick being flown when it came,
-    only the topic and its wire bytes (which hold its sequence number)."""
-    topic, _t, data = message
-    if topic == T.MAVLINK_CONTROLLER_TO_SIM and b'"name":"HEARTBEAT"' in data:
-        return topic, json.loads(data)["raw_hex"]
-    return message
-
-
-def _flight(messages):
-    """A log's messages without what a re-send adds: the re-send events and the copies."""
-    return {_copy_key(m) for m in messages
-            if m[0] != T.WIRE_EVENTS or json.loads(m[2])["event"] != "resend"}
-
-
 def test_two_lockstep_runs_give_identical_logs(logs):
-    a, b = _messages(logs["wire1"][0]), _messages(logs["wire2"][0])
-    assert len(a) > 10000
-    if not _resends(logs["wire1"][0]) and not _resends(logs["wire2"][0]):
-        assert a == b                  # a quiet machine: the logs, message for message
-    else:                              # a loaded one re-sent: only copies were added
-        assert _flight(a) == _flight(b)
-    for path, log in ((logs["wire1"][0], a), (logs["wire2"][0], b)):
-        if not _resends(path):
-            assert len(_flight(log)) == len(log) - 6   # only EndOfRun's: 2 x 3 frames
+    (log_a, summary_a), (log_b, summary_b) = logs["wire1"], logs["wire2"]
+    assert len(log_messages(log_a)) > 10000
+    assert_same_log(log_a, log_b)
+    assert_same_summary(summary_a, summary_b)
+    for path in (log_a, log_b):
+        log = log_messages(path)
+        if not resends(log):
+            assert len(without_resends(log)) == len(log) - 6   # only EndOfRun's: 2 x 3 frames
 
 
 def test_mcap_is_valid_and_every_channel_decodes_with_its_schema(logs):

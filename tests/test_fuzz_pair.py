@@ -11,8 +11,8 @@ with the same seed; each injected item is counted under its own counter; the log
 complete and read by mcap's indexed reader."""
 
 import pytest
-from mcap.reader import make_reader
 
+from identity import assert_same_log, assert_same_summary, log_messages
 from netns import have_netns, run_job
 from quadarm_sitl.flightlog import topics
 from quadarm_sitl.wire.reports import merge
@@ -21,10 +21,9 @@ from realtime_pace import PaceProbe, skip_if_the_machine_lags
 pytestmark = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
 
 FLIGHT_TOPICS = (*topics.FLIGHT, *topics.PROTOBUF)
-METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
-           "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
-           "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
-           "joint_torque_max_nm", "failsafe")
+# what the fuzzer adds to a lockstep flight's summary: the simulator's counts of its bad
+# datagrams and frames (each counted under its own counter: below)
+FUZZED = ("wire.simulator.can", "wire.simulator.mavlink", "wire.simulator.foreign_datagrams")
 MODES = ["lockstep", pytest.param("realtime", marks=pytest.mark.realtime)]
 
 
@@ -39,16 +38,6 @@ def fuzzed(request):
     return request.param, r, probe, merged
 
 
-def _flight_records(path) -> set:
-    """(topic, log_time, payload) of the flight itself (not of the wire, which the fuzzer
-    filled), read with the indexed reader."""
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        assert reader.get_summary() is not None          # footer, summary and indexes
-        return {(c.topic, m.log_time, m.data)
-                for _s, c, m in reader.iter_messages(topics=list(FLIGHT_TOPICS))}
-
-
 @pytest.mark.parametrize("fuzzed", MODES, indirect=True)
 def test_no_crash_no_hang_and_the_log_is_complete(fuzzed):
     _mode, r, probe, merged = fuzzed
@@ -60,15 +49,14 @@ def test_no_crash_no_hang_and_the_log_is_complete(fuzzed):
         summary = r["fuzzed"]["summary"]
         assert summary["interrupted"] is None and summary["sim_time_s"] == 4.0
         assert summary["stable"] and summary["failsafe"] is None
-    assert _flight_records(r["fuzzed"]["log"])
+    assert log_messages(r["fuzzed"]["log"], topics=FLIGHT_TOPICS)
 
 
 @pytest.mark.parametrize("fuzzed", ["lockstep"], indirect=True)   # real time: not repeatable
 def test_the_lockstep_flight_is_bit_identical_to_the_untouched_one(fuzzed):
     _mode, r, _probe, _merged = fuzzed
-    ref, fuzz = r["reference"]["summary"], r["fuzzed"]["summary"]
-    assert {k: fuzz[k] for k in METRICS} == {k: ref[k] for k in METRICS}
-    assert _flight_records(r["fuzzed"]["log"]) == _flight_records(r["reference"]["log"])
+    assert_same_summary(r["fuzzed"]["summary"], r["reference"]["summary"], apart=FUZZED)
+    assert_same_log(r["fuzzed"]["log"], r["reference"]["log"], topics=FLIGHT_TOPICS)
     # the wire's own traffic was untouched too: the same messages and frames both ways
     # (the controller's CAN `received` also holds the forged EndOfRun sets: counted below).
     # A re-send (a loaded machine) transmits copies: then only the messages packed compare

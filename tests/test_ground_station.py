@@ -20,6 +20,7 @@ os.environ["MAVLINK20"] = "1"          # mavutil: parse MAVLink 2
 from pymavlink import mavutil          # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink2   # noqa: E402
 
+from identity import assert_same_summary                 # noqa: E402
 from netns import free_ports, have_netns, run_job       # noqa: E402
 from quadarm_iface.mavlink_wire import VEHICLE_BASE_MODE   # noqa: E402
 from quadarm_iface.parameters import PARAM_NAMES   # noqa: E402
@@ -30,10 +31,9 @@ from quadarm_sitl.wire.simulator import Simulator         # noqa: E402
 
 PY = [sys.executable, "-m", "quadarm_sitl.cli"]
 POSE_MS = list(range(0, 4000, 40))       # short_hop: 4 s, a pose sample each 40 ms (25 Hz)
-METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
-           "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
-           "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
-           "joint_torque_max_nm", "diverged_at_s")
+# what a ground station that asks adds to a lockstep flight's summary: the counts of its
+# own link (requests, answers, copies sent to it), nothing of the flight or of the pair's wire
+GROUND_STATION = ("wire.ground_station",)
 EXPECTED_PARAMS = {"QS_CTRL_HZ": 250.0, "QS_POSE_HZ": 25.0, "QS_JOINT_HZ": 250.0,
                    "QS_DT_US": 4000.0, "QS_RUN_TICKS": 1000.0, "QS_SIM_SYSID": 1.0,
                    "QS_SIM_COMPID": 1.0, "QS_CTL_SYSID": 1.0, "QS_CTL_COMPID": 191.0,
@@ -185,9 +185,7 @@ def test_a_ground_station_asking_all_along_leaves_the_lockstep_flight_bit_identi
     seen, asking, run = fly_with_gcs(tmp_path, ask_every_s=0.01)
     assert run["rc"] == 0, run["stderr"]
     assert asking["wire"]["ground_station"]["requests"] > 100     # it did keep asking
-    for key in METRICS:
-        assert asking[key] == without[key], key
-    assert asking["wire"]["lockstep"]["ticks"] == without["wire"]["lockstep"]["ticks"]
+    assert_same_summary(asking, without, apart=GROUND_STATION)
     # a PARAM_SET of a read-only parameter is answered with the value unchanged
     assert {m.param_value for m in seen if m.get_type() == "PARAM_VALUE"
             and m.param_id == "QS_CTRL_HZ"} == {250.0}

@@ -10,15 +10,16 @@ import sys
 import numpy as np
 import pytest
 
+from identity import assert_same_summary
 from netns import have_netns, run_job
 
 pytestmark = pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
 
 SHORT = ["--scenario", "builtin:short_hop"]
 HOG = "while True: pass"
-# what differs between two identical flights (the wall clock, the wire's accounts) or
-# between the summaries of `run` and of `sim` alone (the merged sections)
-NOT_THE_FLIGHT = {"wall_time_s", "rtf", "wire", "config", "faults", "mode"}
+# what the summary of `sim` alone does not share with that of `run` (the sections `run`
+# merges in of the controller's report and its own command line)
+MERGED_BY_RUN = ("wire", "config", "faults", "mode")
 
 
 def _run(tmp_path, name: str) -> list[str]:
@@ -32,10 +33,10 @@ def _flight(tmp_path, name: str) -> tuple[dict, dict]:
     return summary, {k: trace[k] for k in ("ee", "vehicle")}
 
 
-def _assert_same_flight(a, b) -> None:
+def _assert_same_flight(a, b, apart: tuple[str, ...] = ()) -> None:
     (sa, ta), (sb, tb) = a, b
-    assert {k: v for k, v in sa.items() if k not in NOT_THE_FLIGHT} == \
-        {k: v for k, v in sb.items() if k not in NOT_THE_FLIGHT}
+    assert_same_summary(sa, sb, apart)
+    assert set(ta) == set(tb)
     for body in ta:
         assert np.array_equal(ta[body], tb[body]), body
 
@@ -72,7 +73,8 @@ def test_a_controller_away_longer_than_the_old_give_up_changes_nothing(tmp_path)
     assert s["wire"]["lockstep"]["resends"] >= 3.0 / 0.05 - 5      # one every 50 ms
     subprocess.run([*_run(tmp_path, "alone")], check=True, timeout=300)
     trace = np.load(r["trace"])
-    _assert_same_flight((s, {k: trace[k] for k in ("ee", "vehicle")}), _flight(tmp_path, "alone"))
+    _assert_same_flight((s, {k: trace[k] for k in ("ee", "vehicle")}), _flight(tmp_path, "alone"),
+                        apart=MERGED_BY_RUN)
 
 
 def test_a_controller_silent_past_lockstep_lost_after_s_ends_the_run_with_the_reason():

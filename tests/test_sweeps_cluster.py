@@ -39,8 +39,8 @@ from pathlib import Path
 
 import pytest
 
+from identity import summary_differences
 from netns import have_netns
-from quadarm_sitl.sweeps.results import flatten
 from quadarm_sitl.sweeps.spec import load_sweep
 from quadarm_sitl.wire.pair import NETNS_ENV, NETNS_SETUP
 
@@ -61,41 +61,10 @@ CLUSTER_ATTEMPTS = 2            # starts of the cluster when Ray's own startup w
 STOP_GRACE_S = 30.0             # SIGTERM, then this long, then SIGKILL
 GONE_WITHIN_S = 10.0            # after the SIGKILL
 
-# Summary keys that measure the wall clock, never compared (found by diffing two
-# standalone flights of the same run file: these differ, nothing else does).
-WALL_CLOCK = {
-    "wall_time_s": "the flight's wall time",
-    "rtf": "sim time / wall time",
-}
-WIRE_WALL_CLOCK = {
-    "wire.lockstep.reply_latency_ms.p50": "wall time from a tick's data to its answer",
-    "wire.lockstep.reply_latency_ms.p90": "wall time from a tick's data to its answer",
-    "wire.lockstep.reply_latency_ms.p99": "wall time from a tick's data to its answer",
-    "wire.lockstep.reply_latency_ms.max": "wall time from a tick's data to its answer",
-    "wire.controller.rates_hz.pose": "messages per second of wall time",
-    "wire.controller.rates_hz.joint_state": "messages per second of wall time",
-    "wire.cpu_time_s.simulator": "the simulator process's CPU time",
-    "wire.cpu_time_s.simulator_wire": "the simulator process's CPU time in the wire's work",
-    "wire.cpu_time_s.controller": "the controller process's CPU time",
-    "wire.cpu_time_s.controller_step": "the controller process's CPU time in its step",
-    # a tick's data is sent again after lockstep_timeout_s (50 ms) of wall time without
-    # an answer: how often that happens depends on how busy the machine is
-    "wire.lockstep.stalls": "ticks re-sent after a wall-clock time-out",
-    "wire.lockstep.resends": "re-sends after a wall-clock time-out",
-    "faults.observed.lockstep.stalls": "wire.lockstep.stalls, in the faults report",
-    "faults.observed.lockstep.resends": "wire.lockstep.resends, in the faults report",
-}
-# A re-sent tick's datagrams and frames are counted again by both ends (in the wire's
-# streams and in the faults report's injected / observed streams): those counters are
-# compared only when neither flight re-sent a tick. The flight itself, its ticks, misses
-# and failsafe ticks, is compared always: lockstep does not move on before the answer
-# is in. (A re-send is rare on an idle machine, and was seen on this busy one.)
 # where a wire flight flew, not what: the sweep gives each flight an --instance of its
 # own, and the config records the wire as it flew
 WIRE_PLACE = ("instance", "sim_port", "controller_port", "gcs_port", "can_channel",
               "can_group", "can_port")
-RESENT_TRAFFIC = re.compile(r"wire\.(mavlink_[a-z_]+|can_joint_[a-z]+)\."
-                            r"|faults\.(injected|observed)\.(udp|can)\.")
 
 # the sweep command's last line when every flight flew and settled
 TWO_FLOWN = "2 of 2 flights: 2 stable (2 settled, 0 not settled), 0 diverged, 0 failed"
@@ -402,22 +371,10 @@ def _without_the_place(summary: dict) -> dict:
     return {**summary, "config": config}
 
 
-def differences(swept: dict, alone: dict, transport: str) -> list[str]:
-    a, b = flatten(_without_the_place(swept)), flatten(_without_the_place(alone))
-    skip = set(WALL_CLOCK)
-    if transport == "wire":
-        skip |= set(WIRE_WALL_CLOCK)
-    resent = any(s.get("wire", {}).get("lockstep", {}).get("resends", 0) for s in (swept, alone))
-    out = []
-    if set(a) != set(b):
-        out.append(f"keys only in the sweep's: {sorted(set(a) - set(b))}, "
-                   f"only in the flight alone: {sorted(set(b) - set(a))}")
-    for key in sorted(set(a) & set(b)):
-        if key in skip or (resent and RESENT_TRAFFIC.match(key)):
-            continue
-        if json.dumps(a[key]) != json.dumps(b[key]):          # repr: bit for bit
-            out.append(f"{key}: sweep {a[key]!r}, alone {b[key]!r}")
-    return out
+def differences(swept: dict, alone: dict) -> list[str]:
+    """Where a swept flight's summary differs from the same flight's alone, bit for bit
+    (tests/identity.py), but for where a wire flight flew."""
+    return summary_differences(_without_the_place(swept), _without_the_place(alone))
 
 
 def fly_alone(run_toml: Path, transport: str, summary: Path) -> dict:
@@ -461,7 +418,7 @@ def test_a_sweep_on_a_two_node_cluster_flies_as_each_flight_alone(cluster, tmp_p
             summaries[folder.name] = swept
             alone = fly_alone(folder / "run.toml", transport, tmp_path / f"{folder.name}.json")
             problems += [f"{transport} flight {folder.name} {expected[folder.name]}: {d}"
-                         for d in differences(swept, alone, transport)]
+                         for d in differences(swept, alone)]
         a, b = summaries.values()
         assert a["ee_pos_err_max_m"] != b["ee_pos_err_max_m"], "the seeds made no difference"
         # with one CPU a node and two flights at once, the second goes to the other node
@@ -565,7 +522,7 @@ def test_a_node_lost_mid_sweep_and_mid_tune_costs_no_row_and_no_trial(tmp_path):
     for folder in sorted((tmp_path / "sweep" / "flights").iterdir()):
         swept = json.loads((folder / "summary.json").read_text())
         alone = fly_alone(folder / "run.toml", "inproc", tmp_path / f"{folder.name}.json")
-        problems += [f"{folder.name}: {d}" for d in differences(swept, alone, "inproc")]
+        problems += [f"{folder.name}: {d}" for d in differences(swept, alone)]
     assert not problems, "\n".join(problems)
     study = optuna.load_study(study_name="lost",
                               storage=f"sqlite:///{tmp_path / 'tune' / 'study.db'}")
@@ -616,7 +573,7 @@ def test_a_node_that_cannot_see_the_drivers_files_flies_them_the_same(tmp_path):
     for folder in sorted((out / "flights").iterdir()):
         swept = json.loads((folder / "summary.json").read_text())
         alone = fly_alone(folder / "run.toml", "inproc", tmp_path / f"{folder.name}.json")
-        problems += [f"{folder.name}: {d}" for d in differences(swept, alone, "inproc")]
+        problems += [f"{folder.name}: {d}" for d in differences(swept, alone)]
     assert not problems, "\n".join(problems)
 
 

@@ -9,15 +9,12 @@ import sys
 import numpy as np
 import pytest
 
+from identity import assert_same_summary
 from quadarm_iface.joint_bus import (FrameAssembler, JointBusCodec, JointState, JointTorque,
                                      Q_RESOLUTION_RAD, TAU_RESOLUTION_NM, torque_range_nm)
 from quadarm_iface.mavlink_wire import MavlinkCodec
 from quadarm_iface.ned import NedConversion
 
-METRICS = ("stable", "sim_time_s", "ee_pos_err_max_m", "ee_rot_err_max_rad",
-           "ee_pos_err_final_m", "ee_rot_err_final_rad", "ik_pos_err_max_m",
-           "ik_rot_err_max_rad", "rotor_thrust_min_n", "rotor_thrust_max_n",
-           "joint_torque_max_nm", "diverged_at_s")
 # Lockstep wire vs in-process: the wire quantises q to 4e-7 rad, torques to 2e-8 N m, and
 # pose, attitude and rotor setpoints to float32; the closed loop carries those differences
 # along the 36 s flight. Measured: 1e-7 m and 2e-5 rad at most. Bound (5x margin, still
@@ -155,8 +152,7 @@ def runs(tmp_path_factory):
 def test_lockstep_wire_runs_are_identical(runs):
     (a, ta), (b, tb) = runs["wire1"], runs["wire2"]
     assert a["wire"]["can_interface"] == "udp_multicast" or a["wire"]["can_interface"] == "socketcan"
-    for key in METRICS:
-        assert a[key] == b[key], key
+    assert_same_summary(a, b)
     assert np.array_equal(ta, tb)
 
 
