@@ -17,6 +17,8 @@ import time
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 from foxglove_client import FoxgloveClient
 from netns import have_netns
@@ -138,26 +140,130 @@ def test_a_client_that_stops_reading_does_not_stall_the_flight(tmp_path):
     assert received < sent / 4, (received, sent)
 
 
-def test_the_layout_plots_only_what_the_log_has():
-    """Every topic the shipped Foxglove layout names is one the log writes, and every
-    field path in its plots is a field of that topic's schema."""
-    layout = json.loads(layout_path().read_text())
-    paths = [p["value"] for cfg in layout["configById"].values()
-             for p in cfg.get("paths", [])]
-    paths += [cfg["topicPath"] for cfg in layout["configById"].values() if "topicPath" in cfg]
-    topics3d = [t for cfg in layout["configById"].values() for t in cfg.get("topics", {})]
-    assert paths and topics3d
-    for t in topics3d:
-        assert t in T.ALL, t
-    for path in paths:
-        topic = next(t for t in sorted(T.ALL, key=len, reverse=True) if path.startswith(t))
-        fields = [f for f in re.sub(r"\[\d+\]", "", path[len(topic):]).split(".") if f]
-        schema = JSON_CHANNELS[topic][1] if topic in JSON_CHANNELS else None
-        if schema is None:
-            assert topic in PROTOBUF_CHANNELS
-            continue
-        for f in fields[:1]:                # the first level: the record's own keys
-            assert f in schema["properties"], (path, f)
+STEP = re.compile(r"\.([A-Za-z_]\w*)|\[(\d+)\]")     # a message path's .field or [index]
+
+
+def _layout() -> dict:
+    return json.loads(layout_path().read_text())
+
+
+def _message_paths(layout: dict) -> list[str]:
+    """What the layout's panels read of the messages: every plot's series, every raw view's
+    topic. (The 3-D panel's `publish` topics are what it would send on a click: not read.)"""
+    panels = layout["configById"].values()
+    return ([p["value"] for cfg in panels for p in cfg.get("paths", [])]
+            + [cfg["topicPath"] for cfg in panels if "topicPath" in cfg])
+
+
+def _split(path: str) -> tuple[str, list[str | int]]:
+    """A Foxglove message path as (topic, the fields and indices into its message)."""
+    topic = next((t for t in sorted(T.ALL, key=len, reverse=True)
+                  if path == t or path.startswith((t + ".", t + "["))), None)
+    assert topic is not None, f"{path}: on no topic the log writes"
+    rest = path[len(topic):]
+    steps = list(STEP.finditer(rest))
+    assert "".join(m.group(0) for m in steps) == rest, f"{path}: not a path of fields"
+    return topic, [m.group(1) or int(m.group(2)) for m in steps]
+
+
+def _schema_at(schema: dict, steps: list, path: str) -> dict | None:
+    """The JSON Schema of the field `steps` leads to, or None past an object the schema
+    leaves open (its fields: those of a flown flight's messages, checked below)."""
+    for step in steps:
+        if isinstance(step, int):
+            assert schema.get("type") == "array" and step < schema.get("maxItems", 0), \
+                f"{path}: [{step}] is no index of the schema's array"
+            schema = schema["items"]
+        elif "properties" not in schema:
+            return None
+        else:
+            assert step in schema["properties"], f"{path}: {step!r} is no field of the schema"
+            schema = schema["properties"][step]
+    return schema
+
+
+def _is_number(schema: dict) -> bool:
+    kinds = schema.get("type")
+    return "number" in (kinds if isinstance(kinds, list) else [kinds])
+
+
+def _frames_of(transforms) -> set[str]:
+    return {f for parent, child, *_ in transforms for f in (parent, child)}
+
+
+def _layout_frames(layout: dict) -> set[str]:
+    """The /tf frames the 3-D panel shows, follows and lays its grid in."""
+    panel = layout["configById"]["3D!vehicle"]
+    return ({name.removeprefix("frame:") for name in panel["transforms"]}
+            | {panel["followTf"]} | {layer["frameId"] for layer in panel["layers"].values()
+                                      if "frameId" in layer})
+
+
+def test_the_layout_plots_only_fields_the_log_schemas_have():
+    """Every field path of the shipped Foxglove layout, to its last nested field and index,
+    is one of its topic's schema, and a plot's a number; the 3-D panel's topics are
+    Foxglove messages the log writes, its frames those the plant's frame tree gives /tf;
+    every panel is placed in the layout and every place is a panel."""
+    from quadarm_sitl.config import load_run_config
+    from quadarm_sitl.flight.inputs import flight_start
+
+    layout = _layout()
+    for path in _message_paths(layout):
+        topic, steps = _split(path)
+        assert topic in JSON_CHANNELS, f"{path}: a plot of a protobuf topic (not checked here)"
+        leaf = _schema_at(JSON_CHANNELS[topic][1], steps, path)
+        if steps and leaf is not None:
+            assert _is_number(leaf), f"{path}: plots a {leaf.get('type')}, not a number"
+    panel = layout["configById"]["3D!vehicle"]
+    assert panel["topics"] and all(t in PROTOBUF_CHANNELS for t in panel["topics"]), \
+        panel["topics"]
+    plant, _sensors, _reference = flight_start(load_run_config())
+    assert not _layout_frames(layout) - _frames_of(plant.frame_tree()), "frames no /tf has"
+
+    def placed(node):
+        return [node] if isinstance(node, str) else [*placed(node["first"]),
+                                                     *placed(node["second"])]
+    assert sorted(placed(layout["layout"])) == sorted(layout["configById"])
+
+
+@pytest.mark.slow
+@pytest.mark.netns
+@pytest.mark.skipif(not have_netns(), reason="no private network namespace here")
+def test_every_field_the_layout_plots_is_in_a_flown_lockstep_log(tmp_path):
+    """A lockstep flight over the wire, logged: every path the layout reads is in every
+    message of its topic (a number or null: a rate is null until a second has passed) and
+    a number in the last; the /tf messages hold the frames the 3-D panel shows, and its
+    topics are in the log (a world's: when the flight has one)."""
+    log = tmp_path / "flight.mcap"
+    r = subprocess.run([*CLI, "run", "--quiet", "--scenario", "builtin:short_hop",
+                        "--log", str(log)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    layout = _layout()
+    wanted = {_split(p)[0] for p in _message_paths(layout)}
+    flight = read_log(log, topics=tuple(wanted))
+    for path in _message_paths(layout):
+        topic, steps = _split(path)
+        records = [d for _t, d in flight.topic(topic)]
+        assert records, f"{path}: no message on {topic}"
+        for record in records:
+            value = record
+            for step in steps:
+                assert isinstance(value, (dict, list)), f"{path}: {step!r} of a {value!r}"
+                assert (step in value) if isinstance(value, dict) else step < len(value), \
+                    f"{path}: no {step!r} in {value}"
+                value = value[step]
+            if steps:
+                assert value is None or isinstance(value, (int, float)), (path, value)
+        if steps:
+            assert isinstance(value, (int, float)), f"{path}: {value!r} in the last message"
+    with open(log, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        logged = {c.topic for c in reader.get_summary().channels.values()}
+        transforms = [(x.parent_frame_id, x.child_frame_id)
+                      for *_, tf in reader.iter_decoded_messages(topics=[T.TF])
+                      for x in tf.transforms]
+    assert not _layout_frames(layout) - _frames_of(transforms), "frames not in the log's /tf"
+    assert set(layout["configById"]["3D!vehicle"]["topics"]) - set(T.WORLD_TOPICS) <= logged
 
 
 def test_a_taken_port_is_a_one_line_error():
