@@ -94,7 +94,8 @@ def log_messages(path, topics=None) -> list[tuple[str, int, bytes]]:
         reader = make_reader(f)
         assert reader.get_summary() is not None, f"{path}: no summary section"
         return sorted((ch.topic, m.log_time, m.data)
-                      for _s, ch, m in reader.iter_messages(topics=topics and list(topics))
+                      for _s, ch, m in reader.iter_messages(
+                          topics=None if topics is None else list(topics))
                       if ch.topic not in T.STATUS)
 
 

@@ -208,7 +208,9 @@ def test_the_layout_plots_only_fields_the_log_schemas_have():
     from quadarm_sitl.flight.inputs import flight_start
 
     layout = _layout()
-    for path in _message_paths(layout):
+    paths = _message_paths(layout)
+    assert paths
+    for path in paths:
         topic, steps = _split(path)
         assert topic in JSON_CHANNELS, f"{path}: a plot of a protobuf topic (not checked here)"
         leaf = _schema_at(JSON_CHANNELS[topic][1], steps, path)
