@@ -7,7 +7,12 @@ Prints, per process: CPU per tick, the socket calls per tick and their CPU per t
 kernel's share of the wire: what no Python codec can take away), and the functions with the
 most CPU of their own.
 
+`--socket-floor` also times the same socket calls back to back (hot caches, no flight
+between them): a multicast send with its two deliveries, a unicast send and receive, an
+empty select.
+
 Usage: python tools/wire_profile.py [--scenario builtin:paper_helix] [--no-log] [--top 15]
+       [--socket-floor]
 (needs `unshare -rn` and `ip`, as the tests' namespaces do)
 """
 
@@ -63,6 +68,38 @@ def fly(work: Path, scenario: str, log: bool) -> int:
     return json.loads((work / "sim.json").read_text())["wire"]["lockstep"]["ticks"]
 
 
+SOCKET_FLOOR = """
+import select, socket, struct, time
+group, port, n = "239.74.163.9", 43199, 50000
+def member():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    s.bind(("", port))
+    s.setsockopt(socket.IPPROTO_IP, socket.IP_ADD_MEMBERSHIP,
+                 struct.pack("4sl", socket.inet_aton(group), socket.INADDR_ANY))
+    return s
+a, b = member(), member()
+u1, u2 = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+u1.bind(("127.0.0.1", 0)); u2.bind(("127.0.0.1", 0)); dst = u2.getsockname()
+data = bytes(40)
+def cpu_us(call):
+    t = time.process_time()
+    for _ in range(n):
+        call()
+    return (time.process_time() - t) / n * 1e6
+multicast = cpu_us(lambda: (a.sendto(data, (group, port)), a.recv(64), b.recv(64)))
+unicast = cpu_us(lambda: (u1.sendto(data, dst), u2.recvfrom(512)))
+idle = cpu_us(lambda: select.select([u2], [], [], 0))
+print(f"multicast send + 2 deliveries {multicast:.1f} us, unicast send + receive "
+      f"{unicast:.1f} us, empty select {idle:.1f} us (CPU, back to back)")
+"""
+
+
+def socket_floor() -> None:
+    subprocess.run(["unshare", "-rn", "sh", "-c", NETNS_SETUP, sys.executable, "-c",
+                    SOCKET_FLOOR], check=True)
+
+
 def report(path: Path, ticks: int, top: int) -> None:
     stats = pstats.Stats(str(path))
     total = stats.total_tt
@@ -89,6 +126,8 @@ def main() -> int:
     p.add_argument("--scenario", default="builtin:paper_helix")
     p.add_argument("--no-log", action="store_true", help="fly without the MCAP log")
     p.add_argument("--top", type=int, default=15)
+    p.add_argument("--socket-floor", action="store_true",
+                   help="also time the socket calls back to back")
     args = p.parse_args()
     if shutil.which("unshare") is None or shutil.which("ip") is None:
         print("wire_profile: needs unshare and ip (a private network namespace)",
@@ -99,6 +138,9 @@ def main() -> int:
         ticks = fly(work, args.scenario, not args.no_log)
         for name in ("simulator", "controller"):
             report(work / f"{name}.prof", ticks, args.top)
+    if args.socket_floor:
+        print()
+        socket_floor()
     return 0
 
 
