@@ -279,3 +279,33 @@ def test_a_taken_port_is_a_one_line_error():
     assert r.returncode == EXIT_CONFIG, r.stderr
     lines = [line for line in r.stderr.splitlines() if "--live" in line]
     assert lines and f"127.0.0.1:{port}" in lines[0], r.stderr
+
+
+def test_the_relay_carries_a_feeds_topics_to_a_client_and_its_subscriptions_back():
+    """`run --live` over the wire, without the flight: a LiveFeed on the relay's socketpair
+    end advertises a topic, the relay's server shows it to a client, the client's
+    subscription reaches the feed, and the feed's message reaches the client."""
+    import os
+    from quadarm_sitl.flightlog.live import ChannelSpec, LiveFeed, LiveRelay
+    relay = LiveRelay(port=0)
+    feed = LiveFeed(os.dup(relay.inner.fileno()))
+    client = FoxgloveClient(relay.view.url)
+    try:
+        schema = json.dumps({"type": "object", "properties": {"n": {"type": "number"}}})
+        feed.advertise("/probe", ChannelSpec("json", "Probe", "jsonschema", schema.encode()))
+        channel = client.wait_for_topics(["/probe"])["/probe"]
+        assert not feed.wants("/probe")                    # nobody subscribes yet
+        client.subscribe([channel])
+        deadline = time.monotonic() + 5.0
+        while not feed.wants("/probe") and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert feed.wants("/probe"), "the subscription did not reach the feed"
+        feed.publish("/probe", 123_456_789, b'{"n": 7}')
+        got = None
+        while got is None and time.monotonic() < deadline:
+            got = client.receive(deadline - time.monotonic())
+        assert got == ("/probe", 123_456_789, {"n": 7})
+    finally:
+        client.close()
+        feed.close()
+        relay.close()

@@ -21,12 +21,13 @@ and nothing waits for a client:
 from __future__ import annotations
 
 import json
-import select
 import socket
 import struct
 import threading
 import time
 from typing import NamedTuple
+
+from quadarm_sitl.wire.relay import SocketpairRelay
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
@@ -121,52 +122,39 @@ class LiveView:
         self.server.stop()
 
 
-class LiveRelay:
-    """In the host's namespace: the server (a LiveView) and a thread that publishes what
-    the simulator's LiveFeed sends down the socketpair; `inner` is the feed's end."""
+class LiveRelay(SocketpairRelay):
+    """The live view's relay: the server (a LiveView) in this process, publishing what
+    the simulator's LiveFeed sends down the socketpair (`inner` is the feed's end), and
+    telling the feed which topics a client subscribes to."""
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT):
-        self.inner, self._outer = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self._outer.setblocking(False)
+        super().__init__("live-relay")
         self.view = LiveView(host, port, on_change=self._send_wanted)
         self._topics: list[str] = []
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, daemon=True, name="live-relay")
-        self._thread.start()
+        self.watch(self.outer, self._from_feed)
+        self.start()
 
     def _send_wanted(self, topics) -> None:
         try:
-            self._outer.send(_WANTED + json.dumps(sorted(topics)).encode())
+            self.outer.send(_WANTED + json.dumps(sorted(topics)).encode())
         except OSError:                    # the feed's queue full, or gone: it asks again
             pass
 
-    def _run(self) -> None:
-        while not self._stop:
-            try:
-                if not select.select([self._outer], [], [], 0.2)[0]:
-                    continue
-                data = self._outer.recv(1 << 20)
-            except (BlockingIOError, InterruptedError):
-                continue
-            except (OSError, ValueError):   # closed
-                return
-            kind = data[:1]
-            if kind == _ADVERTISE:
-                topic, spec = json.loads(data[1:])
-                self._topics.append(topic)
-                self.view.advertise(topic, ChannelSpec(spec[0], spec[1], spec[2],
-                                                       bytes.fromhex(spec[3])))
-                self._send_wanted(self.view.subscriptions.topics)
-            elif kind == _MESSAGE:
-                _k, number, log_time = _HEADER.unpack_from(data)
-                self.view.publish(self._topics[number], log_time, data[_HEADER.size:])
+    def _from_feed(self, data: bytes, _addr) -> None:
+        kind = data[:1]
+        if kind == _ADVERTISE:
+            topic, spec = json.loads(data[1:])
+            self._topics.append(topic)
+            self.view.advertise(topic, ChannelSpec(spec[0], spec[1], spec[2],
+                                                   bytes.fromhex(spec[3])))
+            self._send_wanted(self.view.subscriptions.topics)
+        elif kind == _MESSAGE:
+            _k, number, log_time = _HEADER.unpack_from(data)
+            self.view.publish(self._topics[number], log_time, data[_HEADER.size:])
 
     def close(self) -> None:
-        self._stop = True
-        self._thread.join(timeout=1.0)
+        super().close()
         self.view.close()
-        for s in (self.inner, self._outer):
-            s.close()
 
 
 class LiveFeed:

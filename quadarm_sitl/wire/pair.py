@@ -5,8 +5,8 @@ itself inside a private network namespace (`unshare -rn`, loopback up, multicast
 lo), so that the multicast never leaves the machine. Both processes are children of the
 run; they are ended when the task is done, on Ctrl-C, or when either dies. With `run --gcs
 PORT` the run in the host's namespace relays the simulator's ground-station stream out of
-the private one (`GcsRelay`: an AF_UNIX datagram socketpair made before the re-execution,
-one end passed down to the simulator, the other relayed to 127.0.0.1:PORT and back).
+the private one (`GcsRelay`, a quadarm_sitl.wire.relay: one end of a socketpair passed down
+to the simulator, the other relayed to 127.0.0.1:PORT and back).
 
 The run's one summary from the two reports: quadarm_sitl.wire.reports.
 """
@@ -15,18 +15,17 @@ from __future__ import annotations
 
 import json
 import os
-import select
 import shutil
 import signal
 import socket
 import subprocess
-import threading
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 from quadarm_sitl.exits import EXIT_CONTROLLER_FAILED
+from quadarm_sitl.wire.relay import SocketpairRelay
 
 NETNS_ENV = "QUADARM_SITL_NETNS"
 NETNS_SETUP = "ip link set lo up && ip route add 224.0.0.0/4 dev lo && exec \"$0\" \"$@\""
@@ -46,61 +45,38 @@ def in_private_netns() -> bool:
     return os.environ.get(NETNS_ENV) == "1"
 
 
-class GcsRelay:
-    """In the host's namespace: relays datagrams between one end of an AF_UNIX datagram
-    socketpair (the other end, `inner`, goes down to the simulator in the private
-    namespace) and a UDP socket on 127.0.0.1 (an ephemeral port) that sends to
+class GcsRelay(SocketpairRelay):
+    """The ground station's relay: between the simulator's end of the socketpair
+    (`inner`) and a UDP socket on 127.0.0.1 (an ephemeral port) that sends to
     127.0.0.1:`port` only and takes datagrams from that address only: a ground station
     listening there (`udpin:127.0.0.1:PORT`) sees the vehicle and is answered. Nothing is
     sent anywhere but 127.0.0.1; a datagram that finds no room is dropped."""
 
     def __init__(self, port: int):
-        self.inner, self._outer = socket.socketpair(socket.AF_UNIX, socket.SOCK_DGRAM)
-        self._outer.setblocking(False)
+        super().__init__("gcs-relay")
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._udp.bind(("127.0.0.1", 0))
-        self._udp.setblocking(False)
         self.gcs = ("127.0.0.1", port)
         self.counts = {"to_gcs": 0, "from_gcs": 0, "foreign": 0, "dropped": 0}
-        self._stop = False
-        self._thread = threading.Thread(target=self._run, daemon=True, name="gcs-relay")
-        self._thread.start()
+        self.watch(self.outer, self._to_gcs)
+        self.watch(self._udp, self._from_gcs)
+        self.start()
 
-    def _run(self) -> None:
-        while not self._stop:
-            try:
-                ready = select.select([self._outer, self._udp], [], [], 0.2)[0]
-            except (OSError, ValueError):          # closed
-                return
-            if self._outer in ready:
-                self._pump(self._outer, lambda d: self._udp.sendto(d, self.gcs), "to_gcs")
-            if self._udp in ready:
-                self._pump(self._udp, self._outer.send, "from_gcs")
+    def _to_gcs(self, data: bytes, _addr) -> None:
+        self._forward(lambda: self._udp.sendto(data, self.gcs), "to_gcs")
 
-    def _pump(self, src: socket.socket, send, account: str) -> None:
-        while True:
-            try:
-                data, addr = src.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:                        # ECONNREFUSED: no ground station yet
-                if src is self._udp:
-                    continue
-                return
-            if src is self._udp and addr != self.gcs:
-                self.counts["foreign"] += 1
-                continue
-            try:
-                send(data)
-                self.counts[account] += 1
-            except OSError:
-                self.counts["dropped"] += 1
+    def _from_gcs(self, data: bytes, addr) -> None:
+        if addr != self.gcs:
+            self.counts["foreign"] += 1
+            return
+        self._forward(lambda: self.outer.send(data), "from_gcs")
 
-    def close(self) -> None:
-        self._stop = True
-        self._thread.join(timeout=1.0)
-        for s in (self.inner, self._outer, self._udp):
-            s.close()
+    def _forward(self, send, account: str) -> None:
+        try:
+            send()
+            self.counts[account] += 1
+        except OSError:
+            self.counts["dropped"] += 1
 
 
 def reexec_in_netns(argv: list[str], pass_fds: tuple[int, ...] = ()) -> int:
