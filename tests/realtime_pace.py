@@ -6,10 +6,9 @@ machine that cannot give the two processes their CPU in time makes the simulator
 start late, the controller skip ticks and the answers miss their window, whatever the
 code: the test then has nothing to say about the code. So every real-time test measures
 the machine itself, in the same test, with bare pacing loops that run none of the code
-under test (at the shipped run's control rate, PERIOD_S, sleeping to absolute deadlines;
-a tick is missed when it starts more than one period after its deadline, as the
-simulator counts its own `wire.realtime.deadline_misses`: a late tick starts at once,
-the schedule is not moved):
+under test (at the shipped run's control rate, PERIOD_S: the simulator's schedule and
+its deadline-miss rule, quadarm_sitl.wire.pacing, as it counts its own
+`wire.realtime.deadline_misses`):
 
 - beside the flight (`PaceProbe`, from before it starts until it has ended): one loop
   that only sleeps: it takes little CPU from the flight and sees the machine stall.
@@ -51,6 +50,7 @@ import sys
 import time
 
 from quadarm_sitl.config import shipped_control_rate_hz
+from quadarm_sitl.wire import pacing
 
 PERIOD_S = 1.0 / shipped_control_rate_hz()   # the simulator's tick
 FLIGHT_LAG_PCT = 0.1         # the flight: over this % of its ticks late, skipped or unanswered
@@ -68,28 +68,24 @@ running_test_is_marked: bool | None = None
 
 def pacing_loop(max_s: float, work_s: float = 0.0, cpu: int | None = None,
                 period_s: float = PERIOD_S) -> dict:
-    """A loop paced to absolute deadlines until SIGTERM (or max_s), spending `work_s` of
-    CPU time (time.thread_time: preemption does not count as work) each tick."""
+    """The simulator's pacing (quadarm_sitl.wire.pacing) until SIGTERM (or max_s),
+    spending `work_s` of CPU time (time.thread_time: preemption does not count as work)
+    each tick."""
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
-    n = misses = 0
-    worst = 0.0
-    t0 = time.perf_counter()
-    while not stop and n * period_s < max_s:
-        deadline = t0 + n * period_s
-        while (left := deadline - time.perf_counter()) > 0 and not stop:
-            time.sleep(left)
-        late = time.perf_counter() - deadline
-        n += 1
-        misses += late > period_s
-        worst = max(worst, late)
+
+    def work() -> None:
         busy_until = time.thread_time() + work_s
         while time.thread_time() < busy_until:
             pass
-    return {"cpu": cpu, "ticks": n, "misses": misses, "miss_pct": 100.0 * misses / max(n, 1),
-            "max_late_ms": 1e3 * worst}
+    ticks = pacing.pacing_loop(period_s, lambda k: not stop and k * period_s < max_s, work)
+    n = len(ticks.starts_s)
+    misses, miss_pct = pacing.deadline_misses(ticks.starts_s, ticks.origin_s, period_s)
+    late = pacing.lateness_s(ticks.starts_s, ticks.origin_s, period_s)
+    return {"cpu": cpu, "ticks": n, "misses": misses, "miss_pct": miss_pct,
+            "max_late_ms": 1e3 * float(late.max(initial=0.0))}
 
 
 def _loop(max_s: float, work_s: float = 0.0, cpu: int | None = None) -> subprocess.Popen:

@@ -214,3 +214,26 @@ def test_the_probe_beside_a_flight_counts_one_tick_a_period_of_its_life():
     lived_s = time.perf_counter() - t0
     assert probe.result is not None
     assert 1 <= probe.result["ticks"] <= lived_s / rp.PERIOD_S + 1, (probe.result, lived_s)
+
+
+# -- the deadline-miss rule (quadarm_sitl.wire.pacing), which the loops and the simulator share
+
+def test_a_tick_one_period_late_is_on_time_and_one_later_still_is_missed():
+    from quadarm_sitl.wire.pacing import deadline_misses
+    period = 0.004
+    origin = 100.0
+    starts = [origin, origin + 2 * period - 1e-9, origin + 3 * period + 1e-6, origin + 3 * period]
+    assert deadline_misses(starts, origin, period) == (1, 25.0)       # only the third
+    assert deadline_misses([], 0.0, period) == (0, 0.0)
+
+
+def test_the_bare_loops_and_the_bench_count_misses_by_the_packages_rule(monkeypatch):
+    """Every tick counted missed when the rule says so: the gate's loop and the bench's
+    baseline take the rule from quadarm_sitl.wire.pacing, not a copy of it."""
+    import numpy as np
+    from quadarm_sitl.bench import baselines
+    from quadarm_sitl.wire import pacing
+    monkeypatch.setattr(pacing, "missed", lambda lateness, _period: np.ones(len(lateness), bool))
+    loop = rp.pacing_loop(0.02)
+    assert loop["ticks"] == 5 and loop["misses"] == 5 and loop["miss_pct"] == 100.0
+    assert baselines.pacing_loop(0.02, rp.PERIOD_S)["deadline_miss_pct"] == 100.0

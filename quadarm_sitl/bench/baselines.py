@@ -3,13 +3,14 @@ can keep here) and a UDP ping-pong between two processes (what a round trip cost
 
 from __future__ import annotations
 
-import select
 import socket
 import subprocess
 import sys
 import time
 
 import numpy as np
+
+from quadarm_sitl.wire import pacing
 
 ECHO = ("import socket,sys\ns=socket.socket(socket.AF_INET,socket.SOCK_DGRAM)\n"
         "s.bind(('127.0.0.1',0))\nprint(s.getsockname()[1],flush=True)\n"
@@ -38,20 +39,13 @@ def udp_ping_pong_ms(n: int) -> dict:
 
 
 def pacing_loop(seconds: float, tick_s: float) -> dict:
-    """A bare loop of the run's tick paced as the simulator paces (select until the
-    deadline)."""
+    """A bare loop of the run's tick paced as the simulator paces (quadarm_sitl.wire.pacing),
+    its deadline misses counted by the simulator's rule."""
     n = round(seconds / tick_s)
-    starts = []
-    t0 = time.perf_counter()
-    for k in range(n):
-        deadline = t0 + k * tick_s
-        while (left := deadline - time.perf_counter()) > 0:
-            select.select([], [], [], left)
-        starts.append(time.perf_counter())
-    starts = np.asarray(starts)
-    lateness = starts - t0 - np.arange(n) * tick_s
-    periods = np.diff(starts) * 1e3
-    return {"deadline_miss_pct": float(100 * np.mean(lateness > tick_s)),
+    ticks = pacing.pacing_loop(tick_s, lambda k: k < n)
+    _misses, miss_pct = pacing.deadline_misses(ticks.starts_s, ticks.origin_s, tick_s)
+    periods = np.diff(ticks.starts_s) * 1e3
+    return {"deadline_miss_pct": miss_pct,
             "tick_period_ms": {"p50": float(np.percentile(periods, 50)),
                                "p99": float(np.percentile(periods, 99)),
                                "max": float(periods.max())}}

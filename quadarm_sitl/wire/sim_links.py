@@ -21,6 +21,7 @@ import numpy as np
 from quadarm_iface.types import Commands
 
 from quadarm_sitl.flight.loop import NO_ANSWER, Answer
+from quadarm_sitl.wire.pacing import deadline_misses
 from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
 from quadarm_sitl.wire.simulator import Simulator
 from quadarm_sitl.wire.stats import percentiles, rate_hz
@@ -275,10 +276,10 @@ class RealtimeLink(_WireLink):
         dt = self.sim.dt
         starts = np.asarray(self.tick_starts)
         periods = np.diff(starts) * 1e3
-        lateness = (starts - starts[0] - np.arange(len(starts)) * dt) if len(starts) else starts
+        misses, miss_pct = deadline_misses(starts, starts[0] if len(starts) else 0.0, dt)
         return {
             "tick_period_ms": percentiles(periods),
-            "deadline_misses": int(np.sum(lateness > dt)),
-            "deadline_miss_pct": float(100 * np.mean(lateness > dt)) if len(starts) else 0.0,
+            "deadline_misses": misses,
+            "deadline_miss_pct": miss_pct,
             "rates_hz": {name: rate_hz(times) for name, times in self.sim.arrivals.items()},
         }
