@@ -23,7 +23,7 @@ from quadarm_sim.wind import (NOISE_INTENSITY, DrydenGusts, Wind, WindChange, Wi
 from quadarm_sim.world_spec import GRASP_TOLERANCE_M, Payload, WorldSpec
 
 from quadarm_sitl.config import load_run_config, load_scenario
-from quadarm_sitl.config.files import BUILTIN
+from quadarm_sitl.config.files import BUILTIN, BUILTIN_SCENARIOS
 from quadarm_sitl.flight.inproc import run_inproc
 from quadarm_sitl.flight.summary import format_summary
 
@@ -409,3 +409,53 @@ def test_each_aero_key_has_its_bad_value_error(tmp_path, aero, pattern):
     with pytest.raises(ConfigError, match=pattern) as err:
         load_vehicle(path)
     assert "\n" not in str(err.value)
+
+
+# -- the world's keys, read and written -------------------------------------------------
+# A world giving every key of every table, none at its default.
+EVERY_WORLD_KEY = {
+    "wind": {"mean_world_m_s": [1.0, 0.5, 0.0],
+             "changes": [{"at_s": 1.0, "to_world_m_s": [2.0, 0.0, 0.0], "ramp_s": 0.5}],
+             "gusts": {"intensity_m_s": [0.5, 0.5, 0.25], "length_scale_m": [15.0, 7.5, 1.0],
+                       "speed_m_s": 2.5},
+             "drag": False},
+    "payload": {"mass_kg": 0.1, "position_world_m": [0.0, 0.1, -0.6], "grasp_s": 1.0,
+                "release_s": 3.0, "grasp_tolerance_m": 0.05,
+                "inertia_diag_kg_m2": [1e-4, 2e-4, 3e-4], "com_ee_m": [0.0, 0.0, 0.02],
+                "told": True},
+    "surface": {"point_world_m": [1.0, 0.0, 0.0], "normal_world": [-1.0, 0.0, 0.0],
+                "stiffness_n_m": 100.0, "damping_n_s_m": 1.0, "friction": 0.2},
+    "pushes": [{"at_s": 1.0, "duration_s": 0.5, "on": "ee", "force_world_n": [1.0, 0.0, 0.0],
+                "torque_world_nm": [0.0, 0.0, 0.1]}],
+}
+
+
+def _world_read(tables: dict, duration_s: float) -> WorldSpec:
+    from quadarm_sim.tomlcheck import Table
+    from quadarm_sitl.config.world import world_from
+    return world_from(Table(tables, "scenario"), duration_s)
+
+
+def _as_file(written):
+    """What world_to_dict wrote, as a file gives it: a null key absent."""
+    if isinstance(written, dict):
+        return {k: _as_file(v) for k, v in written.items() if v is not None}
+    if isinstance(written, list):
+        return [_as_file(v) for v in written]
+    return written
+
+
+def test_a_world_of_every_key_is_written_back_key_for_key():
+    """Read then written: the same tables, so no key is read that is not written (nor
+    written that is not read: the reader refuses a key it does not know)."""
+    from quadarm_sitl.config.world import world_to_dict
+    written = world_to_dict(_world_read(EVERY_WORLD_KEY, 10.0))
+    assert written == EVERY_WORLD_KEY
+
+
+@pytest.mark.parametrize("name", BUILTIN_SCENARIOS)
+def test_each_builtin_scenarios_world_reads_back_as_written(name):
+    from quadarm_sitl.config.world import world_to_dict
+    scenario = load_scenario(BUILTIN[name])
+    again = _world_read(_as_file(world_to_dict(scenario.world)), scenario.duration_s)
+    assert again == scenario.world

@@ -5,6 +5,7 @@ once."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -161,37 +162,24 @@ def _pushes(root: Table, duration_s: float) -> tuple[Push, ...]:
 
 
 def world_to_dict(w: WorldSpec) -> dict:
-    """The world's tables by the file's keys (defaults filled in), for the summary."""
-    out: dict = {}
-    if w.wind is not None:
-        d = {"mean_world_m_s": list(w.wind.mean_world_m_s), "drag": w.wind.drag}
-        if w.wind.gusts is not None:
-            g = w.wind.gusts
-            d["gusts"] = {"intensity_m_s": list(g.intensity_m_s),
-                          "length_scale_m": list(g.length_scale_m), "speed_m_s": g.speed_m_s}
-        if w.wind.changes:
-            d["changes"] = [{"at_s": c.at_s, "to_world_m_s": list(c.to_world_m_s),
-                             "ramp_s": c.ramp_s} for c in w.wind.changes]
-        out["wind"] = d
-    if w.payload is not None:
-        p = w.payload
-        position = p.position_world_m
-        out["payload"] = {"mass_kg": p.mass_kg,
-                          "position_world_m": (position if isinstance(position, str)
-                                               else list(position)),
-                          "grasp_s": p.grasp_s,
-                          "release_s": None if math.isinf(p.release_s) else p.release_s,
-                          "grasp_tolerance_m": p.grasp_tolerance_m,
-                          "inertia_diag_kg_m2": list(p.inertia_diag_kg_m2),
-                          "com_ee_m": list(p.com_ee_m), "told": p.told}
-    if w.surface is not None:
-        s = w.surface
-        out["surface"] = {"point_world_m": list(s.point_world_m),
-                          "normal_world": list(s.normal_world),
-                          "stiffness_n_m": s.stiffness_n_m, "damping_n_s_m": s.damping_n_s_m,
-                          "friction": s.friction}
-    if w.pushes:
-        out["pushes"] = [{"at_s": p.at_s, "duration_s": p.duration_s, "on": p.on,
-                          "force_world_n": list(p.force_world_n),
-                          "torque_world_nm": list(p.torque_world_nm)} for p in w.pushes]
-    return out
+    """The world's tables by the file's keys (defaults filled in), for the summary. Each
+    key is the name of the field the parser above reads it into (WorldSpec, WindParams,
+    DrydenGusts, WindChange, Payload, Surface, Push), so that every field is written: an
+    absent table (None) and an empty array of tables are left out, a time that never
+    comes (a payload's release_s, inf: held to the end) is null."""
+    return _by_field(w)
+
+
+def _by_field(spec) -> dict:
+    return {f.name: _as_written(value) for f in dataclasses.fields(spec)
+            if (value := getattr(spec, f.name)) is not None and value != ()}
+
+
+def _as_written(value):
+    if dataclasses.is_dataclass(value):
+        return _by_field(value)
+    if isinstance(value, tuple):
+        return [_as_written(v) for v in value]
+    if isinstance(value, float) and math.isinf(value):
+        return None
+    return value
