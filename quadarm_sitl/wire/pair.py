@@ -5,8 +5,8 @@ itself inside a private network namespace (`unshare -rn`, loopback up, multicast
 lo), so that the multicast never leaves the machine. Both processes are children of the
 run; they are ended when the task is done, on Ctrl-C, or when either dies. With `run --gcs
 PORT` the run in the host's namespace relays the simulator's ground-station stream out of
-the private one (`GcsRelay`, a quadarm_sitl.wire.relay: one end of a socketpair passed down
-to the simulator, the other relayed to 127.0.0.1:PORT and back).
+the private one (`GcsRelay`, a quadarm_sitl.wire.relay.SocketpairRelay: one end of a
+socketpair passed down to the simulator, the other relayed to 127.0.0.1:PORT and back).
 
 The run's one summary from the two reports: quadarm_sitl.wire.reports.
 """
