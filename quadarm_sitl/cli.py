@@ -10,9 +10,10 @@ import os
 import sys
 
 from quadarm_sitl.commands import conformance, scenarios, sweeps
-from quadarm_sitl.commands.common import EXIT_BROKEN_PIPE, _add_run_options, add_vehicle_option
 from quadarm_sitl.commands.flight import cmd_controller, cmd_run, cmd_sim
 from quadarm_sitl.commands.logs import cmd_analyze, cmd_export, cmd_recover
+from quadarm_sitl.commands.options import add_run_options, add_vehicle_option
+from quadarm_sitl.exits import EXIT_BROKEN_PIPE
 
 
 QUIET_HELP = ("no progress bar, and on stdout the verdict line alone (the flight, STABLE, "
@@ -39,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--transport", choices=["wire", "inproc"], default="wire",
                      help="wire: simulator and controller processes over MAVLink/UDP and "
                           "the CAN joint bus (default); inproc: both in one process")
-    _add_run_options(run)
+    add_run_options(run)
     run.add_argument("--summary", help="write the summary JSON here")
     run.add_argument("--trace", help="write the true EE trajectory here (.npz)")
     run.add_argument("--log", default=None,
@@ -48,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help=QUIET_HELP)
     run.set_defaults(func=cmd_run, argv=None)
     sim = sub.add_parser("sim", help="the simulator process (plant and sensors)")
-    _add_run_options(sim)
+    add_run_options(sim)
     sim.add_argument("--summary", help="write the summary JSON here")
     sim.add_argument("--progress", action="store_true", help="show a progress bar")
     sim.add_argument("--trace", help="write the true EE trajectory here (.npz)")
@@ -61,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "not waited for")
     sim.set_defaults(func=cmd_sim)
     ctl = sub.add_parser("controller", help="the controller process (the paper's controller)")
-    _add_run_options(ctl)
+    add_run_options(ctl)
     ctl.add_argument("--report", help="write the controller's report JSON here")
     ctl.set_defaults(func=cmd_controller)
     an = sub.add_parser("analyze", help="metrics, plots and a report from a flight log alone")

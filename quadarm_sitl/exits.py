@@ -11,7 +11,7 @@ EXIT_INTERRUPTED = 130          # SIGINT / SIGTERM: the run ended at the next ti
 EXIT_BROKEN_PIPE = 141          # 128 + SIGPIPE: what a tool killed by a closed pipe returns
 
 
-# The stop signals a command's handler received (commands/common.py, _stop_signals_interrupt).
+# The stop signals a command's handler received (commands/signals.py, stop_signals_interrupt).
 # The handler raises KeyboardInterrupt at once; but a signal that lands while Python runs a
 # garbage-collection callback (SQLAlchemy's, under Optuna) has its KeyboardInterrupt
 # "ignored" there, so the loops of a sweep and a tune also look here at each turn.

@@ -89,7 +89,7 @@ def _subparser(command: str):
 
 
 def test_every_option_of_run_is_a_run_option_or_run_alone():
-    from quadarm_sitl.commands.common import RUN_OPTIONS
+    from quadarm_sitl.commands.options import RUN_OPTIONS
     options = {a.dest for a in _subparser("run")._actions}
     assert sorted(options - RUN_ONLY - {o.dest for o in RUN_OPTIONS}) == []
     for command in ("sim", "controller"):
@@ -101,12 +101,12 @@ def test_every_run_option_given_reaches_the_simulator_and_the_controller():
     """`run` given every run option: the command lines it starts the simulator and the
     controller with (commands/flight.py, _run_wire) read back by their own parsers."""
     from quadarm_sitl.cli import build_parser
-    from quadarm_sitl.commands.common import RUN_OPTIONS, _common_argv, _controller_argv
+    from quadarm_sitl.commands.options import RUN_OPTIONS, common_argv, controller_argv
     parser = build_parser()
     given = parser.parse_args(["run", *[a for o in RUN_OPTIONS for a in _given_value(o)]])
-    children = {"sim": parser.parse_args(["sim", *_common_argv(given)]),
-                "controller": parser.parse_args(["controller", *_common_argv(given),
-                                                 *_controller_argv(given)])}
+    children = {"sim": parser.parse_args(["sim", *common_argv(given)]),
+                "controller": parser.parse_args(["controller", *common_argv(given),
+                                                 *controller_argv(given)])}
     for option in RUN_OPTIONS:
         for child in (("sim", "controller") if option.to == "both" else (option.to,)):
             assert getattr(children[child], option.dest) == getattr(given, option.dest), \

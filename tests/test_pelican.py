@@ -17,7 +17,9 @@ from quadarm_sim.rotors import (SATURATION_TOLERANCE_N, RotorModel, allocation_m
 from quadarm_sim.tomlcheck import ConfigError, load_toml
 from quadarm_sim.vehicle import (DEFAULT_VEHICLE_TOML, PELICAN_VEHICLE_TOML, load_vehicle,
                                  vehicle_from_dict)
-from quadarm_sitl.commands.common import VEHICLES, _common_argv, vehicle_overrides
+from quadarm_sitl.commands.loading import vehicle_overrides
+from quadarm_sitl.commands.options import common_argv
+from quadarm_sitl.config.files import VEHICLES
 from quadarm_sitl.config import config_record, model_decisions
 from quadarm_sitl.config import BUILTIN, load_run_config
 from quadarm_sitl.controller.allocation import (EXACT, ROLL_PITCH, THRUST, YAW,
@@ -389,10 +391,10 @@ def test_vehicle_option_on_every_command_and_passed_down():
         args = parser.parse_args([command, "--vehicle", "pelican"])
         assert args.vehicle == "pelican", command
     args = parser.parse_args(["run", "--vehicle", "pelican", "--gains", "default"])
-    argv = _common_argv(args)
+    argv = common_argv(args)
     assert argv[argv.index("--vehicle") + 1] == "pelican"
     assert argv[argv.index("--gains") + 1] == "default"
-    assert "--vehicle" not in _common_argv(parser.parse_args(["run"]))
+    assert "--vehicle" not in common_argv(parser.parse_args(["run"]))
 
 
 def test_pelican_model_decisions_name_the_lag_and_limits():

@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 
 from quadarm_iface.types import Commands
-from quadarm_sitl.commands.common import vehicle_overrides
+from quadarm_sitl.commands.loading import vehicle_overrides
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.flight.controllers import build_controller
 from quadarm_sitl.flight.inproc import run_inproc

@@ -12,7 +12,7 @@ import multiprocessing
 
 import numpy as np
 
-from quadarm_sitl.commands.common import vehicle_overrides
+from quadarm_sitl.commands.loading import vehicle_overrides
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.config.files import BUILTIN_SCENARIOS
 from quadarm_sitl.flight.inproc import run_inproc

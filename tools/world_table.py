@@ -14,7 +14,7 @@ Each vehicle flies its own gain profile (paper: default, pelican: pelican) unles
 import argparse
 import multiprocessing
 
-from quadarm_sitl.commands.common import vehicle_overrides
+from quadarm_sitl.commands.loading import vehicle_overrides
 from quadarm_sitl.config import load_run_config
 from quadarm_sitl.flight.inproc import run_inproc
 from scenario_table import span          # tools/, beside this script

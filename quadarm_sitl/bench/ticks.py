@@ -17,7 +17,7 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
     --vehicle (default: the run file's)."""
     from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointState, JointTorque
     from quadarm_iface.mavlink_wire import MavlinkCodec
-    from quadarm_sitl.commands.common import vehicle_overrides
+    from quadarm_sitl.commands.loading import vehicle_overrides
     from quadarm_sitl.config import load_run_config
     from quadarm_sitl.flight.controllers import build_controller
     from quadarm_sitl.flight.inputs import flight_start
@@ -102,7 +102,7 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
 
 
 def _bench_config(quick: bool, vehicle: str | None):
-    from quadarm_sitl.commands.common import vehicle_overrides
+    from quadarm_sitl.commands.loading import vehicle_overrides
     from quadarm_sitl.config import load_run_config
 
     overrides = vehicle_overrides(vehicle, None)

@@ -6,18 +6,20 @@ from __future__ import annotations
 import contextlib
 import sys
 
-from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_CONTROLLER_FAILED, EXIT_INTERRUPTED,
-                                          EXIT_PROCESS_DIED, _common_argv, _config_error,
-                                          _controller, _controller_argv, _end_of_run, _load,
-                                          _on_stop_signals, _live_sink, _progress, _recorder,
-                                          _stop_signals_interrupt, _wire, say_live,
-                                          default_log_path, exit_status, fault_keys,
-                                          say_controller_failure)
+from quadarm_sitl.commands.loading import (load_controller, load_run, say_config_error,
+                                           wire_and_interface)
+from quadarm_sitl.commands.options import common_argv, controller_argv, fault_keys
+from quadarm_sitl.commands.printing import (end_of_run, exit_status, progress_bar,
+                                            say_controller_failure)
+from quadarm_sitl.commands.recording import default_log_path, flight_recorder, live_sink, say_live
+from quadarm_sitl.commands.signals import on_stop_signals, stop_signals_interrupt
+from quadarm_sitl.exits import (EXIT_CONFIG, EXIT_CONTROLLER_FAILED, EXIT_INTERRUPTED,
+                                EXIT_PROCESS_DIED)
 from quadarm_sitl.flight.summary import write_summary
 
 
 def cmd_sim(args) -> int:
-    cfg = _load(args)
+    cfg = load_run(args)
     if cfg is None:
         return EXIT_CONFIG
     from quadarm_sitl.flight.loop import TickLoop
@@ -25,18 +27,18 @@ def cmd_sim(args) -> int:
     from quadarm_sitl.wire.sim_links import LockstepLink, RealtimeLink
     from quadarm_sitl.wire.simulator import Simulator
     controller = ControllerWatch(args.controller_pid) if args.controller_pid else None
-    wire, interface = _wire(cfg)
+    wire, interface = wire_and_interface(cfg)
     live = _live_or_none(args)
     if live is False:
         return EXIT_CONFIG
-    recorder = _recorder(args, cfg, "wire", live)
+    recorder = flight_recorder(args, cfg, "wire", live)
     dt = cfg.dt_s
     every = max(1, round(0.5 / dt))
     with recorder or contextlib.nullcontext():       # finished however the run ends
         with Simulator(cfg, wire, interface, recorder, gcs_fd=getattr(args, "gcs_fd", None),
                        controller_watch=controller) as sim, \
-                _progress(cfg.scenario.duration_s, args.progress) as bar:
-            _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
+                progress_bar(cfg.scenario.duration_s, args.progress) as bar:
+            on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
 
             def on_tick(k: int, n: int) -> None:
                 if (k + 1) % every == 0 or k + 1 == n:
@@ -60,9 +62,9 @@ def _live_or_none(args):
     """The live sink (None without --live), or False after a one-line error."""
     from quadarm_sitl.flightlog.live import LiveError
     try:
-        return _live_sink(args)
+        return live_sink(args)
     except LiveError as exc:
-        _config_error(str(exc))
+        say_config_error(str(exc))
         return False
 
 
@@ -83,17 +85,17 @@ def _final_summary(summary: dict, interface: str, controller_report, controller)
 
 
 def cmd_controller(args) -> int:
-    cfg = _load(args)
+    cfg = load_run(args)
     if cfg is None:
         return EXIT_CONFIG
     from quadarm_sitl.wire.controller_node import ControllerNode, SimulatorSilent
-    controller = _controller(cfg, args)
+    controller = load_controller(cfg)
     if controller is None:
         return EXIT_CONFIG
-    wire, interface = _wire(cfg)
+    wire, interface = wire_and_interface(cfg)
     stopped = []
     with ControllerNode(cfg, wire, interface, mode=args.mode, controller=controller) as node:
-        _on_stop_signals(lambda name: (stopped.append(name), setattr(node, "finished", True)))
+        on_stop_signals(lambda name: (stopped.append(name), setattr(node, "finished", True)))
         try:
             report, rc = node.serve(), 0
         except SimulatorSilent as exc:
@@ -111,24 +113,24 @@ def cmd_controller(args) -> int:
 def cmd_run(args) -> int:
     if args.log is None and not args.no_log:
         args.log = default_log_path()
-    cfg = _load(args)
+    cfg = load_run(args)
     if cfg is None:
         return EXIT_CONFIG
     if args.transport == "wire":
         return _run_wire(cfg, args)
     if getattr(args, "gcs", None):
-        _config_error("--gcs: the ground station is on the wire run only (the simulator "
+        say_config_error("--gcs: the ground station is on the wire run only (the simulator "
                       "process sends to it): fly with --transport wire")
         return EXIT_CONFIG
     if fault_keys(cfg.faults):
-        _config_error(f"{', '.join(fault_keys(cfg.faults))}: faults act on the wire run only "
+        say_config_error(f"{', '.join(fault_keys(cfg.faults))}: faults act on the wire run only "
                       "(the simulator and controller processes inject them); the in-process "
                       "run applies none: drop them or fly with --transport wire")
         return EXIT_CONFIG
     from quadarm_sitl.flight.inproc import run_inproc
     from quadarm_sitl.flight.inputs import flight_start
     start = flight_start(cfg)
-    controller = _controller(cfg, args, start.reference)
+    controller = load_controller(cfg, start.reference)
     if controller is None:
         return EXIT_CONFIG
     live = _live_or_none(args)
@@ -136,14 +138,14 @@ def cmd_run(args) -> int:
         return EXIT_CONFIG
     dt = cfg.dt_s
     every = max(1, round(0.5 / dt))
-    with _progress(cfg.scenario.duration_s, not args.quiet and sys.stderr.isatty()) as bar:
+    with progress_bar(cfg.scenario.duration_s, not args.quiet and sys.stderr.isatty()) as bar:
         def on_tick(k: int, n: int) -> None:
             if (k + 1) % every == 0 or k + 1 == n:
                 bar.n = round((k + 1) * dt, 2)
                 bar.refresh()
-        recorder = _recorder(args, cfg, "inproc", live)
+        recorder = flight_recorder(args, cfg, "inproc", live)
         stop = []                # a signal ends the run at the next tick, never mid-write
-        _on_stop_signals(stop.append)
+        on_stop_signals(stop.append)
         summary = None
         try:
             summary = run_inproc(cfg, on_tick=on_tick, trace_path=args.trace, recorder=recorder,
@@ -156,7 +158,7 @@ def cmd_run(args) -> int:
                 recorder.finish(summary)
             if live is not None:
                 live.close()
-    return _end_of_run(summary, args, logged=recorder is not None and recorder.path is not None)
+    return end_of_run(summary, args, logged=recorder is not None and recorder.path is not None)
 
 
 def _say_gcs(port: int) -> None:
@@ -178,7 +180,7 @@ def _reexec_with_relays(argv: list[str], args) -> int:
             try:
                 live = LiveRelay(args.live_host, args.live)
             except LiveError as exc:
-                _config_error(str(exc))
+                say_config_error(str(exc))
                 return EXIT_CONFIG
             relays.append(live)
             say_live(live.view.url)
@@ -198,10 +200,10 @@ def _reexec_with_relays(argv: list[str], args) -> int:
 def _run_wire(cfg, args) -> int:
     from quadarm_sitl.wire.pair import in_private_netns, reexec_in_netns, run_pair
     from quadarm_sitl.wire.reports import merge
-    _stop_signals_interrupt()
-    if args.controller and _controller(cfg, args) is None:     # fail before anything starts
+    stop_signals_interrupt()
+    if args.controller and load_controller(cfg) is None:     # fail before anything starts
         return EXIT_CONFIG
-    _wire_cfg, interface = _wire(cfg)
+    _wire_cfg, interface = wire_and_interface(cfg)
     gcs, gcs_fd = getattr(args, "gcs", None), getattr(args, "gcs_fd", None)
     live, live_fd = getattr(args, "live", None), getattr(args, "live_fd", None)
     if interface == "udp_multicast" and not in_private_netns():
@@ -209,7 +211,7 @@ def _run_wire(cfg, args) -> int:
         if not gcs and live is None:
             return reexec_in_netns(argv)
         return _reexec_with_relays(argv, args)
-    common = _common_argv(args) + ["--can-interface", interface]
+    common = common_argv(args) + ["--can-interface", interface]
     sim_extra = (["--trace", args.trace] if args.trace else []) + \
         (["--log", args.log] if args.log and not args.no_log else [])
     sim_fds = ()
@@ -227,12 +229,12 @@ def _run_wire(cfg, args) -> int:
     rc, sim, controller = run_pair(common, sim_extra,
                                    progress=not args.quiet and sys.stderr.isatty(),
                                    sim_fds=sim_fds,
-                                   controller_extra=_controller_argv(args))
+                                   controller_extra=controller_argv(args))
     if sim is None:
         print(f"quadarm-sitl: the simulator left no summary (exit status {rc})", file=sys.stderr)
         return EXIT_PROCESS_DIED
     summary = merge(sim, controller)        # the simulator's, merged already when it could
     summary["wire"]["can_interface"] = interface
-    return _end_of_run(summary, args, logged=bool(args.log and not args.no_log))
+    return end_of_run(summary, args, logged=bool(args.log and not args.no_log))
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import sys
 
-from quadarm_sitl.commands.common import EXIT_CONFIG
+from quadarm_sitl.exits import EXIT_CONFIG
 from quadarm_sitl.flight.summary import format_summary, format_verdict, write_summary
 
 

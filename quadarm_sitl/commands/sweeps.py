@@ -8,9 +8,9 @@ from pathlib import Path
 
 from quadarm_sim.tomlcheck import ConfigError
 
-from quadarm_sitl.commands.common import (EXIT_CONFIG, EXIT_INTERRUPTED, _config_error,
-                                          _stop_signals_interrupt)
-from quadarm_sitl.exits import raise_if_stopped
+from quadarm_sitl.commands.loading import say_config_error
+from quadarm_sitl.commands.signals import stop_signals_interrupt
+from quadarm_sitl.exits import EXIT_CONFIG, EXIT_INTERRUPTED, raise_if_stopped
 
 
 def add_parsers(sub) -> None:
@@ -43,7 +43,7 @@ def _load(load, path):
     try:
         return load(path)
     except ConfigError as exc:
-        _config_error(exc)
+        say_config_error(exc)
         return None
 
 
@@ -65,7 +65,7 @@ def _out(path: str) -> Path | None:
         lock.seek(0)
         holder = lock.read().strip() or "another process"
         lock.close()
-        _config_error(f"--out {path}: in use by {holder}, a sweep or tune writing there; "
+        say_config_error(f"--out {path}: in use by {holder}, a sweep or tune writing there; "
                       "wait for it to end, or use another folder")
         return None
     lock.seek(0)
@@ -91,12 +91,12 @@ def cmd_sweep(args) -> int:
     print(f"quadarm-sitl sweep {sweep.name}: {len(flights)} flights ({sweep.transport}"
           f"{', ' + sweep.mode if sweep.transport == 'wire' else ''}) into {out}",
           file=sys.stderr)
-    _stop_signals_interrupt()
+    stop_signals_interrupt()
     interrupted = False
     try:
         summaries = run_flights(flights, out, args.address, progress=not args.quiet)
     except ClusterRefused as exc:
-        _config_error(exc)
+        say_config_error(exc)
         return EXIT_CONFIG
     except KeyboardInterrupt:
         interrupted = True
@@ -125,12 +125,12 @@ def cmd_tune(args) -> int:
     at_once = "as many as the CPUs fly" if tune.parallel is None else tune.parallel
     print(f"quadarm-sitl tune {tune.name}: {tune.trials} trials of {len(tune.seeds)} flights, "
           f"{at_once} at once, into {out}", file=sys.stderr)
-    _stop_signals_interrupt()
+    stop_signals_interrupt()
     try:
         result = tune_and_report(tune, out, args.address, progress=not args.quiet)
         raise_if_stopped()           # a stop that came as it ended, its raise lost
     except (ConfigError, ClusterRefused) as exc:
-        _config_error(exc)
+        say_config_error(exc)
         return EXIT_CONFIG
     except KeyboardInterrupt:
         print("  interrupted: the study is kept in study.db; rerun to go on", file=sys.stderr)
