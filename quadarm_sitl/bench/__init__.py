@@ -5,7 +5,7 @@ Every figure is measured `repeats` times in this one run and reported as
 - the unit that travels between machines: one Pinocchio `aba` call on the run's model,
   timed in the same run; the in-process tick and each of its parts (truth, sensors,
   reference, controller, failsafe, metrics, plant, log, the loop itself: they add up to
-  the tick) in microseconds and in those ABA units (quadarm_sitl.flight.tick_cost);
+  the tick) in microseconds and in those ABA units (quadarm_sitl.bench.tick_cost);
 - lockstep wire RTF (log on / off) and in-process RTF, against the floor: one plant step
   plus one controller step in a loop with no I/O;
 - contention: 4 lockstep pairs at once (each `run` in its own namespace), their RTFs

@@ -11,7 +11,7 @@ change of the code. It does not see a change that costs cache misses, not instru
 `tick_instructions_in_aba_units` runs this module under callgrind with instrumentation
 off (the imports and the set-up run at valgrind's uninstrumented speed) and, in it:
 counts the instructions of `calls` ABA calls on the run's plant model (as
-quadarm_sitl.flight.tick_cost's unit), then those of `ticks` ticks of the paper task in
+quadarm_sitl.bench.tick_cost's unit), then those of `ticks` ticks of the paper task in
 process (from the end of tick 0: the building of the flight and its first tick are left
 out), each block less the cost of its own bracket (callgrind_control's round trip,
 counted on an empty block). PYTHONHASHSEED is fixed: the count repeats to within a few
@@ -49,7 +49,7 @@ def _child(calls: int, ticks: int, slowdown_aba: int) -> None:
     from quadarm_sim.plant import Plant
     from quadarm_sitl.config import load_run_config
     from quadarm_sitl.flight.inproc import run_inproc
-    from quadarm_sitl.flight.tick_cost import aba_unit_args
+    from quadarm_sitl.bench.tick_cost import aba_unit_args
 
     cfg = load_run_config()
     model, data, q, v, tau = aba_unit_args(cfg)

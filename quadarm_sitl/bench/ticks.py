@@ -114,8 +114,8 @@ def _bench_config(quick: bool, vehicle: str | None):
 def inproc_tick_parts(quick: bool, controller: str | None = None,
                       vehicle: str | None = None) -> dict:
     """The in-process tick of the run (short_hop when `quick`), log on, part by part in us
-    and in ABA units (quadarm_sitl.flight.tick_cost.tick_in_aba_units)."""
-    from quadarm_sitl.flight.tick_cost import tick_in_aba_units
+    and in ABA units (quadarm_sitl.bench.tick_cost.tick_in_aba_units)."""
+    from quadarm_sitl.bench.tick_cost import tick_in_aba_units
 
     return tick_in_aba_units(_bench_config(quick, vehicle), controller, log=True)
 
@@ -124,7 +124,7 @@ def inproc_tick_cpu(quick: bool, controller: str | None = None,
                     vehicle: str | None = None) -> dict:
     """The in-process tick of the run, log on, in CPU time (us and ABA units of CPU time),
     the measure the wire's processes are held to."""
-    from quadarm_sitl.flight.tick_cost import tick_cpu_in_aba_units
+    from quadarm_sitl.bench.tick_cost import tick_cpu_in_aba_units
 
     return tick_cpu_in_aba_units(_bench_config(quick, vehicle), log=True,
                                  controller_spec=controller)

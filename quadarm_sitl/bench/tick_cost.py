@@ -77,6 +77,20 @@ class PartClocks:
         return timed
 
 
+class ClockedReference:
+    """The run's reference (the controller contract's `Reference`, and the loop's), each
+    evaluation clocked as the part "reference": handed to the controller and to the loop
+    in place of the reference itself."""
+
+    def __init__(self, reference, clocks: PartClocks):
+        self._pose_and_rate = clocks.wrap("reference", reference)
+        self.acceleration = clocks.wrap("reference", reference.acceleration)
+        self.jerk_and_snap = clocks.wrap("reference", reference.jerk_and_snap)
+
+    def __call__(self, t_s: float):
+        return self._pose_and_rate(t_s)
+
+
 def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> dict:
     """Fly cfg in process with every part clocked. Returns {"ticks", "tick_us" (the wall
     time of the loop a tick), "parts_us" (part -> us a tick; they add up to tick_us)}."""
@@ -86,7 +100,8 @@ def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> di
     from quadarm_sitl.flightlog.recorder import FlightRecorder
 
     clocks = PartClocks()
-    start = flight_start(cfg)
+    built = flight_start(cfg)
+    start = built._replace(reference=ClockedReference(built.reference, clocks))
     controller = build_controller(cfg, controller_spec, start.reference)
     with tempfile.TemporaryDirectory() as tmp:
         recorder = FlightRecorder(Path(tmp) / "tick.mcap", {}, cfg.seed, "inproc") if log \
@@ -98,7 +113,6 @@ def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> di
         plant.step = clocks.wrap("plant", plant.step)
         sensors.sample = clocks.wrap("sensors", sensors.sample)
         loop.sensor_faults.apply = clocks.wrap("sensors", loop.sensor_faults.apply)
-        start.reference._at = clocks.wrap("reference", start.reference._at)
         link.answer = clocks.wrap("controller", link.answer)
         loop.metrics.record = clocks.wrap("metrics", loop.metrics.record)
         if recorder:
