@@ -1,4 +1,5 @@
-"""The waits of both processes (bounded polling, then sleeping) and the opt-in CPU each."""
+"""The waits of both processes (bounded polling, then sleeping: wire/waits.py) and the
+opt-in CPU each (wire/pinning.py)."""
 
 import os
 import socket
@@ -9,7 +10,8 @@ import pytest
 
 from quadarm_sim.tomlcheck import ConfigError
 from quadarm_sitl.config import load_run_config
-from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
+from quadarm_sitl.wire.pinning import pin_to_cpu
+from quadarm_sitl.wire.waits import wait_readable, wait_readable_spin_first
 
 
 @pytest.fixture

@@ -32,7 +32,7 @@ from quadarm_sitl.flight.controllers import ControllerFailure, build_controller,
 from quadarm_sitl.wire.controller_serving import LockstepServing, RealtimeServing
 from quadarm_sitl.wire.endpoint import CONTROLLER_TO_SIM, Endpoint
 from quadarm_sitl.wire.pose_pairing import PosePairing
-from quadarm_sitl.wire.realtime import pin_to_cpu
+from quadarm_sitl.wire.pinning import pin_to_cpu
 from quadarm_sitl.wire.stats import rate_hz
 
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import time
 
-from quadarm_sitl.wire.realtime import wait_readable, wait_readable_spin_first
+from quadarm_sitl.wire.waits import wait_readable, wait_readable_spin_first
 
 
 def _wait_at_most(node) -> float:

@@ -21,9 +21,10 @@ import numpy as np
 from quadarm_iface.types import Commands
 
 from quadarm_sitl.flight.loop import NO_ANSWER, Answer
-from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
+from quadarm_sitl.wire.pinning import pin_to_cpu
 from quadarm_sitl.wire.simulator import Simulator
 from quadarm_sitl.wire.stats import percentiles, rate_hz
+from quadarm_sitl.wire.waits import wait_readable, wait_readable_spin_first
 
 TELEMETRY_GRACE_S = 0.001     # real time: how long the telemetry may trail the commands
 

@@ -1,4 +1,4 @@
-"""Waits of both processes: bounded polling, then sleeping; and, on request, a CPU each.
+"""The waits of both processes: bounded polling, then sleeping.
 
 Sleeping in select() until a message is due costs a wake-up (about 0.1 ms on these VMs)
 and a cold core; polling spares both, at the price of a busy core. So each wait polls for a
@@ -6,12 +6,6 @@ short, bounded time and then sleeps: real time for the last `realtime_spin_s` be
 message is due, lockstep for the first `lockstep_spin_s` of a wait for an answer (the
 other process's step). The polls yield the CPU (sched_yield) to any other runnable
 process, so that pairs and sweeps sharing the cores never starve each other.
-
-`cpu_affinity = "pin"` puts the simulator and the controller on a CPU each: on a 2-core
-host the kernel likes to wake the receiver of a datagram on the sender's core
-(wake-affine), so the two processes preempt each other mid-send. That helps one pair alone
-on a quiet machine; with more pairs than CPU pairs it piles them on the same CPUs, so it
-is off by default (docs/bench.md).
 """
 
 from __future__ import annotations
@@ -19,20 +13,6 @@ from __future__ import annotations
 import os
 import select
 import time
-
-
-def pin_to_cpu(role: str, instance: int, setting: str) -> int | None:
-    """`setting` "pin": the simulator on the (2 instance)-th usable CPU, the controller on
-    the next one (modulo their number), when there are two or more; "off": untouched.
-    Returns the CPU taken, or None."""
-    if setting != "pin" or not hasattr(os, "sched_setaffinity"):
-        return None
-    cpus = sorted(os.sched_getaffinity(0))
-    if len(cpus) < 2:
-        return None
-    cpu = cpus[(2 * instance + (role == "controller")) % len(cpus)]
-    os.sched_setaffinity(0, {cpu})
-    return cpu
 
 
 def wait_readable(fds: list, until: float, poll_from: float) -> list:
