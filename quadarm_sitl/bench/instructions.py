@@ -47,9 +47,9 @@ def _child(calls: int, ticks: int, slowdown_aba: int) -> None:
     import pinocchio as pin
 
     from quadarm_sim.plant import Plant
+    from quadarm_sitl.bench.tick_cost import aba_unit_args
     from quadarm_sitl.config import load_run_config
     from quadarm_sitl.flight.inproc import run_inproc
-    from quadarm_sitl.bench.tick_cost import aba_unit_args
 
     cfg = load_run_config()
     model, data, q, v, tau = aba_unit_args(cfg)

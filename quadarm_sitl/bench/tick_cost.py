@@ -7,7 +7,8 @@ timed in the same process around the flight: the physics of one RK4 stage. A tic
 `tick_parts` flies a real in-process flight (the same `TickLoop` and `InProcessLink` as
 `quadarm-sitl run --transport inproc`) with each part of the tick wrapped in a clock that
 counts exclusive time (a part's clock stops while a part it calls runs: the controller's
-call of the reference counts as the reference):
+call of the reference counts as the reference, which the controller and the loop are
+handed clocked, as a ClockedReference):
   truth (the plant's ground truth), sensors (sampling and injected sensor faults),
   reference (the desired EE trajectory), controller (its step and its internals),
   failsafe (which commands fly), metrics, plant (the integration over the tick), log
