@@ -17,7 +17,7 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
     --vehicle (default: the run file's)."""
     from quadarm_iface.joint_bus import FrameAssembler, JointBusCodec, JointState, JointTorque
     from quadarm_iface.mavlink_wire import MavlinkCodec
-    from quadarm_sitl.commands.common import vehicle_overrides
+    from quadarm_sitl.commands.loading import vehicle_overrides
     from quadarm_sitl.config import load_run_config
     from quadarm_sitl.flight.controllers import build_controller
     from quadarm_sitl.flight.inputs import flight_start
@@ -102,7 +102,7 @@ def tick_breakdown_us(n: int = 300, controller: str | None = None,
 
 
 def _bench_config(quick: bool, vehicle: str | None):
-    from quadarm_sitl.commands.common import vehicle_overrides
+    from quadarm_sitl.commands.loading import vehicle_overrides
     from quadarm_sitl.config import load_run_config
 
     overrides = vehicle_overrides(vehicle, None)
@@ -114,8 +114,8 @@ def _bench_config(quick: bool, vehicle: str | None):
 def inproc_tick_parts(quick: bool, controller: str | None = None,
                       vehicle: str | None = None) -> dict:
     """The in-process tick of the run (short_hop when `quick`), log on, part by part in us
-    and in ABA units (quadarm_sitl.flight.tick_cost.tick_in_aba_units)."""
-    from quadarm_sitl.flight.tick_cost import tick_in_aba_units
+    and in ABA units (quadarm_sitl.bench.tick_cost.tick_in_aba_units)."""
+    from quadarm_sitl.bench.tick_cost import tick_in_aba_units
 
     return tick_in_aba_units(_bench_config(quick, vehicle), controller, log=True)
 
@@ -124,7 +124,7 @@ def inproc_tick_cpu(quick: bool, controller: str | None = None,
                     vehicle: str | None = None) -> dict:
     """The in-process tick of the run, log on, in CPU time (us and ABA units of CPU time),
     the measure the wire's processes are held to."""
-    from quadarm_sitl.flight.tick_cost import tick_cpu_in_aba_units
+    from quadarm_sitl.bench.tick_cost import tick_cpu_in_aba_units
 
     return tick_cpu_in_aba_units(_bench_config(quick, vehicle), log=True,
                                  controller_spec=controller)

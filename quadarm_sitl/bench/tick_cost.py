@@ -7,7 +7,8 @@ timed in the same process around the flight: the physics of one RK4 stage. A tic
 `tick_parts` flies a real in-process flight (the same `TickLoop` and `InProcessLink` as
 `quadarm-sitl run --transport inproc`) with each part of the tick wrapped in a clock that
 counts exclusive time (a part's clock stops while a part it calls runs: the controller's
-call of the reference counts as the reference):
+call of the reference counts as the reference, which the controller and the loop are
+handed clocked, as a ClockedReference):
   truth (the plant's ground truth), sensors (sampling and injected sensor faults),
   reference (the desired EE trajectory), controller (its step and its internals),
   failsafe (which commands fly), metrics, plant (the integration over the tick), log
@@ -77,6 +78,20 @@ class PartClocks:
         return timed
 
 
+class ClockedReference:
+    """The run's reference (the controller contract's `Reference`, and the loop's), each
+    evaluation clocked as the part "reference": handed to the controller and to the loop
+    in place of the reference itself."""
+
+    def __init__(self, reference, clocks: PartClocks):
+        self._pose_and_rate = clocks.wrap("reference", reference)
+        self.acceleration = clocks.wrap("reference", reference.acceleration)
+        self.jerk_and_snap = clocks.wrap("reference", reference.jerk_and_snap)
+
+    def __call__(self, t_s: float):
+        return self._pose_and_rate(t_s)
+
+
 def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> dict:
     """Fly cfg in process with every part clocked. Returns {"ticks", "tick_us" (the wall
     time of the loop a tick), "parts_us" (part -> us a tick; they add up to tick_us)}."""
@@ -86,7 +101,8 @@ def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> di
     from quadarm_sitl.flightlog.recorder import FlightRecorder
 
     clocks = PartClocks()
-    start = flight_start(cfg)
+    built = flight_start(cfg)
+    start = built._replace(reference=ClockedReference(built.reference, clocks))
     controller = build_controller(cfg, controller_spec, start.reference)
     with tempfile.TemporaryDirectory() as tmp:
         recorder = FlightRecorder(Path(tmp) / "tick.mcap", {}, cfg.seed, "inproc") if log \
@@ -98,7 +114,6 @@ def tick_parts(cfg, controller_spec: str | None = None, log: bool = False) -> di
         plant.step = clocks.wrap("plant", plant.step)
         sensors.sample = clocks.wrap("sensors", sensors.sample)
         loop.sensor_faults.apply = clocks.wrap("sensors", loop.sensor_faults.apply)
-        start.reference._at = clocks.wrap("reference", start.reference._at)
         link.answer = clocks.wrap("controller", link.answer)
         loop.metrics.record = clocks.wrap("metrics", loop.metrics.record)
         if recorder:
