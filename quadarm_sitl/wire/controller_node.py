@@ -29,7 +29,8 @@ from quadarm_iface.types import Measurements
 from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
 from quadarm_sitl.flight.controllers import ControllerFailure, build_controller, failure_of
-from quadarm_sitl.wire.controller_serving import LockstepServing, RealtimeServing
+from quadarm_sitl.wire.controller_serving import (ANSWER_AGAIN, END, FORGED_END, STEP,
+                                                  LockstepServing, RealtimeServing)
 from quadarm_sitl.wire.endpoint import CONTROLLER_TO_SIM, Endpoint
 from quadarm_sitl.wire.pose_pairing import PosePairing
 from quadarm_sitl.wire.realtime import pin_to_cpu
@@ -54,7 +55,10 @@ class ControllerNode(Endpoint):
         self.states = FrameAssembler("state")
         self.ned = NedConversion(wire.world_frame)
         self.poses = PosePairing(self.ned)
-        self.serving = RealtimeServing() if mode == "realtime" else LockstepServing()
+        self.sim_time = mode != "realtime"   # heartbeats and telemetry part of the answers
+        self.serving = (RealtimeServing(wire.peer_timeout_s, wire.realtime_spin_s, self.dt)
+                        if mode == "realtime"
+                        else LockstepServing(wire.peer_timeout_s, wire.lockstep_spin_s))
         self.telemetry = wire.telemetry
         self.skipped_ticks = 0
         self.joint_arrivals = []     # wall times of complete joint-state ticks
@@ -105,22 +109,31 @@ class ControllerNode(Endpoint):
             self.newest_tick, self._newest_wall = k, now
         return True
 
-    def ends_the_run(self, k: int, state) -> bool:
-        """EndOfRun counts when it belongs to the run's end: its Tick is the tick after
-        the last one answered, or later. One of an answered tick is counted and ignored."""
-        if not state.end_of_run:
-            return False
-        if k <= self.last_tick:
-            self.forged_end_of_run += 1
-            return False
-        return True
-
     def serve_pending(self) -> None:
-        self._pending = self.serving.serve(self, self._pending)
-
-    def answer_again(self) -> None:
-        """The last answer once more (its tick was sent again)."""
-        self.transmit(*self._last_answer)
+        """Carry out the serving policy's plan for the pending states (stopping at a
+        failure of the controller or at the run's end)."""
+        if self.failure is not None:
+            self._pending = []
+            return
+        announced = self.poses.count % 256 if self.poses.latest is not None else None
+        plan = self.serving.plan(self._pending, self.last_tick, announced,
+                                 self.poses.latest is not None)
+        self._pending = plan.keep
+        for action, k, state in plan.actions:
+            if self.failure is not None:
+                self._pending = []
+                return
+            if action == END:
+                self.finished = True
+                self._pending = []
+                return
+            if action == FORGED_END:
+                self.forged_end_of_run += 1
+            elif action == ANSWER_AGAIN:
+                self.transmit(*self._last_answer)
+            else:
+                self.step(k, state, answer=action == STEP)
+                self.skipped_ticks += action != STEP
 
     def step(self, k: int, state, answer: bool = True) -> None:
         """Step the controller for tick k and answer it (or, with `answer` False, keep the
@@ -146,7 +159,7 @@ class ControllerNode(Endpoint):
             self.restart_accounts()     # the run's accounts start with the first answer
             self.step_cpu_s = 0.0
         pack = self.mav.pack if answer else self.mav.encode
-        sim_time = self.serving.sim_time
+        sim_time = self.sim_time
         datagrams = []
         if sim_time and k % round(self.cfg.conditions.control_rate_hz) == 0:
             datagrams.append(pack(self.mav.heartbeat(vehicle=False)))   # 1 Hz of sim time
@@ -198,10 +211,11 @@ class ControllerNode(Endpoint):
         next_heartbeat = 0.0
         while not self.finished:
             now = time.monotonic()
-            if now >= next_heartbeat and self.serving.wall_heartbeats(self):
+            if now >= next_heartbeat and self.serving.wall_heartbeats(self.steps):
                 self.udp.send(self.mav.pack(self.mav.heartbeat(vehicle=False)))
                 next_heartbeat = now + 1.0
-            ready = self.serving.wait(self, fds)
+            ready = self.serving.wait(fds, self.steps, self.joint_arrivals[-1]
+                                      if self.joint_arrivals else None)
             now = time.monotonic()
             if ready:
                 if self.receive():            # only the simulator's own messages count
