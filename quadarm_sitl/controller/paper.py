@@ -37,7 +37,7 @@ from .clik import Clik
 from .dynamics import P, SIGMA_COLS, NominalModel, mass_matrix_norms
 from .filters import DirtyDerivative, LowPass
 from .flatness import tilt_reference_rates
-from .planned_path import PlannedVehiclePath
+from .planned_path import PlannedVehiclePath, planned_tilt
 from .pose_observer import PoseObserver
 from .rotor_lag import RotorLagLead
 from .position import force_demand, position_accel, thrust_and_tilt, yaw_accel
@@ -91,7 +91,7 @@ class PaperController:
         self.model = NominalModel(vehicle, inertia_scale, scale_gravity)
         self.clik = Clik(self.model, gains.clik_gain, self.dt)
         self.vehicle_path = (PlannedVehiclePath(Clik(self.model, gains.clik_gain, self.dt),
-                                                reference, self._tilt_plan)
+                                                reference, vehicle.gravity_m_s2)
                              if gains.tilt_flatness and gains.flatness_vehicle_path else None)
         tau_v = gains.velocity_filter_tau_s
         self.pose_velocity = DirtyDerivative(tau_v, self.dt, 6, wrap=[0, 0, 0, 1, 1, 1])
@@ -242,21 +242,11 @@ class PaperController:
             return (self.sigma_lowpass(sigma),
                     self.sigma_lowpass.rate(sigma, sigma_dot) if wanted else None, None)
         psi = xi[3] if self.clik.zeta_r is None else self.clik.zeta_r[3]
-        plan, plan_dot, plan_ddot = self._tilt_plan(t_s, psi, *self._psi_r_rates)
+        plan, plan_dot, plan_ddot = planned_tilt(self.reference, self.g_m_s2, t_s, psi,
+                                                 *self._psi_r_rates)
         deviation = self.sigma_lowpass(sigma - plan)
         deviation_dot = self.sigma_lowpass.rate(sigma - plan, sigma_dot - plan_dot)
         return plan + deviation, plan_dot + deviation_dot, plan_ddot
-
-    def _tilt_plan(self, t_s: float, psi: float, psi_dot: float, psi_ddot: float):
-        """sigma_p = [theta_p, phi_p] of (25), (27) for the EE reference's acceleration
-        and the yaw psi, and its first two rates from the reference's jerk and snap
-        (flatness.py)."""
-        a = self.reference.acceleration(t_s)[:3] + np.array([0.0, 0.0, self.g_m_s2])
-        jerk, snap = self.reference.jerk_and_snap(t_s)
-        _f, theta_p, phi_p = thrust_and_tilt(a, psi)                              # (24)-(27)
-        tr = tilt_reference_rates(a, jerk[:3], snap[:3], psi, psi_dot, psi_ddot)
-        return (np.array([theta_p, phi_p]), np.array([tr.theta_dot, tr.phi_dot]),
-                np.array([tr.theta_ddot, tr.phi_ddot]))
 
     def step(self, t_s: float, meas: Measurements) -> Commands:
         g = self.gains

@@ -33,27 +33,39 @@ ahead: it depends on time alone, so the filter's output at t + 2 / omega stands 
 
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 
 from .clik import Clik
-
-# (t_s, psi, psi_dot, psi_ddot) -> (sigma_p, sigma_p_dot, sigma_p_ddot): the planned tilt
-TiltPlan = Callable[[float, float, float, float], tuple[np.ndarray, np.ndarray, np.ndarray]]
+from .flatness import tilt_reference_rates
+from .position import thrust_and_tilt
 
 BANDWIDTH_RAD_S = 5.0      # omega: passes the helix's <= 1 rad/s (96 %), bounds the steps
                            # at the time law's ends (at 20 rad/s they reach the rotors:
                            # short_hop's thrust spans -69 .. 79 N, at 5 rad/s -6.7 .. 21.7 N)
 
 
+def planned_tilt(reference, gravity_m_s2: float, t_s: float, psi: float, psi_dot: float,
+                 psi_ddot: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """sigma_p = [theta_p, phi_p] of (25), (27) for the EE reference's acceleration
+    and the yaw psi, and its first two rates from the reference's jerk and snap
+    (flatness.py)."""
+    a = reference.acceleration(t_s)[:3] + np.array([0.0, 0.0, gravity_m_s2])
+    jerk, snap = reference.jerk_and_snap(t_s)
+    _f, theta_p, phi_p = thrust_and_tilt(a, psi)                              # (24)-(27)
+    tr = tilt_reference_rates(a, jerk[:3], snap[:3], psi, psi_dot, psi_ddot)
+    return (np.array([theta_p, phi_p]), np.array([tr.theta_dot, tr.phi_dot]),
+            np.array([tr.theta_ddot, tr.phi_ddot]))
+
+
 class PlannedVehiclePath:
-    def __init__(self, clik: Clik, reference, tilt_plan: TiltPlan,
+    def __init__(self, clik: Clik, reference, gravity_m_s2: float,
                  bandwidth_rad_s: float = BANDWIDTH_RAD_S):
+        """`reference` and `gravity_m_s2`: the EE reference and the gravity the planned
+        tilt is taken from (`planned_tilt`), as the flown CLIK's."""
         # scipy only here: its import is half a second of a process's start, and only the
         # profiles that plan the vehicle's path need it
         from scipy.linalg import expm
-        self.clik, self.reference, self.tilt_plan = clik, reference, tilt_plan
+        self.clik, self.reference, self.gravity_m_s2 = clik, reference, gravity_m_s2
         self.dt = dt = clik.dt
         w = self.omega = bandwidth_rad_s
         # the filter d_f'' = w^2 (d - d_f) - 2 w d_f', held d over a tick (zero-order hold)
@@ -74,7 +86,7 @@ class PlannedVehiclePath:
         CLIK steps (in real time it would come late), and the reference barely moves in
         the lead's first 0.4 s (a time law starts at rest)."""
         x_d, _ = self.reference(t_s)
-        sigma, _, _ = self.tilt_plan(t_s, zeta[3], 0.0, 0.0)
+        sigma, _, _ = planned_tilt(self.reference, self.gravity_m_s2, t_s, zeta[3], 0.0, 0.0)
         self.clik.reset(zeta, x_d, sigma)
         self._t = t_s
 
@@ -83,7 +95,8 @@ class PlannedVehiclePath:
         t = self._t
         x_d, x_d_dot = self.reference(t)
         x_d_ddot = self.reference.acceleration(t)
-        sigma, sigma_dot, sigma_ddot = self.tilt_plan(t, self.clik.zeta_r[3], *self._psi_rates)
+        sigma, sigma_dot, sigma_ddot = planned_tilt(self.reference, self.gravity_m_s2, t,
+                                                    self.clik.zeta_r[3], *self._psi_rates)
         _zeta, zeta_dot, zeta_ddot = self.clik.step(
             x_d, x_d_dot, sigma, None, x_d_ddot=x_d_ddot,
             sigma_b_motion=sigma_dot, sigma_b_accel=sigma_ddot)              # (16), (16')
