@@ -33,8 +33,8 @@ def cmd_sim(args) -> int:
     dt = cfg.dt_s
     every = max(1, round(0.5 / dt))
     with recorder or contextlib.nullcontext():       # finished however the run ends
-        with Simulator(cfg, wire, interface, recorder, gcs_fd=getattr(args, "gcs_fd", None),
-                       controller_watch=controller) as sim, \
+        with Simulator(cfg, wire, interface, recorder,
+                       gcs_fd=getattr(args, "gcs_fd", None)) as sim, \
                 _progress(cfg.scenario.duration_s, args.progress) as bar:
             _on_stop_signals(lambda name: setattr(sim, "stop_requested", name))
 
@@ -42,9 +42,9 @@ def cmd_sim(args) -> int:
                 if (k + 1) % every == 0 or k + 1 == n:
                     bar.n = round((k + 1) * dt, 2)
                     bar.refresh()
-            link = (RealtimeLink if args.mode == "realtime" else LockstepLink)(sim)
+            link = (RealtimeLink(sim) if args.mode == "realtime"
+                    else LockstepLink(sim, controller))
             loop = TickLoop(cfg, link, recorder, lambda: sim.stop_requested, on_tick)
-            sim.on_fault = loop.on_fault   # injected faults are events of the flight log
             summary = loop.run(args.trace)
         summary = _final_summary(summary, interface, args.controller_report, controller)
         if recorder:

@@ -33,7 +33,6 @@ from quadarm_sitl.wire.controller_serving import (ANSWER_AGAIN, END, FORGED_END,
                                                   LockstepServing, RealtimeServing)
 from quadarm_sitl.wire.endpoint import CONTROLLER_TO_SIM, Endpoint
 from quadarm_sitl.wire.pose_pairing import PosePairing
-from quadarm_sitl.wire.realtime import pin_to_cpu
 from quadarm_sitl.wire.stats import rate_hz
 
 
@@ -206,7 +205,7 @@ class ControllerNode(Endpoint):
         quiet for `peer_timeout_s` (or never starts within STARTUP_TIMEOUT_S)."""
         last_rx = None
         started = time.monotonic()
-        self.cpu = pin_to_cpu("controller", self.wire.instance, self.wire.cpu_affinity)
+        self.pin_cpu("controller")
         fds = [self.udp, self.bus]
         next_heartbeat = 0.0
         while not self.finished:

@@ -14,6 +14,7 @@ from quadarm_sitl.config import RunConfig
 from quadarm_sitl.config.wire import WireConfig
 from quadarm_sitl.wire.faults import FaultyOutput
 from quadarm_sitl.wire.links import UdpLink, open_joint_bus
+from quadarm_sitl.wire.realtime import pin_to_cpu
 from quadarm_sitl.wire.tick_window import TickWindow
 
 SIM_TO_CONTROLLER, CONTROLLER_TO_SIM = "sim_to_controller", "controller_to_sim"
@@ -36,7 +37,6 @@ class Endpoint:
             (ids.sim_system, ids.sim_component)
         listen, peer_port = ((wire.sim_port, wire.controller_port) if is_sim
                              else (wire.controller_port, wire.sim_port))
-        self.on_fault = None           # (stream, kind) -> None: the flight log's events
         self.outputs: dict[str, FaultyOutput] = {}
         self.udp = UdpLink(wire.host, listen, peer_port,
                            faults=lambda send: self._faulty(f"udp.{direction}", send))
@@ -64,8 +64,11 @@ class Endpoint:
             self.frames_heard.append(frame)
 
     def _note_fault(self, stream: str, kind: str) -> None:
-        if self.on_fault is not None:
-            self.on_fault(stream, kind)
+        """An injected fault on one of this side's outputs (the simulator logs them)."""
+
+    def pin_cpu(self, role: str) -> None:
+        """Pin this process to its CPU of `cpu_affinity` (quadarm_sitl.wire.realtime)."""
+        self.cpu = pin_to_cpu(role, self.wire.instance, self.wire.cpu_affinity)
 
     def transmit(self, datagrams: list[bytes], frames) -> None:
         """Datagrams to the peer, then frames on the bus, each through its faults."""

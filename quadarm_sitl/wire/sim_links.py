@@ -21,7 +21,7 @@ import numpy as np
 from quadarm_iface.types import Commands
 
 from quadarm_sitl.flight.loop import NO_ANSWER, Answer
-from quadarm_sitl.wire.realtime import pin_to_cpu, wait_readable, wait_readable_spin_first
+from quadarm_sitl.wire.realtime import wait_readable, wait_readable_spin_first
 from quadarm_sitl.wire.simulator import Simulator
 from quadarm_sitl.wire.stats import percentiles, rate_hz
 
@@ -72,11 +72,11 @@ class _WireLink:
         return clocked
 
     def start(self) -> None:
-        self.sim.cpu = pin_to_cpu("simulator", self.wire.instance, self.wire.cpu_affinity)
+        self.sim.pin_cpu("simulator")
         self.sim.await_controller()
 
     def begin_tick(self, k: int, t: float) -> None:
-        self.sim.tick = k
+        self.sim.begin_tick(k)
 
     def send(self, k, truth, meas, pose_new, pose_count, joint_new) -> None:
         self._sent = self.sim.tick_messages(k, truth, meas, pose_new, pose_count, joint_new)
@@ -135,8 +135,11 @@ class LockstepLink(_WireLink):
     mode = "lockstep"
     log_while_waiting = True       # the log of the last tick is written while the controller works
 
-    def __init__(self, sim: Simulator):
+    def __init__(self, sim: Simulator, controller_watch=None):
+        """`controller_watch`: the controller's process
+        (quadarm_sitl.wire.reports.ControllerWatch) when known."""
         super().__init__(sim)
+        self.controller_watch = controller_watch
         self.lost: str | None = None   # why the controller was given up, once it is
         self._answered_at = 0.0        # perf_counter of the last complete answer (or start)
 
@@ -147,14 +150,9 @@ class LockstepLink(_WireLink):
     def now(self, t: float) -> float:
         return t                   # staleness on sim time
 
-    def _resend(self, k: int) -> None:
-        self.sim.transmit(*self._sent)
-        if self.sim.recorder:
-            self.sim.recorder.event(k * self.sim.dt, "resend", tick=k)
-
     def _lost(self, now: float) -> str | None:
         """Why the controller is lost (SPEC.md, lockstep step 4), or None while it is not."""
-        watch = self.sim.controller_watch
+        watch = self.controller_watch
         if watch is not None and not watch.alive():
             return f"its process (pid {watch.pid}) has ended"
         if now - self._answered_at > self.wire.lockstep_lost_after_s:
@@ -170,7 +168,7 @@ class LockstepLink(_WireLink):
         w, sim = self.wire, self.sim
         deadline = self.sent_at + w.lockstep_timeout_s
         resends = 0
-        watch = sim.controller_watch
+        watch = self.controller_watch
         fds = [sim.udp, sim.bus] + ([watch] if watch is not None and watch.selectable else [])
         while True:
             sim.receive()
@@ -190,7 +188,7 @@ class LockstepLink(_WireLink):
                     return Answer(lost=self.lost)
                 resends += 1
                 self.stats.resent(k, resends)
-                self._resend(k)
+                sim.resend(k, self._sent)
                 deadline = now + w.lockstep_timeout_s
             ready = wait_readable_spin_first(fds, deadline,
                                              w.lockstep_spin_s if not resends else 0.0)

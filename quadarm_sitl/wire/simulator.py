@@ -39,11 +39,9 @@ from quadarm_sitl.wire.links import GroundStationLink
 
 class Simulator(Endpoint):
     def __init__(self, cfg: RunConfig, wire: WireConfig, can_interface: str,
-                 recorder: FlightRecorder | None = None, gcs_fd: int | None = None,
-                 controller_watch=None):
+                 recorder: FlightRecorder | None = None, gcs_fd: int | None = None):
         """`gcs_fd`: the ground station's datagram socket (`run --gcs` in a namespace); else
-        UDP to `gcs_port` when set; else no ground station. `controller_watch`: the
-        controller's process (quadarm_sitl.wire.reports.ControllerWatch) when known."""
+        UDP to `gcs_port` when set; else no ground station."""
         super().__init__(cfg, wire, can_interface, SIM_TO_CONTROLLER,
                          ("HIL_ACTUATOR_CONTROLS", "DEBUG_FLOAT_ARRAY", "STATUSTEXT",
                           *REQUESTS))
@@ -63,6 +61,7 @@ class Simulator(Endpoint):
         if recorder:                   # the log's view of the bus: every frame, in order
             self.frames_heard = []
         self.tick = -1                 # the tick being flown (log time of what has no stamp)
+        self.tick_begun = -1           # the last tick the loop began (log time of faults)
         self.torques = FrameAssembler("torque")
         self.ned = NedConversion(wire.world_frame)
         self.answers = AnswerStore(wire.telemetry)   # the controller's, by tick
@@ -74,9 +73,22 @@ class Simulator(Endpoint):
         self._last_text = ""           # the last complete STATUSTEXT below the failure's severity
         self.controller_failure: ControllerFailure | None = None   # as it told us (SPEC.md)
         self.internals_layout = None   # a controller's own internals' layout, as announced
-        self.controller_watch = controller_watch
+
+    def begin_tick(self, k: int) -> None:
+        self.tick = self.tick_begun = k
+
+    def _note_fault(self, stream: str, kind: str) -> None:
+        """An injected fault is an event of the flight log, at the tick being flown."""
+        if self.recorder and self.tick_begun >= 0:
+            self.recorder.event(self.tick_begun * self.dt, "fault", stream=stream, kind=kind)
 
     # -- sending ---------------------------------------------------------------
+    def resend(self, k: int, sent: tuple[list, list]) -> None:
+        """Tick k's datagrams and frames once more (lockstep: its answer is late)."""
+        self.transmit(*sent)
+        if self.recorder:
+            self.recorder.event(k * self.dt, "resend", tick=k)
+
     def tick_messages(self, k: int, truth, meas, pose_new: bool, pose_count: int,
                       joint_new: bool, end: bool = False):
         """The datagrams and frames of tick k (SPEC.md, lockstep step 1)."""
