@@ -114,8 +114,7 @@ class ControllerNode(Endpoint):
         if self.failure is not None:
             self._pending = []
             return
-        announced = self.poses.count % 256 if self.poses.latest is not None else None
-        plan = self.serving.plan(self._pending, self.last_tick, announced,
+        plan = self.serving.plan(self._pending, self.last_tick, self.poses.latest_count,
                                  self.poses.latest is not None)
         self._pending = plan.keep
         for action, k, state in plan.actions:

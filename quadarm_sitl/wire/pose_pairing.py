@@ -57,6 +57,8 @@ class PosePairing:
         self.latest = Pose(stamp * 1e-3, self.ned.position_from_ned(p_ned),
                            self.ned.euler_from_ned(euler_ned))
 
-    def announced(self, pose_count: int) -> bool:
-        """The sample a JointState announces (its PoseCount) is the latest one here."""
-        return self.latest is not None and self.count % 256 == pose_count
+    @property
+    def latest_count(self) -> int | None:
+        """The PoseCount (mod 256) a JointState announces when it announces the latest
+        sample here (None: no sample yet)."""
+        return None if self.latest is None else self.count % 256
