@@ -152,7 +152,7 @@ class TickLoop:
 
     def on_fault(self, stream: str, kind: str) -> None:
         if self.recorder and self.tick >= 0:
-            self.recorder.event(self.tick * self.dt, "fault", stream=stream, kind=kind)
+            self.recorder.fault(self.tick * self.dt, stream, kind)
 
     def _controller_failed(self, t: float, failure: ControllerFailure) -> None:
         """The flight ends through the failsafe with the reason; the traceback goes to the

@@ -380,6 +380,10 @@ class FlightRecorder:
     def event(self, t_s: float, event: str, **detail) -> None:
         self._json(T.WIRE_EVENTS, t_s, {"event": event, "detail": detail})
 
+    def fault(self, t_s: float, stream: str, kind: str) -> None:
+        """An injected fault (quadarm_sitl.wire.faults, the sensors'), at the tick flown."""
+        self.event(t_s, "fault", stream=stream, kind=kind)
+
     def __enter__(self):
         return self
 

@@ -80,7 +80,7 @@ class Simulator(Endpoint):
     def _note_fault(self, stream: str, kind: str) -> None:
         """An injected fault is an event of the flight log, at the tick being flown."""
         if self.recorder and self.tick_begun >= 0:
-            self.recorder.event(self.tick_begun * self.dt, "fault", stream=stream, kind=kind)
+            self.recorder.fault(self.tick_begun * self.dt, stream, kind)
 
     # -- sending ---------------------------------------------------------------
     def resend(self, k: int, sent: tuple[list, list]) -> None:
