@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 import mavsdk_grpc as mavsdk
+from identity import summary_differences
 from netns import have_netns
-from test_ground_station import METRICS
 
 PY = [sys.executable, "-m", "quadarm_sitl.cli"]
 SERVER = Path(mavsdk.__file__).parent / "bin" / "mavsdk_server"
@@ -152,4 +152,4 @@ def test_the_flight_with_mavsdk_attached_is_the_flight_without(flight, tmp_path)
                            capture_output=True, text=True, timeout=600)
     assert alone.returncode == 0, alone.stdout + alone.stderr
     reference = json.loads((tmp_path / "alone.json").read_text())
-    assert {k: summary[k] for k in METRICS} == {k: reference[k] for k in METRICS}
+    assert summary_differences(summary, reference, apart=("wire.ground_station",)) == []

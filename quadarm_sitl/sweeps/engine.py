@@ -323,7 +323,10 @@ def run_flights(flights: Iterable[Flight], out: Path, address: str | None = None
         # cancel races the completion of a task that is just finishing and aborts the
         # driver, "Tried to complete task that was not pending", ray-project/ray#54260);
         # the shutdown ends them (a local instance's workers stop with it; a cluster's
-        # workers of this driver's job stop when it disconnects)
+        # workers of this driver's job stop when it disconnects). Their references are
+        # dropped first: one freed after the shutdown would reach a core worker that is
+        # gone, and Ray ends the process.
+        pending.clear()
         _stop_in_background(stop)
     return results
 

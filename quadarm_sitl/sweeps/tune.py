@@ -319,14 +319,14 @@ def search(tune: Tune, study, out: Path, progress: bool = True):
                     got = per_trial[trial.number]
                     got.append(summary)
                     if summary.get("error"):
-                        _end_trial(study, trial, running, optuna.trial.TrialState.FAIL)
+                        _end_trial(study, trial, optuna.trial.TrialState.FAIL)
                     else:
                         worst = score(got, tune.objective)
                         trial.report(worst, step=len(got))
                         if len(got) < len(tune.seeds) and not should_prune(
                                 tune, worst, best_complete(study)):
                             continue
-                        _finish(study, trial, got, tune, running)
+                        _finish(study, trial, got, tune)
                     del per_trial[trial.number]
                     save_sampler(study, out)
                     bar.update(1)
@@ -334,7 +334,9 @@ def search(tune: Tune, study, out: Path, progress: bool = True):
             # interrupted (or failed): the trials still flying are not results. Their
             # flights are not cancelled here: Ray's cancel races the completion of a task
             # that is just finishing and can abort the driver (ray-project/ray#54260); the
-            # driver's exit ends them.
+            # driver's exit ends them. Their references are dropped here, while the session
+            # is up: one freed after the shutdown reaches a core worker that is gone.
+            running.clear()
             _fail_unfinished(study, per_trial)
     return study
 
@@ -357,17 +359,15 @@ def _fail_unfinished(study, numbers) -> None:
                 study._storage.remove_session()   # the study's storage: Optuna's API
 
 
-def _end_trial(study, trial, running: dict, state) -> None:
-    """Tell the study how the trial ended and stop waiting for its other flights. They are
-    not cancelled (Ray's cancel races the completion of a task that is just finishing and
-    can abort the driver, ray-project/ray#54260): they end on their own or with the
-    driver, and their results are never read."""
-    for ref in [r for r, (t, _f) in running.items() if t.number == trial.number]:
-        running.pop(ref)
+def _end_trial(study, trial, state) -> None:
+    """Tell the study how the trial ended. Its other flights are not cancelled (Ray's
+    cancel races the completion of a task that is just finishing and can abort the
+    driver, ray-project/ray#54260): they stay among the search's running flights until
+    they end, their results unread, so that none still runs when the session shuts down."""
     study.tell(trial, state=state)
 
 
-def _finish(study, trial, got: list[dict], tune: Tune, running: dict) -> None:
+def _finish(study, trial, got: list[dict], tune: Tune) -> None:
     import optuna
     value = score(got, tune.objective)
     trial.set_user_attr("seeds_flown", len(got))
@@ -378,7 +378,7 @@ def _finish(study, trial, got: list[dict], tune: Tune, running: dict) -> None:
         if values:
             trial.set_user_attr(f"worst_{name}", max(values))
     if len(got) < len(tune.seeds):
-        _end_trial(study, trial, running, optuna.trial.TrialState.PRUNED)
+        _end_trial(study, trial, optuna.trial.TrialState.PRUNED)
     else:
         study.tell(trial, value)
 
