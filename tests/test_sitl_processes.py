@@ -64,7 +64,10 @@ def test_ground_station_sees_heartbeat_attitude_and_position_at_the_documented_r
         msgs = r["messages"]
         counts = Counter(m["type"] for m in msgs)
         duration_s = 4.0                      # the short_hop scenario
-        assert counts["HEARTBEAT"] == 4       # 1 Hz of sim time: t = 0, 1, 2, 3 s
+        # 1 Hz of sim time (t = 0, 1, 2, 3 s), and by wall time where a second passed
+        # without one (the wait before tick 0)
+        gcs = r["summary"]["wire"]["simulator"]["ground_station"]
+        assert counts["HEARTBEAT"] == 4 + gcs["heartbeats_by_wall_time"]
         assert counts["ATTITUDE"] == counts["LOCAL_POSITION_NED"] == 25 * duration_s
         assert {tuple(m["src"]) for m in msgs} == {(1, 1)}
         for kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
