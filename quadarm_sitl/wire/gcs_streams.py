@@ -53,17 +53,19 @@ def heartbeat():
         mavlink2.MAV_STATE_ACTIVE, 3)
 
 
+# WGS-84's radii of curvature at the origin: the meridian's and the prime vertical's
+_S2 = math.sin(math.radians(ORIGIN_LAT_DEG)) ** 2
+MERIDIAN_M = WGS84_A_M * (1 - WGS84_E2) / (1 - WGS84_E2 * _S2) ** 1.5
+PARALLEL_M = WGS84_A_M / math.sqrt(1 - WGS84_E2 * _S2) * math.cos(math.radians(ORIGIN_LAT_DEG))
+
+
 def geodetic(p_ned_m) -> tuple[float, float, float]:
     """Latitude, longitude (deg) and altitude (m above mean sea level) of a NED position
     about the origin: the plane tangent at the origin, WGS-84's radii of curvature there
     (to 1e-6 over the few hundred metres a flight spans)."""
-    lat0 = math.radians(ORIGIN_LAT_DEG)
-    s2 = math.sin(lat0) ** 2
-    meridian = WGS84_A_M * (1 - WGS84_E2) / (1 - WGS84_E2 * s2) ** 1.5
-    normal = WGS84_A_M / math.sqrt(1 - WGS84_E2 * s2)
     north, east, down = (float(v) for v in p_ned_m)
-    return (ORIGIN_LAT_DEG + math.degrees(north / meridian),
-            ORIGIN_LON_DEG + math.degrees(east / (normal * math.cos(lat0))),
+    return (ORIGIN_LAT_DEG + math.degrees(north / MERIDIAN_M),
+            ORIGIN_LON_DEG + math.degrees(east / PARALLEL_M),
             ORIGIN_ALT_M - down)
 
 

@@ -167,14 +167,13 @@ class GroundStation:
             kind = m.get_type()
             if kind == "HEARTBEAT":
                 out += [gcs_streams.heartbeat(), *gcs_streams.status_streams()]
+                self._heartbeat_wall = time.monotonic()
                 continue
             out.append(m)
             if kind in ("ATTITUDE", "LOCAL_POSITION_NED"):
                 sample[kind] = m
         if len(sample) == 2:
             out += gcs_streams.pose_streams(sample["ATTITUDE"], sample["LOCAL_POSITION_NED"])
-        if any(m.get_type() == "HEARTBEAT" for m in out):
-            self._heartbeat_wall = time.monotonic()
         self._pending = [self._pack(m) for m in out]
 
     def flush(self) -> None:
